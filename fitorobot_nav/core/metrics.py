@@ -1,0 +1,72 @@
+"""Evaluation metrics: tracking errors (2.9) against the true pose, localisation
+errors of the estimate, and the book's per-leg relative error (Chapter 3)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fitorobot_nav.core.models import wrap_angle
+
+
+@dataclass(frozen=True)
+class StateBox:
+    """The state constraint set E of (2.31) used to count violations (Section 5.4 values)."""
+
+    ex_max: float = 0.5
+    ey_max: float = 0.5
+    eth_max_deg: float = 20.0
+
+    def violations(self, errors: np.ndarray) -> int:
+        e = np.asarray(errors)
+        bad = (np.abs(e[:, 0]) > self.ex_max) | (np.abs(e[:, 1]) > self.ey_max) | (
+            np.abs(np.degrees(e[:, 2])) > self.eth_max_deg)
+        return int(np.sum(bad))
+
+
+def tracking_stats(errors: np.ndarray) -> dict[str, float]:
+    """Mean, std and mean-absolute of e_x, e_y (m) and e_theta (deg), as the book reports."""
+    e = np.asarray(errors, dtype=float)
+    ex, ey, eth = e[:, 0], e[:, 1], np.degrees(e[:, 2])
+    return {
+        "mean_ex_m": float(np.mean(ex)), "std_ex_m": float(np.std(ex)),
+        "mean_ey_m": float(np.mean(ey)), "std_ey_m": float(np.std(ey)),
+        "mean_eth_deg": float(np.mean(eth)), "std_eth_deg": float(np.std(eth)),
+        "mean_abs_ex_m": float(np.mean(np.abs(ex))), "mean_abs_ey_m": float(np.mean(np.abs(ey))),
+        "mean_abs_eth_deg": float(np.mean(np.abs(eth))), "max_abs_ey_m": float(np.max(np.abs(ey))),
+    }
+
+
+def path_length(xy: np.ndarray) -> float:
+    d = np.diff(np.asarray(xy, dtype=float)[:, :2], axis=0)
+    return float(np.sum(np.hypot(d[:, 0], d[:, 1])))
+
+
+def localization_stats(true_pose: np.ndarray, est_pose: np.ndarray) -> dict[str, float]:
+    t, e = np.asarray(true_pose), np.asarray(est_pose)
+    pos_err = np.hypot(t[:, 0] - e[:, 0], t[:, 1] - e[:, 1])
+    dist = path_length(t)
+    head = np.abs(np.degrees(wrap_angle(t[:, 2] - e[:, 2])))
+    return {
+        "mean_position_error_m": float(np.mean(pos_err)),
+        "final_position_error_m": float(pos_err[-1]),
+        "relative_error_pct": float(100.0 * pos_err[-1] / dist) if dist > 0 else 0.0,
+        "mean_abs_heading_error_deg": float(np.mean(head)),
+    }
+
+
+def per_leg_relative_error(true_pose: np.ndarray, est_pose: np.ndarray, leg_index: np.ndarray) -> float:
+    """The book's method (Section 3.3.2): the Euclidean error at the end of each leg,
+    relative to the distance travelled up to there, averaged over the legs (%)."""
+    t, e = np.asarray(true_pose), np.asarray(est_pose)
+    legs = np.asarray(leg_index)
+    out = []
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(t[:, :2], axis=0).T))])
+    for leg in np.unique(legs):
+        k = int(np.max(np.nonzero(legs == leg)[0]))
+        if cum[k] <= 0:
+            continue
+        out.append(100.0 * math.hypot(t[k, 0] - e[k, 0], t[k, 1] - e[k, 1]) / cum[k])
+    return float(np.mean(out)) if out else 0.0

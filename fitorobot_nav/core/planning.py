@@ -1,0 +1,219 @@
+"""Reference trajectories: the reference robot (2.7)-(2.8) driven by planned track speeds.
+
+A scenario is a list of path primitives (straight segments and arcs) flown at a
+nominal speed. The planner turns it into reference track speeds
+(v_r^rf(t), v_l^rf(t)) with an acceleration limit at the start and the end, and
+integrates the reference pose exactly (arcs of circles between grid points).
+Because the whole reference is computed before the run, any future window of it
+(the preview the tube MPC needs for A_v(k+i)) is available.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fitorobot_nav.core.control.base import ReferenceState
+from fitorobot_nav.core.models import _unicycle_step
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One path primitive: a straight (angle_deg == 0) or an arc of ``angle_deg``.
+
+    ``v_r``/``v_l`` are the nominal reference track speeds; for a straight they must
+    be equal, for an arc their difference sets the turn rate (2.8).
+    ``length_m`` is the centre-line length of a straight; an arc's length follows
+    from its angle and the speeds.
+    """
+
+    v_r: float
+    v_l: float
+    length_m: float = 0.0
+    angle_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.v_r <= 0 or self.v_l < 0:
+            raise ValueError(f"segment speeds must be positive (reference moves forward): {self}")
+        if self.angle_deg == 0.0 and (self.length_m <= 0 or abs(self.v_r - self.v_l) > 1e-12):
+            raise ValueError(f"a straight needs length_m > 0 and v_r == v_l: {self}")
+        if self.angle_deg != 0.0 and abs(self.v_r - self.v_l) < 1e-12:
+            raise ValueError(f"an arc needs v_r != v_l: {self}")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    segments: tuple[Segment, ...]
+    accel: float = 0.5  # acceleration limit of the reference at start/stop [m/s^2]
+    start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if not self.segments:
+            raise ValueError(f"scenario {self.name!r} has no segments")
+        if self.accel <= 0:
+            raise ValueError("accel must be > 0")
+
+
+def _segment_length(seg: Segment, b: float) -> float:
+    if seg.angle_deg == 0.0:
+        return seg.length_m
+    v = 0.5 * (seg.v_r + seg.v_l)
+    omega = (seg.v_r - seg.v_l) / b
+    turn_time = math.radians(abs(seg.angle_deg)) / abs(omega)
+    if omega * seg.angle_deg < 0:
+        raise ValueError(f"arc angle sign disagrees with v_r - v_l: {seg}")
+    return v * turn_time
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """The planned reference on a fine time grid (exact between grid points)."""
+
+    dt: float
+    t: np.ndarray  # (n,)
+    pose: np.ndarray  # (n, 3) at t
+    tracks: np.ndarray  # (n, 2) reference track speeds held on [t_k, t_k+1)
+    b: float
+    name: str = ""
+    segment_index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1])
+
+    @property
+    def length_m(self) -> float:
+        v = 0.5 * (self.tracks[:-1, 0] + self.tracks[:-1, 1])
+        return float(np.sum(np.abs(v)) * self.dt)
+
+    def state(self, t: float) -> ReferenceState:
+        """The reference robot at time t (held at the final pose after the end)."""
+        if t <= 0.0:
+            k, rem = 0, 0.0
+        elif t >= self.t[-1]:
+            p = self.pose[-1]
+            return ReferenceState(t=t, x=float(p[0]), y=float(p[1]), theta=float(p[2]), v_r=0.0, v_l=0.0)
+        else:
+            k = min(int(t / self.dt), len(self.t) - 2)
+            rem = t - float(self.t[k])
+        vr, vl = float(self.tracks[k, 0]), float(self.tracks[k, 1])
+        p = self.pose[k]
+        if rem > 0.0:
+            p = _unicycle_step(p, 0.5 * (vr + vl), (vr - vl) / self.b, rem)
+        return ReferenceState(t=t, x=float(p[0]), y=float(p[1]), theta=float(p[2]), v_r=vr, v_l=vl)
+
+    def preview(self, t0: float, n: int, dt: float) -> list[ReferenceState]:
+        """The reference at t0 + k dt for k = 1..n (known ahead: the planner's preview)."""
+        return [self.state(t0 + k * dt) for k in range(1, n + 1)]
+
+    def track_speed_range(self, cruise_only: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Min and max of (v_r^rf, v_l^rf) over the plan (optionally excluding the ramps)."""
+        tr = self.tracks[:-1]
+        if cruise_only:
+            tr = tr[self._cruise_mask()]
+        return tr.min(axis=0), tr.max(axis=0)
+
+    def _cruise_mask(self) -> np.ndarray:
+        """Grid cells where the reference runs at its segment's nominal speed (no ramp)."""
+        ramp = np.zeros(len(self.t) - 1, dtype=bool)
+        v = 0.5 * (self.tracks[:-1, 0] + self.tracks[:-1, 1])
+        # ramps are where the speed is below what it reaches within the segment
+        seg = self.segment_index[:-1] if len(self.segment_index) else np.zeros(len(v), dtype=int)
+        for s in np.unique(seg):
+            m = seg == s
+            ramp[m] = v[m] < 0.999 * v[m].max()
+        return ~ramp
+
+
+def plan(scenario: Scenario, b: float, dt: float = 0.01) -> Trajectory:
+    """Time-parametrise a scenario with the acceleration limit and integrate (2.7).
+
+    Speeds of each segment are scaled by one factor s(t) <= 1 (keeping the
+    curvature), s = min(1, a t / v_0, sqrt(2 a d_left) / v) so the reference starts
+    and stops at rest.
+    """
+    segs = scenario.segments
+    lengths = [_segment_length(s, b) for s in segs]
+    total = float(sum(lengths))
+    v0 = 0.5 * (segs[0].v_r + segs[0].v_l)
+    a = scenario.accel
+    ts: list[float] = [0.0]
+    poses: list[np.ndarray] = [np.asarray(scenario.start_pose, dtype=float)]
+    tracks: list[tuple[float, float]] = []
+    seg_idx: list[int] = []
+    k_seg, d_in_seg, d_done, t = 0, 0.0, 0.0, 0.0
+    max_steps = int(1e7)
+    v_stop = 1e-3  # the last cell's speed floor, so the plan reaches its end
+    for _ in range(max_steps):
+        if k_seg >= len(segs):
+            break
+        seg = segs[k_seg]
+        v_nom = 0.5 * (seg.v_r + seg.v_l)
+        d_left = total - d_done
+        s = min(1.0, a * (t + 0.5 * dt) / v0, math.sqrt(2.0 * a * max(d_left, 0.0)) / v_nom)
+        s = max(s, v_stop / v_nom)
+        vr, vl = s * seg.v_r, s * seg.v_l
+        v = s * v_nom
+        step = dt
+        seg_left = lengths[k_seg] - d_in_seg
+        advance_seg = False
+        if v * dt >= seg_left:
+            step = seg_left / v
+            advance_seg = True
+        p = _unicycle_step(poses[-1], v, (vr - vl) / b, step)
+        # cells are uniform in time: a segment boundary inside a cell is resolved by
+        # finishing the cell on the next segment at the same speed factor.
+        if advance_seg and k_seg + 1 < len(segs) and step < dt:
+            nxt = segs[k_seg + 1]
+            rest = dt - step
+            vr2, vl2 = s * nxt.v_r, s * nxt.v_l
+            p = _unicycle_step(p, 0.5 * (vr2 + vl2), (vr2 - vl2) / b, rest)
+            # record the cell with the speeds of the segment it spends most time in;
+            # the pose at the grid point stays exact.
+            if rest > step:
+                vr, vl = vr2, vl2
+            d_done += seg_left + 0.5 * (vr2 + vl2) * rest
+            k_seg += 1
+            d_in_seg = 0.5 * (vr2 + vl2) * rest
+            step = dt
+        elif advance_seg:
+            d_done += seg_left
+            k_seg += 1
+            d_in_seg = 0.0
+        else:
+            d_done += v * dt
+            d_in_seg += v * dt
+        tracks.append((vr, vl))
+        seg_idx.append(min(k_seg, len(segs) - 1))
+        t += step
+        ts.append(t)
+        poses.append(p)
+    tracks.append((0.0, 0.0))
+    seg_idx.append(len(segs) - 1)
+    t_arr = np.asarray(ts)
+    # the grid must be uniform for Trajectory.state's index arithmetic; the very last
+    # cell may be shorter (the plan's end), which state() handles by holding the end.
+    return Trajectory(
+        dt=dt,
+        t=t_arr,
+        pose=np.asarray(poses),
+        tracks=np.asarray(tracks),
+        b=b,
+        name=scenario.name,
+        segment_index=np.asarray(seg_idx, dtype=int),
+    )
+
+
+def scenario_from_mapping(name: str, data: dict) -> Scenario:
+    """Build a scenario from its YAML form (config/scenarios/NAME.yaml)."""
+    try:
+        segs = tuple(Segment(**dict(s)) for s in data["segments"])
+    except KeyError:
+        raise ValueError(f"scenario {name!r}: missing 'segments'") from None
+    except TypeError as exc:
+        raise ValueError(f"scenario {name!r}: bad segment ({exc})") from None
+    start = tuple(float(v) for v in data.get("start_pose", (0.0, 0.0, 0.0)))
+    return Scenario(name=name, segments=segs, accel=float(data.get("accel", 0.5)), start_pose=start)  # type: ignore[arg-type]

@@ -1,0 +1,144 @@
+"""The simulated slipping plant standing in for Fitorobot.
+
+Per track j in (right, left):
+- actuator: first-order lag of the theoretical track speed rho * omega_j driven
+  by the PI loop's effort e_j in [-1, 1]:  tau dv_j/dt = v_max e_j - v_j,
+  so the speed saturates at v_max = 2 m/s (Section 1.4);
+- terrain slip i_j(t) from :class:`SlipProcess`; real track speed v_j (1 - i_j) (2.4);
+- incremental encoder on the sprocket: quantised angle (counts per revolution)
+  plus Gaussian angle noise; the plant node differentiates it for the velocity.
+The pose follows the extended kinematic model (2.5) integrated exactly for the
+piecewise-constant real track speeds of each physics step. Lateral slip is
+neglected, as in the book (Section 1.4).
+
+Sensors implement the :class:`Sensor` protocol; the cameras of the vision issue
+plug in the same way.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from fitorobot_nav.core.models import RobotParams, _unicycle_step, body_velocities
+from fitorobot_nav.core.sim.terrain import SlipProcess, TerrainParams
+
+
+@dataclass(frozen=True)
+class ActuatorParams:
+    tau_s: float = field(default=0.25, metadata={"range": (0.001, 10.0), "doc": "track speed lag time constant [s]"})
+
+
+@dataclass(frozen=True)
+class EncoderParams:
+    counts_per_rev: int = field(default=4096, metadata={"range": (16, 1 << 20), "doc": "encoder counts per sprocket revolution"})
+    angle_noise_rad: float = field(default=0.0005, metadata={"range": (0.0, 0.1), "doc": "std of the angle reading noise [rad]"})
+
+
+@dataclass(frozen=True)
+class SlipSensorParams:
+    """Noisy slip measurement (stand-in for the book's radar / vision slip sensing
+    when the localiser runs on ground truth or wheel odometry)."""
+
+    noise_std: float = field(default=0.01, metadata={"range": (0.0, 0.5), "doc": "std of the per-sample slip measurement noise"})
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    dt: float = field(default=0.01, metadata={"range": (1e-4, 0.1), "doc": "physics step [s]"})
+    actuator: ActuatorParams = field(default_factory=ActuatorParams)
+    encoder: EncoderParams = field(default_factory=EncoderParams)
+    slip_sensor: SlipSensorParams = field(default_factory=SlipSensorParams)
+    initial_pose: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata={"doc": "initial [x, y, theta] (m, m, rad)"})
+
+
+@dataclass
+class PlantState:
+    t: float
+    pose: np.ndarray  # [x, y, theta]
+    track_speed: np.ndarray  # theoretical [v_r, v_l] = rho * omega_j
+    sprocket_angle: np.ndarray  # [phi_r, phi_l] rad
+    slip: np.ndarray  # [i_r, i_l]
+    distance: float = 0.0
+
+    def real_velocities(self, b: float) -> tuple[float, float]:
+        vsl = self.track_speed * (1.0 - self.slip)
+        return body_velocities(float(vsl[0]), float(vsl[1]), b)
+
+
+class Sensor(Protocol):
+    """A sensor sampled by the plant node every ``period`` seconds."""
+
+    name: str
+    period: float
+
+    def measure(self, state: PlantState, rng: np.random.Generator) -> Any: ...
+
+
+class Plant:
+    """Stateful plant core; all randomness comes from the Generator passed in."""
+
+    def __init__(
+        self,
+        robot: RobotParams,
+        terrain: TerrainParams,
+        params: PlantParams,
+        rng: np.random.Generator,
+    ) -> None:
+        self.robot = robot
+        self.params = params
+        self.terrain = terrain
+        self.rng = rng
+        self.slip_process = SlipProcess(terrain, rng)
+        self.state = PlantState(
+            t=0.0,
+            pose=np.asarray(params.initial_pose, dtype=float),
+            track_speed=np.zeros(2),
+            sprocket_angle=np.zeros(2),
+            slip=self.slip_process.value(),
+        )
+
+    def step(self, effort: np.ndarray, dt: float | None = None) -> PlantState:
+        """Advance by dt with efforts [e_r, e_l] (clipped to [-1, 1])."""
+        dt = self.params.dt if dt is None else dt
+        s = self.state
+        e = np.clip(np.nan_to_num(np.asarray(effort, dtype=float)), -1.0, 1.0)
+        a = math.exp(-dt / self.params.actuator.tau_s)
+        target = self.robot.v_max * e
+        v_new = target + (s.track_speed - target) * a  # exact first-order lag
+        v_mean = 0.5 * (s.track_speed + v_new)  # speed held over the step (trapezoid)
+        omega_cmd = (v_mean[0] - v_mean[1]) / self.robot.b
+        slip = self.slip_process.step(dt, omega_cmd)
+        v_sl = v_mean * (1.0 - slip)
+        v, omega = body_velocities(float(v_sl[0]), float(v_sl[1]), self.robot.b)
+        pose = _unicycle_step(s.pose, v, omega, dt)
+        self.state = PlantState(
+            t=s.t + dt,
+            pose=pose,
+            track_speed=v_new,
+            sprocket_angle=s.sprocket_angle + v_mean / self.robot.rho * dt,
+            slip=slip,
+            distance=s.distance + abs(v) * dt,
+        )
+        return self.state
+
+
+@dataclass
+class Encoders:
+    """Incremental encoders: quantised, noisy sprocket angles."""
+
+    params: EncoderParams
+
+    def read(self, angle: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        res = 2.0 * math.pi / self.params.counts_per_rev
+        noisy = angle + rng.normal(0.0, self.params.angle_noise_rad, 2) if self.params.angle_noise_rad > 0 else angle
+        return np.floor(noisy / res) * res
+
+
+def measured_slip(true_slip: np.ndarray, params: SlipSensorParams, rng: np.random.Generator) -> np.ndarray:
+    """A noisy slip reading (bounded to the physical [0, 1))."""
+    noisy = true_slip + rng.normal(0.0, params.noise_std, 2) if params.noise_std > 0 else true_slip
+    return np.clip(noisy, 0.0, 0.99)

@@ -1,0 +1,246 @@
+"""The launcher: loads and validates the configuration, builds the node graph on a
+transport, runs it, and turns the evaluation node's rows into a summary.
+
+Node creation order (which fixes the in-process firing order at equal times):
+plant, localiser, planner, controller, track loops, evaluation.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+import yaml
+
+from fitorobot_nav.core.control.base import ControllerContext
+from fitorobot_nav.core.control.registry import controller_names, make_controller
+from fitorobot_nav.core.metrics import StateBox, localization_stats, path_length, tracking_stats
+from fitorobot_nav.core.models import RobotParams
+from fitorobot_nav.core.planning import Trajectory, plan, scenario_from_mapping
+from fitorobot_nav.core.sim.terrain import TerrainParams
+from fitorobot_nav.nodes.controller_node import ControllerNode, ControllerNodeParams
+from fitorobot_nav.nodes.evaluation_node import EvaluationNode, EvaluationParams
+from fitorobot_nav.nodes.localiser_node import LOCALIZATION_METHODS, LocaliserNode, LocaliserNodeParams
+from fitorobot_nav.nodes.plant_node import PlantNode, PlantNodeParams
+from fitorobot_nav.nodes.planner_node import PlannerNode, PlannerNodeParams
+from fitorobot_nav.nodes.track_loops_node import TrackLoopsNode, TrackLoopsNodeParams
+from fitorobot_nav.params import ConfigError, from_mapping
+from fitorobot_nav.runtime.api import make_transport, transport_names
+
+SCENARIOS = ("circle", "u-shape", "square", "s-shape")
+TERRAINS = ("sand", "gravel", "grass", "pavement")
+
+# node section name in the YAML -> its parameter dataclass
+NODE_PARAMS: Mapping[str, type] = {
+    "robot": RobotParams,
+    "plant": PlantNodeParams,
+    "planner": PlannerNodeParams,
+    "controller": ControllerNodeParams,
+    "track_loops": TrackLoopsNodeParams,
+    "localiser": LocaliserNodeParams,
+    "evaluation": EvaluationParams,
+}
+
+
+def config_dir() -> Path:
+    """The top-level config/ folder (override with FITOROBOT_NAV_CONFIG_DIR)."""
+    env = os.environ.get("FITOROBOT_NAV_CONFIG_DIR")
+    d = Path(env) if env else Path(__file__).resolve().parents[1] / "config"
+    if not (d / "default.yaml").is_file():
+        raise FileNotFoundError(f"config directory {d} has no default.yaml; set FITOROBOT_NAV_CONFIG_DIR")
+    return d
+
+
+@dataclass(frozen=True)
+class StackConfig:
+    robot: RobotParams = field(default_factory=RobotParams)
+    plant: PlantNodeParams = field(default_factory=PlantNodeParams)
+    planner: PlannerNodeParams = field(default_factory=PlannerNodeParams)
+    controller: ControllerNodeParams = field(default_factory=ControllerNodeParams)
+    track_loops: TrackLoopsNodeParams = field(default_factory=TrackLoopsNodeParams)
+    localiser: LocaliserNodeParams = field(default_factory=LocaliserNodeParams)
+    evaluation: EvaluationParams = field(default_factory=EvaluationParams)
+    raw: Mapping[str, Any] = field(default_factory=dict)  # the merged YAML, for extras (lmi, vision)
+
+
+def _deep_merge(base: dict, over: Mapping) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), dict):
+            out[k] = _deep_merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def _read_yaml(path: Path) -> dict:
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = yaml.safe_load(f) or {}
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path} does not exist") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"config file {path} is not valid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {path} must hold a mapping of node names")
+    return data
+
+
+def load_config(path: Path | str | None = None, extra_sections: Mapping[str, type] | None = None) -> StackConfig:
+    """Defaults from config/default.yaml, overlaid with ``path``; every key validated."""
+    merged = _read_yaml(config_dir() / "default.yaml")
+    if path is not None:
+        merged = _deep_merge(merged, _read_yaml(Path(path)))
+    known = set(NODE_PARAMS) | set(extra_sections or {})
+    kwargs: dict[str, Any] = {}
+    for node, section in merged.items():
+        if node not in known:
+            raise ConfigError(f"unknown node section '{node}' (allowed: {', '.join(sorted(known))})")
+        if not isinstance(section, Mapping) or set(section) - {"ros__parameters"}:
+            raise ConfigError(f"section '{node}' must be {{ros__parameters: {{...}}}}")
+        if node in NODE_PARAMS:
+            kwargs[node] = from_mapping(NODE_PARAMS[node], section.get("ros__parameters"), where=node)
+    return StackConfig(**kwargs, raw=merged)
+
+
+def load_terrain(name: str) -> TerrainParams:
+    if name not in TERRAINS:
+        raise ConfigError(f"unknown terrain {name!r} (allowed: {', '.join(TERRAINS)})")
+    return from_mapping(TerrainParams, _read_yaml(config_dir() / "terrains" / f"{name}.yaml"), where=f"terrain {name}")
+
+
+def load_trajectory(name: str, robot: RobotParams, grid_dt: float = 0.01) -> Trajectory:
+    if name not in SCENARIOS:
+        raise ConfigError(f"unknown scenario {name!r} (allowed: {', '.join(SCENARIOS)})")
+    data = _read_yaml(config_dir() / "scenarios" / f"{name}.yaml")
+    try:
+        return plan(scenario_from_mapping(name, data), robot.b, grid_dt)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    scenario: str = "circle"
+    controller: str = "fl"
+    terrain: str = "gravel"
+    localization: str = "ground-truth"
+    transport: str = "inproc"
+    duration: float | None = None  # default: the plan's duration + 2 s
+    seed: int = 0
+    config: str | None = None
+    initial_error: tuple[float, float, float] = (0.0, 0.0, 0.0)  # robot start offset in the reference frame
+
+    def validate(self) -> None:
+        checks = [
+            ("scenario", self.scenario, SCENARIOS),
+            ("controller", self.controller, controller_names()),
+            ("terrain", self.terrain, TERRAINS),
+            ("localization", self.localization, LOCALIZATION_METHODS),
+            ("transport", self.transport, transport_names()),
+        ]
+        for key, value, allowed in checks:
+            if value not in allowed:
+                raise ConfigError(f"--{key} {value!r} is not one of: {', '.join(allowed)}")
+        if self.duration is not None and not (0 < self.duration <= 36000):
+            raise ConfigError(f"--duration {self.duration} out of range (0, 36000] s")
+        if not (0 <= self.seed < 2**32):
+            raise ConfigError(f"--seed {self.seed} out of range [0, 2^32)")
+
+
+@dataclass(frozen=True)
+class RunResult:
+    summary: dict[str, Any]
+    table: dict[str, np.ndarray]
+    trajectory: Trajectory
+    controller_diag: dict[str, Any]
+
+
+def _start_pose(trajectory: Trajectory, err: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Place the robot so that its tracking error (2.9) at t = 0 equals ``err``."""
+    xr, yr, thr = trajectory.pose[0]
+    th = thr - err[2]
+    c, s = np.cos(th), np.sin(th)
+    # e = R(th) (p_ref - p)  =>  p = p_ref - R(th)^T e
+    x = xr - (c * err[0] - s * err[1])
+    y = yr - (s * err[0] + c * err[1])
+    return float(x), float(y), float(th)
+
+
+def build_controller(name: str, cfg: StackConfig, trajectory: Trajectory, extras: Mapping[str, Any] | None = None):  # type: ignore[no-untyped-def]
+    options: dict[str, Any] = {"gains": dataclasses.asdict(cfg.controller.gains), "trajectory": trajectory,
+                               "raw_config": cfg.raw}
+    options.update(extras or {})
+    ctx = ControllerContext(robot=cfg.robot, ts=cfg.controller.period_s, options=options, preview=trajectory.preview)
+    return make_controller(name, ctx)
+
+
+def run(
+    opts: RunOptions,
+    cfg: StackConfig | None = None,
+    progress: Callable[[float, float], None] | None = None,
+    controller_extras: Mapping[str, Any] | None = None,
+) -> RunResult:
+    """Run the whole stack once; deterministic for a given seed on the in-process backend."""
+    opts.validate()
+    cfg = cfg if cfg is not None else load_config(opts.config)
+    terrain = load_terrain(opts.terrain)
+    trajectory = load_trajectory(opts.scenario, cfg.robot, cfg.planner.grid_dt)
+    duration = opts.duration if opts.duration is not None else trajectory.duration + 2.0
+    start = _start_pose(trajectory, opts.initial_error)
+    plant_params = dataclasses.replace(cfg.plant, plant=dataclasses.replace(cfg.plant.plant, initial_pose=start))
+    loc_params = dataclasses.replace(cfg.localiser, method=opts.localization, initial_pose=start)
+    seeds = np.random.SeedSequence(opts.seed).spawn(4)
+    rng_plant = np.random.Generator(np.random.PCG64(seeds[0]))
+
+    controller = build_controller(opts.controller, cfg, trajectory, controller_extras)
+    bus = make_transport(opts.transport)
+    plant = PlantNode(bus.create_node("plant"), plant_params, cfg.robot, terrain, rng_plant)
+    loc = LocaliserNode(bus.create_node("localiser"), loc_params, cfg.robot)
+    PlannerNode(bus.create_node("planner"), cfg.planner, trajectory)
+    ctrl = ControllerNode(bus.create_node("controller"), cfg.controller, cfg.robot, controller)
+    tracks = TrackLoopsNode(bus.create_node("track_loops"), cfg.track_loops, cfg.robot)
+    ev = EvaluationNode(bus.create_node("evaluation"), cfg.evaluation, cfg.robot)
+
+    wall0 = time.perf_counter()
+    bus.spin_until(duration, (lambda t: progress(t, duration)) if progress else None)
+    wall = time.perf_counter() - wall0
+    bus.shutdown()
+
+    table = ev.table()
+    active = table["t"] <= trajectory.duration  # the plan's span (the tail only holds the end pose)
+    errors = np.column_stack([table["e_x"], table["e_y"], table["e_th"]])[active]
+    true_pose = np.column_stack([table["x_true"], table["y_true"], table["th_true"]])
+    est_pose = np.column_stack([table["x_est"], table["y_est"], table["th_est"]])
+    ok = np.all(np.isfinite(est_pose), axis=1)
+    cm = np.asarray(ctrl.compute_ms) if ctrl.compute_ms else np.zeros(1)
+    summary: dict[str, Any] = {
+        "scenario": opts.scenario, "controller": opts.controller, "terrain": opts.terrain,
+        "localization": opts.localization, "transport": opts.transport, "seed": opts.seed,
+        "sim_time_s": float(duration), "wall_time_s": float(wall),
+        "distance_m": path_length(true_pose),
+        "reference_length_m": trajectory.length_m,
+        "tracking": tracking_stats(errors),
+        "localization": localization_stats(true_pose[ok], est_pose[ok]) if ok.any() else {},
+        "slip": {
+            "true_mean_right_pct": float(100 * np.mean(table["slip_r_true"])),
+            "true_mean_left_pct": float(100 * np.mean(table["slip_l_true"])),
+            "estimated_mean_pct": float(100 * np.mean(0.5 * (table["slip_r_est"] + table["slip_l_est"]))),
+        },
+        "compute": {"controller_ms_median": float(np.median(cm)), "controller_ms_p99": float(np.percentile(cm, 99))},
+        "constraints": {"state_violations": StateBox().violations(errors), "input_violations": int(ctrl.saturations)},
+        "faults": {
+            "rejected_messages": int(plant.rejected.count + loc.rejected.count + ctrl.rejected.count + tracks.rejected.count),
+            "command_timeouts": int(tracks.timeouts),
+        },
+        "controller_status": dict(sorted(ctrl.statuses.items())),
+        "track_saturated_steps": int(tracks.saturated_steps),
+    }
+    return RunResult(summary=summary, table=table, trajectory=trajectory,
+                     controller_diag={"compute_ms": ctrl.compute_ms})

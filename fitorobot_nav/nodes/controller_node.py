@@ -1,0 +1,89 @@
+"""Layer 2 motion-controller node.
+
+Every Ts (default 0.35 s, the book's period) it takes the latest /reference,
+/odom and /slip, forms the tracking error (2.9), calls the configured controller
+and publishes /cmd_vel (geometry_msgs/Twist: theoretical v and omega of the
+commanded track speeds) and /controller/diagnostics.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+from fitorobot_msgs_py import ControllerDiagnostics, Odometry, SlipEstimate, Twist
+from fitorobot_nav.core.control.base import Controller, ReferenceState, SlipEstimate as CoreSlip
+from fitorobot_nav.core.control.linear import LinearGains
+from fitorobot_nav.core.models import RobotParams, tracking_error
+from fitorobot_nav.nodes.common import RejectCounter, header, pose_of, subscribe_finite, twist_of
+from fitorobot_nav.runtime.api import NodeHandle
+
+
+@dataclass(frozen=True)
+class ControllerNodeParams:
+    period_s: float = field(default=0.35, metadata={"range": (0.005, 5.0), "doc": "motion-control period Ts [s]"})
+    gains: LinearGains = field(default_factory=LinearGains)
+    input_timeout_s: float = field(default=1.0, metadata={"range": (0.01, 60.0), "doc": "stop commanding (zero twist) if /odom or /reference is older than this [s]"})
+
+
+class ControllerNode:
+    def __init__(self, node: NodeHandle, params: ControllerNodeParams, robot: RobotParams, controller: Controller) -> None:
+        self.node, self.params, self.robot, self.controller = node, params, robot, controller
+        self.rejected = RejectCounter()
+        self.ref: ReferenceState | None = None
+        self.odom: Odometry | None = None
+        self.slip = CoreSlip()
+        self._ref_t = self._odom_t = -1e9
+        self.compute_ms: list[float] = []
+        self.saturations = 0
+        self.statuses: dict[str, int] = {}
+        self.pub_cmd = node.create_publisher(Twist, "/cmd_vel")
+        self.pub_diag = node.create_publisher(ControllerDiagnostics, "/controller/diagnostics")
+        subscribe_finite(node, Odometry, "/reference", self._on_reference, self.rejected)
+        subscribe_finite(node, Odometry, "/odom", self._on_odom, self.rejected)
+        subscribe_finite(node, SlipEstimate, "/slip", self._on_slip, self.rejected)
+        node.create_timer(params.period_s, self._tick)
+
+    def _on_reference(self, msg: Odometry) -> None:
+        v, w = twist_of(msg)
+        p = pose_of(msg)
+        b = self.robot.b
+        self.ref = ReferenceState(self.node.now(), float(p[0]), float(p[1]), float(p[2]), v + 0.5 * b * w, v - 0.5 * b * w)
+        self._ref_t = self.node.now()
+
+    def _on_odom(self, msg: Odometry) -> None:
+        self.odom = msg
+        self._odom_t = self.node.now()
+
+    def _on_slip(self, msg: SlipEstimate) -> None:
+        self.slip = CoreSlip(msg.slip_right, msg.slip_left, bool(msg.valid))
+
+    def _tick(self) -> None:
+        t = self.node.now()
+        stale = self.ref is None or self.odom is None or min(self._ref_t, self._odom_t) < t - self.params.input_timeout_s
+        if stale:
+            self.pub_cmd.publish(Twist())
+            self._diag(t, None, 0.0, "inputs_stale", 0.0, 0.0, False, {})
+            return
+        assert self.ref is not None and self.odom is not None
+        e = tracking_error(self.ref.pose, pose_of(self.odom))
+        t0 = time.perf_counter_ns()
+        out = self.controller.step(e, self.ref, self.slip)
+        ms = (time.perf_counter_ns() - t0) / 1e6
+        self.compute_ms.append(ms)
+        self.saturations += int(out.saturated)
+        self.statuses[out.status] = self.statuses.get(out.status, 0) + 1
+        v, w = out.twist(self.robot.b)
+        cmd = Twist()
+        cmd.linear.x, cmd.angular.z = float(v), float(w)
+        self.pub_cmd.publish(cmd)
+        self._diag(t, e, ms, out.status, out.v_r, out.v_l, out.saturated, out.diagnostics)
+
+    def _diag(self, t, e, ms, status, vr, vl, sat, extras) -> None:  # type: ignore[no-untyped-def]
+        keys = [k for k in extras if k != "params_clipped"]
+        self.pub_diag.publish(ControllerDiagnostics(
+            header=header(t, "base_link"), controller=self.controller.name, status=status,
+            e_x=float(e[0]) if e is not None else 0.0, e_y=float(e[1]) if e is not None else 0.0,
+            e_theta=float(e[2]) if e is not None else 0.0, v_r_cmd=float(vr), v_l_cmd=float(vl),
+            compute_time_ms=float(ms), saturated=bool(sat), params_clipped=bool(extras.get("params_clipped", False)),
+            rejected_messages=self.rejected.count, keys=keys, values=[float(extras[k]) for k in keys]))

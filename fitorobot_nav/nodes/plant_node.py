@@ -1,0 +1,88 @@
+"""Simulated plant node: integrates the slipping robot and publishes its sensors.
+
+Subscribes /track_effort (sensor_msgs/JointState, effort = [right, left] in [-1, 1]).
+Publishes /joint_states (encoder sprocket angles and their differentiated
+velocities), /ground_truth/odom, /ground_truth/slip (true slip, for evaluation)
+and /slip_sensor (noisy slip reading).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fitorobot_msgs_py import JointState, Odometry, SlipEstimate
+from fitorobot_nav.core.models import RobotParams
+from fitorobot_nav.core.sim.plant import Encoders, Plant, PlantParams, measured_slip
+from fitorobot_nav.core.sim.terrain import TerrainParams
+from fitorobot_nav.nodes.common import RejectCounter, header, joint_state_msg, odometry_msg, subscribe_finite
+from fitorobot_nav.runtime.api import QOS_SENSOR_DATA, NodeHandle
+
+
+@dataclass(frozen=True)
+class PlantNodeParams:
+    plant: PlantParams = field(default_factory=PlantParams)
+    sensor_rate_hz: float = field(default=50.0, metadata={"range": (1.0, 1000.0), "doc": "rate of /joint_states, /ground_truth/* and /slip_sensor [Hz]"})
+
+
+class PlantNode:
+    def __init__(
+        self,
+        node: NodeHandle,
+        params: PlantNodeParams,
+        robot: RobotParams,
+        terrain: TerrainParams,
+        rng: np.random.Generator,
+    ) -> None:
+        self.node, self.params, self.robot = node, params, robot
+        self.plant = Plant(robot, terrain, params.plant, rng)
+        self.encoders = Encoders(params.plant.encoder)
+        self.rng = rng
+        self.effort = np.zeros(2)
+        self.rejected = RejectCounter()
+        self._last_enc: np.ndarray | None = None
+        self._last_enc_t = 0.0
+        self._every = max(1, round(1.0 / (params.sensor_rate_hz * params.plant.dt)))
+        self._k = 0
+        self.pub_js = node.create_publisher(JointState, "/joint_states", QOS_SENSOR_DATA)
+        self.pub_gt = node.create_publisher(Odometry, "/ground_truth/odom")
+        self.pub_gt_slip = node.create_publisher(SlipEstimate, "/ground_truth/slip")
+        self.pub_slip_sensor = node.create_publisher(SlipEstimate, "/slip_sensor", QOS_SENSOR_DATA)
+        subscribe_finite(node, JointState, "/track_effort", self._on_effort, self.rejected)
+        node.create_timer(params.plant.dt, self._tick)
+
+    def _on_effort(self, msg: JointState) -> None:
+        if len(msg.effort) == 2:
+            self.effort = np.array(msg.effort, dtype=float)
+        else:
+            self.rejected.count += 1
+
+    def _tick(self) -> None:
+        s = self.plant.step(self.effort)
+        self._k += 1
+        if self._k % self._every:
+            return
+        t = self.node.now()
+        enc = self.encoders.read(s.sprocket_angle, self.rng)
+        if self._last_enc is None:
+            vel = np.zeros(2)
+        else:
+            vel = (enc - self._last_enc) / (t - self._last_enc_t)
+        self._last_enc, self._last_enc_t = enc, t
+        self.pub_js.publish(joint_state_msg(t, enc, vel))
+        v, w = s.real_velocities(self.robot.b)
+        self.pub_gt.publish(odometry_msg(t, s.pose, v, w, frame_id="world"))
+        self.pub_gt_slip.publish(_slip_msg(t, s.slip, valid=True))
+        self.pub_slip_sensor.publish(_slip_msg(t, measured_slip(s.slip, self.params.plant.slip_sensor, self.rng), True))
+
+
+def _slip_msg(t: float, slip: np.ndarray, valid: bool) -> SlipEstimate:
+    return SlipEstimate(
+        header=header(t, "base_link"),
+        slip_right=float(slip[0]),
+        slip_left=float(slip[1]),
+        slip_mean=float(0.5 * (slip[0] + slip[1])),
+        v_vision=0.0,
+        valid=valid,
+    )

@@ -1,0 +1,142 @@
+"""Parameter validation at the edge.
+
+Parameter groups are frozen dataclasses whose fields carry metadata:
+``field(default=..., metadata={"range": (lo, hi), "doc": "...", "choices": (...)})``.
+:func:`from_mapping` builds one from a YAML mapping and rejects an unknown key,
+a wrong type or an out-of-range value with a message that names the key, the value
+and what is allowed. Core code receives only validated dataclasses.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from typing import Any, Mapping, TypeVar
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A configuration value is unknown, of the wrong type, or out of range."""
+
+
+def _type_ok(value: Any, tp: Any) -> tuple[bool, Any]:
+    origin = typing.get_origin(tp)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return False, value
+        return True, float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            return False, value
+        return True, value
+    if tp is bool:
+        return isinstance(value, bool), value
+    if tp is str:
+        return isinstance(value, str), value
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            return False, value
+        if len(args) == 2 and args[1] is Ellipsis:
+            items = [_type_ok(v, args[0]) for v in value]
+        else:
+            if len(args) != len(value):
+                return False, value
+            items = [_type_ok(v, a) for v, a in zip(value, args)]
+        if not all(ok for ok, _ in items):
+            return False, value
+        return True, tuple(v for _, v in items)
+    if origin is typing.Union or str(origin) == "<class 'types.UnionType'>":
+        for a in typing.get_args(tp):
+            if a is type(None) and value is None:
+                return True, None
+            ok, v = _type_ok(value, a)
+            if ok:
+                return True, v
+        return False, value
+    return True, value
+
+
+def _type_name(tp: Any) -> str:
+    return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
+
+
+def describe(cls: type) -> list[dict[str, Any]]:
+    """One row per parameter: name, type, default, range/choices, doc (for docs and --help)."""
+    rows = []
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        default = f.default if f.default is not dataclasses.MISSING else (
+            f.default_factory() if f.default_factory is not dataclasses.MISSING else None)  # type: ignore[misc]
+        rows.append({
+            "name": f.name,
+            "type": _type_name(hints[f.name]),
+            "default": default,
+            "range": f.metadata.get("range"),
+            "choices": f.metadata.get("choices"),
+            "doc": f.metadata.get("doc", ""),
+        })
+    return rows
+
+
+def from_mapping(cls: type[T], values: Mapping[str, Any] | None, where: str = "") -> T:
+    """Build the dataclass ``cls`` from ``values``, validating every key."""
+    values = dict(values or {})
+    prefix = f"{where}." if where else ""
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ConfigError(
+            f"unknown parameter '{prefix}{unknown[0]}' (allowed: {', '.join(sorted(fields))})"
+        )
+    kwargs: dict[str, Any] = {}
+    for name, value in values.items():
+        f = fields[name]
+        tp = hints[name]
+        if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+            if not isinstance(value, Mapping):
+                raise ConfigError(f"parameter '{prefix}{name}' must be a mapping, got {value!r}")
+            kwargs[name] = from_mapping(tp, value, where=f"{prefix}{name}")
+            continue
+        ok, conv = _type_ok(value, tp)
+        if not ok:
+            raise ConfigError(
+                f"parameter '{prefix}{name}' must be of type {_type_name(tp)}, got {value!r}"
+            )
+        if isinstance(conv, float) and not math.isfinite(conv):
+            raise ConfigError(f"parameter '{prefix}{name}' must be finite, got {value!r}")
+        rng = f.metadata.get("range")
+        if rng is not None:
+            lo, hi = rng
+            items = conv if isinstance(conv, tuple) else (conv,)
+            for item in items:
+                if (lo is not None and item < lo) or (hi is not None and item > hi):
+                    raise ConfigError(
+                        f"parameter '{prefix}{name}' = {value!r} is out of range [{lo}, {hi}]"
+                    )
+        choices = f.metadata.get("choices")
+        if choices is not None and conv not in choices:
+            raise ConfigError(
+                f"parameter '{prefix}{name}' = {value!r} is not one of {', '.join(map(str, choices))}"
+            )
+        kwargs[name] = conv
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{where or cls.__name__}: {exc}") from None
+
+
+def to_mapping(obj: Any) -> dict[str, Any]:
+    """Plain-dict view of a parameter dataclass (tuples as lists), e.g. for summary.json."""
+    out = {}
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if dataclasses.is_dataclass(v):
+            v = to_mapping(v)
+        elif isinstance(v, tuple):
+            v = list(v)
+        out[f.name] = v
+    return out
