@@ -28,10 +28,29 @@ track_loops:
   ros__parameters:
     rate_hz: 50.0
     timeout_s: 1.0
-    pi: {kp: 1.0, ki: 4.0, anti_windup: back-calculation, kt: 4.0, u_min: -1.0, u_max: 1.0, feedforward: 0.5}
+    pi: {kp: 1.0, ki: 4.0, anti_windup: back-calculation, kt: 2.0, u_min: -1.0, u_max: 1.0, feedforward: 0.5}
 localiser:
   ros__parameters:
     slip_tau_s: 0.78  # the book's low-pass time constant (Section 2.7.2)
 evaluation:
   ros__parameters:
     rate_hz: 20.0
+# Offline design of the LMI controller, problem (4.40) (docs/lmi.md). Departures from the
+# book's Table 4.1: v_ref_range [0.1, 1.4] -> [0.1, 0.6] and Psi scaled by 0.8 (feasibility).
+lmi_controller:
+  ros__parameters:
+    ts: 0.35                 # [s] sampling period (2.27); follows controller.period_s unless set in an overlay
+    v_max: 2.0               # [m/s] track speed limit (Table 4.1)
+    q_l: [1.0, 1.0, 0.1]     # diag Q_L (Section 4.4)
+    r_l: [10.0, 10.0]        # diag R_L (Section 4.4)
+    v_ref_range: [0.1, 0.6]  # [m/s] reference track speeds, box Gamma (Assumption 1)
+    slip_range: [0.0, 0.25]  # slip of both tracks, box Gamma
+    e_max: [0.5, 0.5]        # [m] state box E for e_x, e_y (Table 4.1)
+    e_theta_max_deg: 20.0    # [deg] state box E for e_theta (Table 4.1)
+    psi: [0.2, 0.2]          # [m] performance region Psi for e_x, e_y
+    psi_theta_deg: 8.0       # [deg] performance region Psi for e_theta
+    input_bound: uniform     # eta of (4.26) (book); or per_vertex
+    s_min: 1.0e-7
+    lmi_margin: 1.0e-7
+    eig_tol: 1.0e-6
+    psi_bisect_tol: 1.0e-3

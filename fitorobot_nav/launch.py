@@ -8,6 +8,7 @@ plant, localiser, planner, controller, track loops, evaluation.
 from __future__ import annotations
 
 import copy
+import math
 import dataclasses
 import os
 import time
@@ -66,7 +67,8 @@ class StackConfig:
     track_loops: TrackLoopsNodeParams = field(default_factory=TrackLoopsNodeParams)
     localiser: LocaliserNodeParams = field(default_factory=LocaliserNodeParams)
     evaluation: EvaluationParams = field(default_factory=EvaluationParams)
-    raw: Mapping[str, Any] = field(default_factory=dict)  # the merged YAML, for extras (lmi, vision)
+    lmi_controller: Any = None  # LmiDesignParams (imported lazily: cvxpy is heavy)
+    raw: Mapping[str, Any] = field(default_factory=dict)  # the merged YAML
 
 
 def _deep_merge(base: dict, over: Mapping) -> dict:
@@ -92,21 +94,45 @@ def _read_yaml(path: Path) -> dict:
     return data
 
 
-def load_config(path: Path | str | None = None, extra_sections: Mapping[str, type] | None = None) -> StackConfig:
+def extra_sections() -> dict[str, type]:
+    """Sections validated by classes outside the node modules (offline designs)."""
+    from fitorobot_nav.core.control.lmi_design import LmiDesignParams
+
+    return {"lmi_controller": LmiDesignParams}
+
+
+def load_config(path: Path | str | None = None) -> StackConfig:
     """Defaults from config/default.yaml, overlaid with ``path``; every key validated."""
     merged = _read_yaml(config_dir() / "default.yaml")
-    if path is not None:
-        merged = _deep_merge(merged, _read_yaml(Path(path)))
-    known = set(NODE_PARAMS) | set(extra_sections or {})
+    overlay = _read_yaml(Path(path)) if path is not None else {}
+    merged = _deep_merge(merged, overlay)
+    # the LMI design is for the period the controller runs at: lmi_controller.ts follows
+    # controller.period_s unless the overlay sets it, in which case they must agree
+    lmi_set = "ts" in ((overlay.get("lmi_controller") or {}).get("ros__parameters") or {})
+    period = ((merged.get("controller") or {}).get("ros__parameters") or {}).get("period_s")
+    if not lmi_set and period is not None and "lmi_controller" in merged:
+        merged["lmi_controller"].setdefault("ros__parameters", {})["ts"] = period
+    sections = {**NODE_PARAMS, **extra_sections()}
     kwargs: dict[str, Any] = {}
     for node, section in merged.items():
-        if node not in known:
-            raise ConfigError(f"unknown node section '{node}' (allowed: {', '.join(sorted(known))})")
+        if node not in sections:
+            raise ConfigError(f"unknown node section '{node}' (allowed: {', '.join(sorted(sections))})")
         if not isinstance(section, Mapping) or set(section) - {"ros__parameters"}:
             raise ConfigError(f"section '{node}' must be {{ros__parameters: {{...}}}}")
-        if node in NODE_PARAMS:
-            kwargs[node] = from_mapping(NODE_PARAMS[node], section.get("ros__parameters"), where=node)
-    return StackConfig(**kwargs, raw=merged)
+        kwargs[node] = from_mapping(sections[node], section.get("ros__parameters"), where=node)
+    cfg = StackConfig(**kwargs, raw=merged)
+    if cfg.lmi_controller is not None and abs(cfg.lmi_controller.ts - cfg.controller.period_s) > 1e-12:
+        raise ConfigError(
+            f"parameter 'lmi_controller.ts' = {cfg.lmi_controller.ts} must equal 'controller.period_s' = "
+            f"{cfg.controller.period_s} (the design is for the period the controller runs at; "
+            "leave lmi_controller.ts out to follow controller.period_s)")
+    return cfg
+
+
+def cache_dir() -> Path:
+    """Where offline designs are cached (FITOROBOT_NAV_CACHE, else ~/.cache/fitorobot-nav)."""
+    env = os.environ.get("FITOROBOT_NAV_CACHE")
+    return Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "fitorobot-nav"
 
 
 def load_terrain(name: str) -> TerrainParams:
@@ -152,6 +178,9 @@ class RunOptions:
             raise ConfigError(f"--duration {self.duration} out of range (0, 36000] s")
         if not (0 <= self.seed < 2**32):
             raise ConfigError(f"--seed {self.seed} out of range [0, 2^32)")
+        lim = (1.0, 1.0, math.pi / 2)
+        if any(not (abs(e) <= m) for e, m in zip(self.initial_error, lim)):
+            raise ConfigError(f"--initial-error {self.initial_error} out of range: |e_x|, |e_y| <= 1 m, |e_th| <= 90 deg")
 
 
 @dataclass(frozen=True)
@@ -173,9 +202,23 @@ def _start_pose(trajectory: Trajectory, err: tuple[float, float, float]) -> tupl
     return float(x), float(y), float(th)
 
 
+def _lmi_options(cfg: StackConfig, trajectory: Trajectory) -> dict[str, Any]:
+    from fitorobot_nav.core.control.lmi_design import LmiDesignParams, box_from_params, box_from_trajectory
+
+    params = cfg.lmi_controller or LmiDesignParams()
+    params = dataclasses.replace(params, v_max=cfg.robot.v_max)
+    if cfg.controller.lmi_box == "trajectory":
+        lo, hi = trajectory.track_speed_range(cruise_only=True)
+        box = box_from_trajectory(np.array([lo[0], hi[0]]), np.array([lo[1], hi[1]]), params.slip_range)
+    else:
+        box = box_from_params(params)
+    return {"lmi_params": params, "box": box, "cache_dir": cache_dir() / "lmi"}
+
+
 def build_controller(name: str, cfg: StackConfig, trajectory: Trajectory, extras: Mapping[str, Any] | None = None):  # type: ignore[no-untyped-def]
-    options: dict[str, Any] = {"gains": dataclasses.asdict(cfg.controller.gains), "trajectory": trajectory,
-                               "raw_config": cfg.raw}
+    options: dict[str, Any] = {"gains": dataclasses.asdict(cfg.controller.gains)}
+    if name == "lmi":
+        options.update(_lmi_options(cfg, trajectory))
     options.update(extras or {})
     ctx = ControllerContext(robot=cfg.robot, ts=cfg.controller.period_s, options=options, preview=trajectory.preview)
     return make_controller(name, ctx)
@@ -222,12 +265,16 @@ def run(
     cm = np.asarray(ctrl.compute_ms) if ctrl.compute_ms else np.zeros(1)
     summary: dict[str, Any] = {
         "scenario": opts.scenario, "controller": opts.controller, "terrain": opts.terrain,
-        "localization": opts.localization, "transport": opts.transport, "seed": opts.seed,
+        "transport": opts.transport, "seed": opts.seed,
         "sim_time_s": float(duration), "wall_time_s": float(wall),
         "distance_m": path_length(true_pose),
         "reference_length_m": trajectory.length_m,
         "tracking": tracking_stats(errors),
-        "localization": localization_stats(true_pose[ok], est_pose[ok]) if ok.any() else {},
+        # the method name sits inside the block (and as localization_method): the
+        # issue's schema names both the method and the metrics block "localization"
+        "localization_method": opts.localization,
+        "localization": {"method": opts.localization,
+                         **(localization_stats(true_pose[ok], est_pose[ok]) if ok.any() else {})},
         "slip": {
             "true_mean_right_pct": float(100 * np.mean(table["slip_r_true"])),
             "true_mean_left_pct": float(100 * np.mean(table["slip_l_true"])),
@@ -240,6 +287,7 @@ def run(
             "command_timeouts": int(tracks.timeouts),
         },
         "controller_status": dict(sorted(ctrl.statuses.items())),
+        "controller_diagnostics_max": dict(sorted(ctrl.diag_max.items())),
         "track_saturated_steps": int(tracks.saturated_steps),
     }
     return RunResult(summary=summary, table=table, trajectory=trajectory,

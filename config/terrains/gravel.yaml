@@ -2,7 +2,7 @@
 name: gravel
 median_slip: 0.045
 sigma_common: 0.01
-sigma_track: 0.008
+sigma_track: 0.003
 tau_s: 3.0
 slip_min: 0.0
 slip_max: 0.3

@@ -2,7 +2,7 @@
 name: pavement
 median_slip: 0.0115
 sigma_common: 0.003
-sigma_track: 0.002
+sigma_track: 0.003
 tau_s: 3.0
 slip_min: 0.0
 slip_max: 0.3

@@ -2,7 +2,7 @@
 name: sand
 median_slip: 0.12
 sigma_common: 0.02
-sigma_track: 0.015
+sigma_track: 0.004
 tau_s: 3.0
 slip_min: 0.0
 slip_max: 0.3

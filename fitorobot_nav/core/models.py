@@ -15,7 +15,7 @@ State conventions
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from itertools import product
 
 import numpy as np
@@ -28,9 +28,9 @@ FloatArray = NDArray[np.float64]
 class RobotParams:
     """Geometry and limits of Fitorobot (Sections 1.4 and 2.7.2)."""
 
-    b: float = 0.5  # distance between track centres [m]
-    rho: float = 0.15  # sprocket radius [m]
-    v_max: float = 2.0  # track speed limit [m/s]
+    b: float = field(default=0.5, metadata={"range": (0.01, 10.0), "doc": "distance between track centres [m]"})
+    rho: float = field(default=0.15, metadata={"range": (0.001, 5.0), "doc": "sprocket radius [m]"})
+    v_max: float = field(default=2.0, metadata={"range": (0.01, 20.0), "doc": "track speed limit [m/s]"})
 
     def __post_init__(self) -> None:
         if not (self.b > 0 and self.rho > 0 and self.v_max > 0):

@@ -17,7 +17,7 @@ class PIParams:
     kp: float = field(default=1.0, metadata={"range": (0.0, 100.0), "doc": "proportional gain [effort per m/s]"})
     ki: float = field(default=4.0, metadata={"range": (0.0, 1000.0), "doc": "integral gain [effort per m]"})
     anti_windup: str = field(default="back-calculation", metadata={"choices": ("back-calculation", "conditional", "none"), "doc": "anti-windup scheme"})
-    kt: float = field(default=4.0, metadata={"range": (0.0, 1000.0), "doc": "back-calculation tracking gain [1/s]"})
+    kt: float = field(default=2.0, metadata={"range": (0.0, 1000.0), "doc": "back-calculation tracking gain [1/s]"})
     u_min: float = field(default=-1.0, metadata={"range": (-1.0, 0.0), "doc": "lowest effort"})
     u_max: float = field(default=1.0, metadata={"range": (0.0, 1.0), "doc": "highest effort"})
     feedforward: float = field(default=0.5, metadata={"range": (0.0, 10.0), "doc": "effort per m/s of set-point added ahead of the PI (1/v_max matches the plant)"})

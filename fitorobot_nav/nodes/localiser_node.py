@@ -25,9 +25,9 @@ LOCALIZATION_METHODS = ("ground-truth", "wheel-odometry")
 
 @dataclass(frozen=True)
 class LocaliserNodeParams:
-    method: str = field(default="ground-truth", metadata={"choices": LOCALIZATION_METHODS, "doc": "pose source"})
+    method: str = field(default="ground-truth", metadata={"choices": LOCALIZATION_METHODS, "doc": "pose source; a run sets it from --localization"})
     slip_tau_s: float = field(default=0.78, metadata={"range": (0.0, 100.0), "doc": "low-pass time constant of the slip estimate [s]"})
-    initial_pose: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata={"doc": "dead-reckoning start [x, y, theta]"})
+    initial_pose: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata={"doc": "dead-reckoning start [x, y, theta]; a run sets it to the true start pose"})
 
 
 class LocaliserNode:

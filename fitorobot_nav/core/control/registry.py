@@ -12,6 +12,7 @@ from fitorobot_nav.core.control.base import Controller, ControllerContext, Contr
 CONTROLLERS: Mapping[str, str] = {
     "oc": "fitorobot_nav.core.control.linear:make_oc",
     "fl": "fitorobot_nav.core.control.linear:make_fl",
+    "lmi": "fitorobot_nav.core.control.lmi:make_lmi_controller",
 }
 
 

@@ -52,7 +52,7 @@ class PlantParams:
     actuator: ActuatorParams = field(default_factory=ActuatorParams)
     encoder: EncoderParams = field(default_factory=EncoderParams)
     slip_sensor: SlipSensorParams = field(default_factory=SlipSensorParams)
-    initial_pose: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata={"doc": "initial [x, y, theta] (m, m, rad)"})
+    initial_pose: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata={"doc": "initial [x, y, theta] (m, m, rad); a run sets it from the scenario start and --initial-error"})
 
 
 @dataclass

@@ -1,0 +1,18 @@
+"""nav_msgs/msg types (ROS 2 Jazzy layouts)."""
+
+from dataclasses import dataclass, field
+
+from cyclonedds.idl import IdlStruct
+
+from ._schema import ros_message
+from .geometry_msgs import PoseWithCovariance, TwistWithCovariance
+from .std_msgs import Header
+
+
+@ros_message
+@dataclass
+class Odometry(IdlStruct, typename="nav_msgs.msg.dds_.Odometry_"):
+    header: Header = field(default_factory=Header)
+    child_frame_id: str = ""
+    pose: PoseWithCovariance = field(default_factory=PoseWithCovariance)
+    twist: TwistWithCovariance = field(default_factory=TwistWithCovariance)

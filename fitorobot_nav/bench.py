@@ -1,0 +1,129 @@
+"""``fitorobot-nav bench``: per-step timings and whole-run speed, side by side in one run.
+
+Each provider returns timing samples (ms) per entry name and derived ratios; the
+results go to bench.json as {"entries": {NAME: {"median_ms", "p99_ms", "n"}},
+"ratios": {NAME: value}}. A new subsystem adds one provider line to PROVIDERS.
+Timings are wall-clock on a shared machine: compare ratios within one run.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import platform
+import time
+from pathlib import Path
+from typing import Callable, Mapping
+
+import numpy as np
+
+Samples = dict[str, list[float]]
+Ratios = dict[str, float]
+
+
+def time_calls(fn: Callable[[], object], n: int, warmup: int = 20) -> list[float]:
+    """Wall time of each of n calls, in ms."""
+    for _ in range(warmup):
+        fn()
+    out = []
+    for _ in range(n):
+        t0 = time.perf_counter_ns()
+        fn()
+        out.append((time.perf_counter_ns() - t0) / 1e6)
+    return out
+
+
+def bench_linear_controllers(quick: bool) -> tuple[Samples, Ratios]:
+    from fitorobot_nav.core.control.base import ControllerContext, ReferenceState, SlipEstimate
+    from fitorobot_nav.core.control.registry import make_controller
+    from fitorobot_nav.core.models import RobotParams
+
+    rng = np.random.Generator(np.random.PCG64(1))
+    ctx = ControllerContext(robot=RobotParams(), ts=0.35)
+    ref = ReferenceState(0.0, 0.0, 0.0, 0.0, 0.6, 0.5)
+    slip = SlipEstimate(0.12, 0.1)
+    errs = rng.normal(0, [0.1, 0.05, 0.05], (64, 3))
+    samples: Samples = {}
+    for name in ("oc", "fl"):
+        c = make_controller(name, ctx)
+        k = iter(range(10**9))
+        samples[f"controller.{name}.step"] = time_calls(lambda: c.step(errs[next(k) % 64], ref, slip), 500 if quick else 5000)
+    return samples, {}
+
+
+def bench_run(quick: bool) -> tuple[Samples, Ratios]:
+    from fitorobot_nav.launch import RunOptions, run
+
+    walls, sims = [], []
+    for _ in range(1 if quick else 3):
+        r = run(RunOptions(scenario="circle", controller="fl", terrain="gravel", seed=0))
+        walls.append(1000.0 * r.summary["wall_time_s"])
+        sims.append(r.summary["sim_time_s"])
+    return {"run.circle.wall": walls}, {"run.realtime_factor": float(sims[0] / (np.median(walls) / 1000.0))}
+
+
+def bench_lmi(quick: bool) -> tuple[Samples, Ratios]:
+    """The LMI controller's online step and its two weight methods (closed form vs LP (4.10))."""
+    from fitorobot_nav.core.control.base import ReferenceState, SlipEstimate
+    from fitorobot_nav.core.control.lmi import LmiController, lp_weight_data, weights_closed_form, weights_lp
+    from fitorobot_nav.core.control.lmi_design import LmiDesignParams, box_from_params, load_or_synthesize
+    from fitorobot_nav.launch import cache_dir
+
+    params = LmiDesignParams()
+    design = load_or_synthesize(params, box_from_params(params), None, cache_dir() / "lmi")
+    box = design.box
+    rng = np.random.Generator(np.random.PCG64(2))
+    gammas = rng.uniform(box.lo, box.hi, size=(64, 4))
+    errs = rng.normal(0, [0.05, 0.03, 0.03], (64, 3))
+    ctrl = LmiController(design)
+    lp = lp_weight_data(box)
+    k = iter(range(10**9))
+    n = 300 if quick else 3000
+
+    def step() -> object:
+        j = next(k) % 64
+        g = gammas[j]
+        return ctrl.step(errs[j], ReferenceState(0.0, 0.0, 0.0, 0.0, g[0], g[1]), SlipEstimate(g[2], g[3]))
+
+    samples = {
+        "controller.lmi.step": time_calls(step, n),
+        "lmi.weights.closed_form": time_calls(lambda: weights_closed_form(box, gammas[next(k) % 64]), n),
+        "lmi.weights.lp": time_calls(lambda: weights_lp(box, gammas[next(k) % 64], data=lp), n // 3),
+    }
+    ratio = float(np.median(samples["lmi.weights.lp"]) / np.median(samples["lmi.weights.closed_form"]))
+    return samples, {"lmi.weights_lp_over_closed_form": ratio}
+
+
+# name -> "module:function(quick) -> (samples, ratios)"
+PROVIDERS: Mapping[str, str] = {
+    "linear": "fitorobot_nav.bench:bench_linear_controllers",
+    "lmi": "fitorobot_nav.bench:bench_lmi",
+    "run": "fitorobot_nav.bench:bench_run",
+}
+
+
+def collect(quick: bool = False) -> dict:
+    entries: dict[str, dict[str, float]] = {}
+    ratios: dict[str, float] = {}
+    for target in PROVIDERS.values():
+        mod, attr = target.split(":")
+        samples, rat = getattr(importlib.import_module(mod), attr)(quick)
+        for name, vals in samples.items():
+            a = np.asarray(vals)
+            entries[name] = {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)), "n": int(a.size)}
+        ratios.update(rat)
+    return {"entries": entries, "ratios": ratios,
+            "machine": {"python": platform.python_version(), "processor": platform.machine()}}
+
+
+def main(out_dir: Path, quick: bool = False) -> int:
+    res = collect(quick)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "bench.json").write_text(json.dumps(res, indent=2) + "\n")
+    w = max(len(k) for k in res["entries"])
+    for k, e in res["entries"].items():
+        print(f"  {k:<{w}}  median {e['median_ms']:10.4f} ms   p99 {e['p99_ms']:10.4f} ms   n {e['n']}")
+    for k, v in res["ratios"].items():
+        print(f"  {k:<{w}}  {v:.1f}")
+    print(f"  wrote {out_dir / 'bench.json'}")
+    return 0

@@ -1,0 +1,158 @@
+"""The ``fitorobot-nav`` command line.
+
+    fitorobot-nav run [--config PATH] [--scenario ...] [--controller ...] [--terrain ...]
+                      [--localization ...] [--transport ...] [--duration S] [--seed N] [--out DIR]
+    fitorobot-nav experiment NAME [--out DIR] [--seed N]
+    fitorobot-nav bench [--out DIR]
+    fitorobot-nav design lmi [--config PATH] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import importlib
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from fitorobot_nav.params import ConfigError
+
+EXPERIMENTS = {
+    "ekm-vs-ckm": "fitorobot_nav.experiments.ekm_vs_ckm:main",
+    "controllers": "fitorobot_nav.experiments.controllers:main",
+    "lmi-corners": "fitorobot_nav.experiments.corners:main",
+}
+
+
+def _load(target: str):  # type: ignore[no-untyped-def]
+    mod, attr = target.split(":")
+    return getattr(importlib.import_module(mod), attr)
+
+
+def _progress_bar(desc: str):  # type: ignore[no-untyped-def]
+    from tqdm import tqdm
+
+    bar = None
+
+    def update(t: float, total: float) -> None:
+        nonlocal bar
+        if bar is None:
+            bar = tqdm(total=round(total, 2), desc=desc, unit="sim s", file=sys.stderr, disable=None, mininterval=0.5,
+                       bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
+        bar.n = round(min(t, total), 2)
+        bar.refresh()
+        if t >= total:
+            bar.close()
+
+    return update
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from fitorobot_nav.launch import RunOptions, run
+    from fitorobot_nav.reporting.output import summary_table, write_json, write_trajectory_csv
+    from fitorobot_nav.reporting.plots import plot_run
+
+    opts = RunOptions(
+        scenario=args.scenario, controller=args.controller, terrain=args.terrain,
+        localization=args.localization, transport=args.transport, duration=args.duration,
+        seed=args.seed, config=args.config,
+        initial_error=(args.initial_error[0], args.initial_error[1], math.radians(args.initial_error[2])),
+    )
+    progress = None if args.quiet else _progress_bar(f"{opts.scenario}/{opts.controller}/{opts.terrain}")
+    result = run(opts, progress=progress)
+    out = Path(args.out)
+    write_json(out / "summary.json", result.summary)
+    write_trajectory_csv(out / "trajectory.csv", result.table)
+    plots = plot_run(result.table, out, f"{opts.scenario}, {opts.controller}, {opts.terrain}")
+    print(summary_table(result.summary))
+    print(f"  wrote {out / 'summary.json'}, {out / 'trajectory.csv'}, " + ", ".join(p.name for p in plots))
+    return 0
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    return int(_load(EXPERIMENTS[args.name])(out_dir=Path(args.out), seed=args.seed, quiet=args.quiet) or 0)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from fitorobot_nav.bench import main as bench_main
+
+    return int(bench_main(out_dir=Path(args.out), quick=args.quick) or 0)
+
+
+def cmd_design(args: argparse.Namespace) -> int:
+    import json
+
+    from fitorobot_nav.launch import cache_dir, load_config
+
+    run_design = _load("fitorobot_nav.experiments.design_lmi:run_design")
+    cfg = load_config(args.config)  # validates every section, lmi_controller included
+    report = run_design({"lmi_controller": cfg.raw["lmi_controller"]}, out_dir=Path(args.out),
+                        cache_dir=None if args.no_cache else cache_dir() / "lmi")
+    keys = ("status", "mu", "solve_time_s", "psi_inside", "state_constraints_ok", "min_eigenvalues")
+    print(json.dumps({k: report.get(k) for k in keys}, indent=2))
+    print(f"  wrote {Path(args.out) / 'design.json'}")
+    return 0 if report.get("status") == "optimal" else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from fitorobot_nav.core.control.registry import controller_names
+    from fitorobot_nav.launch import SCENARIOS, TERRAINS
+    from fitorobot_nav.nodes.localiser_node import LOCALIZATION_METHODS
+    from fitorobot_nav.runtime.api import transport_names
+
+    p = argparse.ArgumentParser(prog="fitorobot-nav", description="Slip-compensating navigation stack for tracked robots")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("run", help="one full simulated run of the four-layer stack")
+    r.add_argument("--config", default=None, help="YAML overlay on config/default.yaml (ROS 2 parameter layout)")
+    r.add_argument("--scenario", default="circle", choices=SCENARIOS)
+    r.add_argument("--controller", default="fl", choices=controller_names())
+    r.add_argument("--terrain", default="gravel", choices=TERRAINS)
+    r.add_argument("--localization", default="ground-truth", choices=LOCALIZATION_METHODS)
+    r.add_argument("--transport", default="inproc", choices=transport_names())
+    r.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the plan + 2 s)")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--initial-error", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("EX_M", "EY_M", "ETH_DEG"),
+                   help="start the robot off the reference by this tracking error (2.9)")
+    r.add_argument("--out", default="out/run")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_run)
+
+    e = sub.add_parser("experiment", help="reproduce one of the book's experiments")
+    e.add_argument("name", choices=tuple(EXPERIMENTS))
+    e.add_argument("--out", default=None)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--quiet", action="store_true")
+    e.set_defaults(func=cmd_experiment)
+
+    b = sub.add_parser("bench", help="time the per-step work and whole runs; writes bench.json")
+    b.add_argument("--out", default="out/bench")
+    b.add_argument("--quick", action="store_true", help="fewer repetitions (smoke test)")
+    b.set_defaults(func=cmd_bench)
+
+    d = sub.add_parser("design", help="offline controller design")
+    d.add_argument("what", choices=("lmi",))
+    d.add_argument("--config", default=None, help="YAML with an lmi_controller section")
+    d.add_argument("--out", default="out/design")
+    d.add_argument("--no-cache", action="store_true", help="solve again even if a cached design matches")
+    d.set_defaults(func=cmd_design)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if getattr(args, "out", "") is None:
+        args.out = f"out/{args.name}"
+    try:
+        return int(args.func(args))
+    except ConfigError as exc:
+        print(f"fitorobot-nav: error: {exc}", file=sys.stderr)
+        return 2
+    except FileNotFoundError as exc:
+        print(f"fitorobot-nav: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

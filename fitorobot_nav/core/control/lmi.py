@@ -1,0 +1,243 @@
+"""Online part of the LMI-based slip-compensation controller (Section 4.3, Fig. 4.1).
+
+Per control period:
+
+1. gamma = [v_r^rf, v_l^rf, i_r, i_l] from the reference and the slip estimate
+   (Remark 3); a gamma outside the design box Gamma is clipped to it and flagged;
+2. convex weights rho_j with A_gamma = sum_j rho_j A_gamma^j (4.10): by default the
+   exact closed-form multilinear weights (A_gamma is multilinear in gamma), or the
+   LP (4.10) solved with HiGHS (cross-check);
+3. K(gamma) = sum_j rho_j K_j (4.9) and u = K(gamma) e (4.8).  The sign convention
+   is the one of the error model (2.13)-(2.15): u_1 = v^rf - v^sl,
+   u_2 = omega^rf - omega^sl and e(k+1) = A e + B_d u (2.26), so u = +K e with the
+   synthesised K_j (A_j + B_d K_j is the closed loop (4.11));
+4. track set-points by the constraint mapping (2.24)-(2.25) with the current
+   slip estimate; saturation (|v_j| > v_max) is flagged and handled by
+   :func:`saturate_tracks`.
+
+No cvxpy here: the online step costs a few numpy operations (closed form) or one
+small LP (HiGHS).
+
+Input bound (4.44) and the weights.  The vertex LMIs (4.30) give
+|[1, b/2] K_j e| <= eta (1 - i_r^j) on the ellipsoid.  With weights whose
+i_r-marginal is linear (sum_j rho_j i_r^j = i_r) this gives
+|[1, b/2] K(gamma) e| <= eta (1 - i_r), hence v_r <= v_r^{rf}/(1-i_r) + eta <= v^M:
+the multilinear weights have this property.  A generic solution of the LP (4.10)
+only reproduces A_gamma, not gamma, so :func:`weights_lp` adds the rows
+sum_j rho_j gamma^j = gamma (``reproduce_gamma=True``, default) to keep (4.44).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import linprog
+
+from fitorobot_nav.core.control.base import (
+    ControlOutput,
+    ControllerContext,
+    ReferenceState,
+    SlipEstimate,
+    saturate_tracks,
+)
+from fitorobot_nav.core.control.lmi_design import (
+    LmiDesign,
+    LmiDesignParams,
+    box_from_params,
+    load_or_synthesize,
+    params_from_mapping,
+)
+from fitorobot_nav.core.models import ParameterBox, RobotParams
+
+FloatArray = NDArray[np.float64]
+
+WEIGHT_METHODS = ("closed_form", "lp")
+
+#: slips are guarded below 1 in the mapping (2.24)-(2.25) (division by 1 - i_j)
+SLIP_GUARD = 0.95
+
+
+# --------------------------------------------------------------------------- weights (4.10)
+
+
+def weights_closed_form(box: ParameterBox, gamma: ArrayLike) -> FloatArray:
+    """Exact convex weights of (4.10) by multilinear interpolation on the box.
+
+    Same values and vertex order as :meth:`ParameterBox.multilinear_weights`
+    (bit k of the index selects hi for gamma_k), written as a Kronecker product of
+    the four 1-D interpolations for speed.  ``gamma`` is clipped to the box.
+    """
+    g = np.asarray(gamma, dtype=float)
+    lo, hi = box.lo, box.hi
+    t = [0.0, 0.0, 0.0, 0.0]
+    for k in range(4):
+        span = hi[k] - lo[k]
+        if span > 0.0:
+            tk = (float(g[k]) - lo[k]) / span
+            t[k] = 0.0 if tk < 0.0 else (1.0 if tk > 1.0 else tk)
+    # index j = b0 + 2 b1 + 4 b2 + 8 b3: the outer product over (k=3, 2, 1, 0), flattened in C order
+    w3 = (1.0 - t[3], t[3])
+    w2 = (1.0 - t[2], t[2])
+    w1 = (1.0 - t[1], t[1])
+    w0 = (1.0 - t[0], t[0])
+    return np.array([a * b * c * d for a in w3 for b in w2 for c in w1 for d in w0])
+
+
+@dataclass(frozen=True)
+class LpWeightData:
+    """Equality rows of the LP (4.10) for one box (precomputed once per design)."""
+
+    a_eq: FloatArray
+    vertices: FloatArray
+    reproduce_gamma: bool
+
+
+def lp_weight_data(box: ParameterBox, reproduce_gamma: bool = True) -> LpWeightData:
+    """The LP (4.10) rows.  A_gamma (2.27) varies only through
+    Ts (omega^rf - lambda) = Ts (v_r^rf (1-i_r) - v_l^rf (1-i_l)) / b in entries
+    (0,1), (1,0) and Ts v^rf in entry (1,2): Ts and b scale both sides and drop out."""
+    v = box.vertices()
+    rows = [np.ones(16),
+            v[:, 0] * (1 - v[:, 2]) - v[:, 1] * (1 - v[:, 3]),  # b (omega^rf - lambda)
+            0.5 * (v[:, 0] + v[:, 1])]  # v^rf
+    if reproduce_gamma:
+        rows += [v[:, k] for k in range(4)]
+    return LpWeightData(a_eq=np.array(rows), vertices=v, reproduce_gamma=reproduce_gamma)
+
+
+def weights_lp(box: ParameterBox, gamma: ArrayLike, reproduce_gamma: bool = True,
+               data: LpWeightData | None = None) -> FloatArray:
+    """Convex weights by the LP (4.10), solved with HiGHS (``linprog(method="highs")``).
+
+    ``gamma`` is clipped to the box.  With ``reproduce_gamma`` (default) the rows
+    sum_j rho_j gamma^j = gamma are added (see the module docstring).  Raises
+    RuntimeError when the LP fails.
+    """
+    g = np.clip(np.asarray(gamma, dtype=float), box.lo, box.hi)
+    d = data if data is not None else lp_weight_data(box, reproduce_gamma)
+    rhs = [1.0, g[0] * (1 - g[2]) - g[1] * (1 - g[3]), 0.5 * (g[0] + g[1])]
+    if d.reproduce_gamma:
+        rhs += [float(x) for x in g]
+    # Duplicate vertices (degenerate box) make the rows rank-deficient; HiGHS copes.
+    res = linprog(c=np.zeros(16), A_eq=d.a_eq, b_eq=np.array(rhs), bounds=(0.0, None), method="highs",
+                  options={"primal_feasibility_tolerance": 1e-10})  # default 1e-7 is visible in A_gamma
+    if res.status != 0 or res.x is None:
+        raise RuntimeError(f"LP (4.10) failed: {res.message}")
+    w = np.maximum(np.asarray(res.x, dtype=float), 0.0)
+    return w / w.sum()
+
+
+# --------------------------------------------------------------------------- controller
+
+
+class LmiController:
+    """Gain-scheduled controller u = K(gamma) e (4.8)-(4.9) from a certified design (4.40)."""
+
+    name = "lmi"
+
+    def __init__(self, design: LmiDesign, robot: RobotParams | None = None, weights: str = "closed_form") -> None:
+        if weights not in WEIGHT_METHODS:
+            raise ValueError(f"weights must be one of {WEIGHT_METHODS}, got {weights!r}")
+        self.design = design
+        self.robot = robot or RobotParams(b=design.b, v_max=design.v_max)
+        if abs(self.robot.b - design.b) > 1e-12:
+            raise ValueError(f"design was synthesised for b = {design.b}, robot has b = {self.robot.b}")
+        self.weights_method = weights
+        self._box = design.box
+        self._gains = np.ascontiguousarray(design.gains.reshape(16, 6))
+        self._p = np.asarray(design.p)
+        self._lp = lp_weight_data(design.box) if weights == "lp" else None
+        self._v_max = design.v_max
+        self._b = design.b
+        mid = 0.5 * (np.asarray(design.box.lo) + np.asarray(design.box.hi))
+        self._default_slip = (float(mid[2]), float(mid[3]))
+        self._last_slip = self._default_slip
+
+    def reset(self) -> None:
+        self._last_slip = self._default_slip
+
+    def weights(self, gamma: ArrayLike) -> FloatArray:
+        if self._lp is not None:
+            return weights_lp(self._box, gamma, data=self._lp)
+        return weights_closed_form(self._box, gamma)
+
+    def gain(self, gamma: ArrayLike) -> FloatArray:
+        """K(gamma) = sum_j rho_j K_j (4.9); gamma is clipped to the box."""
+        return (self.weights(gamma) @ self._gains).reshape(2, 3)
+
+    def step(self, error: np.ndarray, reference: ReferenceState, slip: SlipEstimate) -> ControlOutput:
+        e = np.asarray(error, dtype=float)
+        if slip.valid and math.isfinite(slip.i_r) and math.isfinite(slip.i_l):
+            self._last_slip = (slip.i_r, slip.i_l)
+        i_r, i_l = self._last_slip
+        gamma = (reference.v_r, reference.v_l, i_r, i_l)
+        lo, hi = self._box.lo, self._box.hi
+        clipped = any(gamma[k] < lo[k] - 1e-9 or gamma[k] > hi[k] + 1e-9 for k in range(4))  # float noise is not clipping
+        w = self.weights(gamma)  # both methods clip gamma to the box
+        k_gain = (w @ self._gains).reshape(2, 3)
+        u = k_gain @ e  # (4.8)
+        # constraint mapping (2.24)-(2.25) with the current (real) slip estimate
+        ir = min(max(i_r, 0.0), SLIP_GUARD)
+        il = min(max(i_l, 0.0), SLIP_GUARD)
+        half_b_u2 = 0.5 * self._b * float(u[1])
+        v_r = (reference.v_r - float(u[0]) - half_b_u2) / (1.0 - ir)
+        v_l = (reference.v_l - float(u[0]) + half_b_u2) / (1.0 - il)
+        margin_r, margin_l = self._v_max - abs(v_r), self._v_max - abs(v_l)
+        v_r_s, v_l_s, saturated = saturate_tracks(v_r, v_l, self._v_max)
+        level = float(e @ self._p @ e)
+        diag: dict[str, float] = {f"w{j}": float(w[j]) for j in range(16)}
+        diag.update({
+            "lyapunov_level": level,  # e'Pe: <= 1 inside the invariant ellipsoid
+            "margin_v_r": margin_r,  # v_max - |v_r| before saturation
+            "margin_v_l": margin_l,
+            "u1": float(u[0]),
+            "u2": float(u[1]),
+            "params_clipped": 1.0 if clipped else 0.0,
+            "saturated": 1.0 if saturated else 0.0,
+            "slip_valid": 1.0 if slip.valid else 0.0,
+        })
+        flags = [name for name, on in (("params_clipped", clipped), ("saturated", saturated),
+                                       ("outside_ellipsoid", level > 1.0)) if on]
+        return ControlOutput(v_r=v_r_s, v_l=v_l_s, saturated=saturated, status="+".join(flags) or "ok",
+                             diagnostics=diag)
+
+
+def make_lmi_controller(ctx: ControllerContext) -> LmiController:
+    """Factory for the registry.
+
+    ``ctx.options``: ``design`` (an :class:`LmiDesign`), or ``lmi_params``
+    (LmiDesignParams or a mapping of its fields) with optional ``box``
+    (ParameterBox) and ``cache_dir`` (artefact cache); ``weights``:
+    "closed_form" (default) or "lp".  The design's Ts must equal ``ctx.ts``.
+    """
+    opts: Mapping[str, Any] = ctx.options or {}
+    design = opts.get("design")
+    if design is None:
+        raw = opts.get("lmi_params")
+        params = raw if isinstance(raw, LmiDesignParams) else params_from_mapping(raw or {"ts": ctx.ts,
+                                                                                          "v_max": ctx.robot.v_max})
+        box = opts.get("box") or box_from_params(params)
+        cache = opts.get("cache_dir")
+        design = load_or_synthesize(params, box, ctx.robot, Path(cache) if cache is not None else None)
+    if not isinstance(design, LmiDesign):
+        raise TypeError(f"options['design'] must be an LmiDesign, got {type(design).__name__}")
+    if abs(design.ts - ctx.ts) > 1e-9:
+        raise ValueError(f"LMI design has Ts = {design.ts} s but the controller runs at {ctx.ts} s")
+    return LmiController(design, ctx.robot, weights=str(opts.get("weights", "closed_form")))
+
+
+__all__ = [
+    "LmiController",
+    "LpWeightData",
+    "SLIP_GUARD",
+    "WEIGHT_METHODS",
+    "lp_weight_data",
+    "make_lmi_controller",
+    "weights_closed_form",
+    "weights_lp",
+]

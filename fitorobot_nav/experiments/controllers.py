@@ -1,0 +1,107 @@
+"""The book's chapter 4-5 comparison in simulation: every registered controller on
+the circle and the U-shape, on gravel (the book's site) and sand (12 % slip),
+with the same seeds, ground-truth localisation and the plant's noisy slip reading."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from fitorobot_nav.core.control.registry import controller_names
+from fitorobot_nav.launch import RunOptions, run
+
+# Section 4.4.1 / 5.4 (physical robot on gravel): mean +- std of e_x, e_y [m], e_th [deg]
+BOOK = {
+    ("circle", "oc"): ((0.13, 0.10), (-0.02, 0.06), (2.27, 4.73)),
+    ("circle", "fl"): ((0.09, 0.10), (-0.01, 0.08), (1.80, 4.84)),
+    ("circle", "lmi"): ((0.05, 0.06), (-0.01, 0.03), (0.69, 3.38)),
+    ("u-shape", "oc"): ((0.13, 0.06), (0.01, 0.18), (1.09, 8.51)),
+    ("u-shape", "fl"): ((0.09, 0.05), (0.02, 0.17), (0.66, 8.16)),
+    ("u-shape", "lmi"): ((0.02, 0.03), (-0.004, 0.03), (0.26, 2.45)),
+}
+
+SCENARIOS = ("circle", "u-shape")
+TERRAINS = ("gravel", "sand")
+
+
+def run_matrix(controllers: Iterable[str], seeds: Iterable[int], quiet: bool = False) -> list[dict[str, Any]]:
+    from tqdm import tqdm
+
+    jobs = [(sc, c, te, s) for sc in SCENARIOS for te in TERRAINS for c in controllers for s in seeds]
+    out = []
+    for sc, c, te, s in tqdm(jobs, desc="controllers", disable=quiet or None):
+        r = run(RunOptions(scenario=sc, controller=c, terrain=te, seed=s))
+        out.append({"scenario": sc, "controller": c, "terrain": te, "seed": s,
+                    "tracking": r.summary["tracking"], "compute": r.summary["compute"],
+                    "constraints": r.summary["constraints"], "slip": r.summary["slip"],
+                    "controller_status": r.summary["controller_status"],
+                    "lyapunov_level_max": r.summary["controller_diagnostics_max"].get("lyapunov_level"),
+                    "track_saturated_steps": r.summary["track_saturated_steps"]})
+    return out
+
+
+def aggregate(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    order = list(dict.fromkeys(r["controller"] for r in runs))
+    keys = sorted({(r["scenario"], r["terrain"], r["controller"]) for r in runs},
+                  key=lambda k: (SCENARIOS.index(k[0]), TERRAINS.index(k[1]), order.index(k[2])))
+    agg = []
+    for sc, te, c in keys:
+        rs = [r for r in runs if (r["scenario"], r["terrain"], r["controller"]) == (sc, te, c)]
+        tr = {k: float(np.mean([r["tracking"][k] for r in rs])) for k in rs[0]["tracking"]}
+        agg.append({"scenario": sc, "terrain": te, "controller": c, "n_seeds": len(rs), "tracking": tr,
+                    "input_violations": int(sum(r["constraints"]["input_violations"] for r in rs)),
+                    "track_saturated_steps": int(sum(r["track_saturated_steps"] for r in rs)),
+                    "lyapunov_level_max": (max(r["lyapunov_level_max"] for r in rs)
+                                           if rs[0]["lyapunov_level_max"] is not None else None),
+                    "controller_ms_median": float(np.median([r["compute"]["controller_ms_median"] for r in rs]))})
+    return agg
+
+
+def markdown(agg: list[dict[str, Any]], seeds: list[int]) -> str:
+    lines = [
+        "# Controller comparison (chapters 4-5) in simulation", "",
+        f"Ground-truth localisation, the plant's noisy slip reading, seeds {seeds} (means over seeds).",
+        "Book figures: the physical Fitorobot on gravel (Sections 4.4.1, 5.4), mean +- std.", "",
+        "Saturations: commands beyond the track limit (controller) / PI effort saturated steps (tracks).",
+        "max e'Pe: the LMI controller's largest Lyapunov level over the runs (<= 1: inside the invariant ellipsoid).", "",
+        "| scenario | terrain | controller | e_x m (mean +- std) | e_y m | e_th deg | mean abs e_x / e_y / e_th | saturations | max e'Pe | book e_x / e_y / e_th |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for a in agg:
+        t = a["tracking"]
+        book = BOOK.get((a["scenario"], a["controller"]))
+        bs = " / ".join(f"{m:+.2f}+-{s:.2f}" for m, s in book) if book and a["terrain"] == "gravel" else ""
+        lines.append(
+            f"| {a['scenario']} | {a['terrain']} | {a['controller']} | {t['mean_ex_m']:+.3f} +- {t['std_ex_m']:.3f} | "
+            f"{t['mean_ey_m']:+.3f} +- {t['std_ey_m']:.3f} | {t['mean_eth_deg']:+.2f} +- {t['std_eth_deg']:.2f} | "
+            f"{t['mean_abs_ex_m']:.3f} / {t['mean_abs_ey_m']:.3f} / {t['mean_abs_eth_deg']:.2f} | "
+            f"{a['input_violations']} / {a['track_saturated_steps']} | "
+            f"{'' if a['lyapunov_level_max'] is None else format(a['lyapunov_level_max'], '.3f')} | {bs} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(out_dir: Path, seed: int = 0, quiet: bool = False, n_seeds: int = 3,
+         controllers: Iterable[str] | None = None) -> int:
+    from fitorobot_nav.reporting.plots import bar_chart
+
+    seeds = list(range(seed, seed + n_seeds))
+    ctrls = list(controllers or controller_names())
+    runs = run_matrix(ctrls, seeds, quiet)
+    agg = aggregate(runs)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "results.json").write_text(json.dumps({"runs": runs, "aggregate": agg, "seeds": seeds}, indent=2) + "\n")
+    md = markdown(agg, seeds)
+    (out_dir / "results.md").write_text(md)
+    for sc in SCENARIOS:
+        sel = [a for a in agg if a["scenario"] == sc]
+        labels = [f"{a['controller']}/{a['terrain']}" for a in sel]
+        bar_chart(labels, {"mean |e_x| [m]": [a["tracking"]["mean_abs_ex_m"] for a in sel],
+                           "mean |e_y| [m]": [a["tracking"]["mean_abs_ey_m"] for a in sel],
+                           "mean |e_th| [deg/100]": [a["tracking"]["mean_abs_eth_deg"] / 100 for a in sel]},
+                  "error", f"Tracking errors, {sc}", out_dir / f"errors_{sc}.png")
+    print(md)
+    print(f"  wrote {out_dir / 'results.json'}, {out_dir / 'results.md'}")
+    return 0

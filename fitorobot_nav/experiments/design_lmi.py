@@ -1,0 +1,116 @@
+"""Experiment: offline design of the LMI controller (4.40) -> design.json + figure.
+
+CLI (wired by the lead): ``fitorobot-nav design lmi [--config PATH] [--out DIR]``,
+with `the `lmi_controller` section of `config/default.yaml`` = ``lmi_controller: {ros__parameters: {...LmiDesignParams...}}``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+from fitorobot_nav.core.control.lmi_design import (
+    LmiDesign,
+    LmiDesignError,
+    LmiSolveOutcome,
+    box_from_params,
+    load_or_synthesize,
+    params_from_mapping,
+    problem_data,
+    solve_lmi_design,
+)
+from fitorobot_nav.core.models import RobotParams
+from fitorobot_nav.params import to_mapping
+
+DESIGN_JSON = "design.json"
+FIGURE_PNG = "lmi_ellipsoid.png"
+
+
+def load_config(path: Path | None) -> dict[str, Any]:
+    """The YAML mapping of ``path`` (ROS 2 layout accepted by :func:`run_design`); {} for None."""
+    if path is None:
+        return {}
+    data = yaml.safe_load(Path(path).read_text()) or {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a mapping at the top level")
+    return data
+
+
+def design_checks(design: LmiDesign, tol: float = 1e-6) -> dict[str, Any]:
+    """Geometric checks of a design, independent of the solver's report."""
+    p, s = np.asarray(design.p), np.asarray(design.s)
+    params = design.params
+    data = problem_data(params, design.box, RobotParams(b=design.b, v_max=design.v_max))
+    psi_levels = [float(v @ p @ v) for v in data.psi_vertices]  # (4.37)
+    extents = np.sqrt(np.diag(s))  # (4.35)
+    input_ratio = max(
+        max(math.sqrt(float(c @ design.gains[j] @ s @ design.gains[j].T @ c)) / eta
+            for c, eta in ((data.c_r[j], data.eta_r[j]), (data.c_l[j], data.eta_l[j])))
+        for j in range(16))  # (4.24)/(4.26): a*/eta
+    lam, vec = design.ellipsoid_semi_axes()
+    return {
+        "psi_inside": bool(max(psi_levels) <= 1.0 + tol),
+        "psi_max_level": max(psi_levels),
+        "state_constraints_ok": bool(np.all(extents <= params.e_box * (1 + tol))),
+        "ellipsoid_extents": {"e_x_m": float(extents[0]), "e_y_m": float(extents[1]),
+                              "e_theta_deg": math.degrees(float(extents[2]))},
+        "input_constraints_ok": bool(input_ratio <= 1.0 + tol),
+        "input_max_ratio": float(input_ratio),
+        "ellipsoid_semi_axes": {"lengths": lam.tolist(), "directions": vec.T.tolist()},
+    }
+
+
+def run_design(config: Mapping[str, Any] | None, out_dir: Path, cache_dir: Path | None = None) -> dict[str, Any]:
+    """Solve (4.40) for ``config`` (ROS 2 layout or bare fields), write design.json and the figure."""
+    from fitorobot_nav.reporting.lmi_plots import plot_lmi_design
+
+    params = params_from_mapping(config)
+    robot = RobotParams(v_max=params.v_max)
+    box = box_from_params(params)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    outcome: LmiSolveOutcome
+    if cache_dir is not None:
+        try:
+            design = load_or_synthesize(params, box, robot, Path(cache_dir))
+            outcome = LmiSolveOutcome(status=design.status, design=design, infeasibility=None,
+                                      solve_time_s=design.solve_time_s)
+        except LmiDesignError as err:
+            outcome = err.outcome
+    else:
+        outcome = solve_lmi_design(params, box, robot, diagnose=True)
+    result: dict[str, Any] = {
+        "status": outcome.status,
+        "solver": "CLARABEL",
+        "solve_time_s": outcome.solve_time_s,
+        "params": to_mapping(params),
+        "box": {"lo": list(box.lo), "hi": list(box.hi),
+                "order": ["v_r_rf", "v_l_rf", "i_r", "i_l"]},
+    }
+    if outcome.design is not None:
+        d = outcome.design
+        result.update({
+            "mu": d.mu,
+            "min_eigenvalues": dict(d.min_eigenvalues),
+            "eta": {"right": d.eta_r, "left": d.eta_l},
+            "gains": d.gains.tolist(),
+            "P": d.p.tolist(),
+            "input_hash": d.input_hash,
+        })
+        result.update(design_checks(d))
+        result["figure"] = str(plot_lmi_design(d, out_dir / FIGURE_PNG))
+    else:
+        result.update({"mu": None, "min_eigenvalues": {}, "ellipsoid_semi_axes": None, "psi_inside": False,
+                       "state_constraints_ok": False, "gains": None, "P": None})
+        if outcome.infeasibility is not None:
+            result["infeasibility"] = outcome.infeasibility.to_json_dict()
+    (out_dir / DESIGN_JSON).write_text(json.dumps(result, indent=1))
+    return result
+
+
+__all__ = ["DESIGN_JSON", "FIGURE_PNG", "design_checks", "load_config", "run_design"]

@@ -1,0 +1,147 @@
+"""Table 2.1 in simulation: dead reckoning with the extended model (EKM, measured
+slip) against the classic model (CKM), over an open-loop (driven, not controlled)
+20 m run on each terrain.
+
+The robot is 'teleoperated': the PI track loops follow a fixed speed profile
+(0 -> 0.9 m/s with gentle turns, as the book's 0-1.2 m/s manual drive) with no
+motion controller. Both models integrate the encoder track speeds with the
+book's Ts = 0.25 s (Section 2.7.2); the EKM also uses the slip reading, low-pass
+filtered with 0.78 s per track (the plant's per-track
+slip reading; the book's single forward-velocity sensor gives per-track values
+through (2.1) with each track's encoder). The error is the Euclidean distance between the
+dead-reckoned and the true final positions.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fitorobot_nav.core.filters import LowPass, WheelOdometry
+from fitorobot_nav.core.models import RobotParams
+from fitorobot_nav.core.sim.plant import Encoders, Plant, PlantParams, measured_slip
+from fitorobot_nav.core.sim.terrain import TerrainParams
+from fitorobot_nav.core.tracks import PIController, PIParams
+
+BOOK = {  # Table 2.1: median slip %, EKM and CKM errors [m]
+    "sand": (12.0, 0.73, 2.78),
+    "gravel": (4.5, 2.18, 5.46),
+    "grass": (8.0, 1.40, 3.64),
+    "pavement": (1.15, 1.17, 2.93),
+}
+
+
+@dataclass(frozen=True)
+class DriveProfile:
+    distance_m: float = 20.0
+    cruise_mps: float = 0.9
+    accel: float = 0.4
+    turn_amplitude: float = 0.08  # track speed difference of the gentle weave [m/s]
+    turn_period_s: float = 12.0
+    ts_model: float = 0.25  # the book's discretisation period for the models
+
+
+def setpoints(t: float, travelled: float, p: DriveProfile) -> tuple[float, float]:
+    left = p.distance_m - travelled
+    v = min(p.cruise_mps, p.accel * t, math.sqrt(max(0.0, 2 * p.accel * left)))
+    d = p.turn_amplitude * math.sin(2 * math.pi * t / p.turn_period_s) * min(1.0, v / p.cruise_mps)
+    return v + d, v - d
+
+
+def drive(terrain: TerrainParams, seed: int, robot: RobotParams | None = None,
+          profile: DriveProfile | None = None, plant_params: PlantParams | None = None) -> dict[str, Any]:
+    robot = robot or RobotParams()
+    p = profile or DriveProfile()
+    pp = plant_params or PlantParams()
+    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, 2])))
+    plant = Plant(robot, terrain, pp, rng)
+    enc = Encoders(pp.encoder)
+    pi = (PIController(PIParams()), PIController(PIParams()))
+    ekm, ckm = WheelOdometry(robot.b), WheelOdometry(robot.b)
+    slip_lp = LowPass(0.78)
+    pi_every = 2  # PI at 50 Hz on the 100 Hz plant
+    model_every = round(p.ts_model / pp.dt)
+    k, effort = 0, np.zeros(2)
+    last_enc = enc.read(plant.state.sprocket_angle, rng)
+    meas_speed = np.zeros(2)
+    enc_at_model = last_enc.copy()
+    slips, true_xy, ekm_xy, ckm_xy = [], [], [], []
+    t_end = 600.0
+    while plant.state.t < t_end:
+        s = plant.state
+        if k % pi_every == 0:
+            e = enc.read(s.sprocket_angle, rng)
+            meas_speed = robot.rho * (e - last_enc) / (pi_every * pp.dt)
+            last_enc = e
+            sp = setpoints(s.t, s.distance, p)
+            effort = np.array([pi[j].step(sp[j], meas_speed[j], pi_every * pp.dt)[0] for j in range(2)])
+            i_meas = measured_slip(s.slip, pp.slip_sensor, rng)
+            slip_f = slip_lp.update(i_meas, pi_every * pp.dt)
+        if k % model_every == 0 and k > 0:
+            e = enc.read(s.sprocket_angle, rng)
+            v_tr = robot.rho * (e - enc_at_model) / p.ts_model  # mean encoder track speeds over Ts
+            enc_at_model = e
+            ekm.update(float(v_tr[0]), float(v_tr[1]), p.ts_model, (float(slip_f[0]), float(slip_f[1])))
+            ckm.update(float(v_tr[0]), float(v_tr[1]), p.ts_model)
+            true_xy.append(s.pose[:2].copy()), ekm_xy.append(ekm.pose[:2].copy()), ckm_xy.append(ckm.pose[:2].copy())
+            slips.append(s.slip.copy())
+            if s.distance >= p.distance_m - 1e-3 and np.all(np.abs(s.track_speed) < 1e-3):
+                break
+        plant.step(effort)
+        k += 1
+    final = plant.state.pose[:2]
+    sl = np.asarray(slips)
+    return {
+        "median_slip_pct": float(100 * np.median(sl)),
+        "ekm_error_m": float(np.hypot(*(ekm.pose[:2] - final))),
+        "ckm_error_m": float(np.hypot(*(ckm.pose[:2] - final))),
+        "distance_m": float(plant.state.distance),
+        "paths": {"true": np.asarray(true_xy), "ekm": np.asarray(ekm_xy), "ckm": np.asarray(ckm_xy)},
+    }
+
+
+def main(out_dir: Path, seed: int = 0, quiet: bool = False, n_seeds: int = 5) -> int:
+    from tqdm import tqdm
+
+    from fitorobot_nav.launch import TERRAINS, load_terrain
+    from fitorobot_nav.reporting.plots import bar_chart, plot_paths
+
+    results: dict[str, Any] = {"terrains": {}, "seeds": list(range(seed, seed + n_seeds)),
+                               "method": "mean over seeds of the final Euclidean error over an open-loop 20 m drive"}
+    jobs = [(t, s) for t in TERRAINS for s in results["seeds"]]
+    per: dict[str, list[dict[str, Any]]] = {t: [] for t in TERRAINS}
+    for terrain, s in tqdm(jobs, desc="ekm-vs-ckm", disable=quiet or None):
+        per[terrain].append(drive(load_terrain(terrain), s))
+    for terrain in TERRAINS:
+        runs = per[terrain]
+        ek = float(np.mean([r["ekm_error_m"] for r in runs]))
+        ck = float(np.mean([r["ckm_error_m"] for r in runs]))
+        results["terrains"][terrain] = {
+            "median_slip_pct": float(np.median([r["median_slip_pct"] for r in runs])),
+            "ekm_error_m": ek, "ckm_error_m": ck, "ekm_over_ckm": ek / ck if ck > 0 else float("nan"),
+            "distance_m": float(np.mean([r["distance_m"] for r in runs])),
+            "per_seed": [{k: r[k] for k in ("median_slip_pct", "ekm_error_m", "ckm_error_m")} for r in runs],
+        }
+        plot_paths(runs[0]["paths"], f"Dead reckoning on {terrain} (cf. Figs 2.7-2.10)", out_dir / f"paths_{terrain}.png")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    lines = ["# EKM vs CKM dead reckoning over 20 m (Table 2.1 in simulation)", "",
+             f"Mean over seeds {results['seeds']}. Book values from the physical Fitorobot (Table 2.1).", "",
+             "| terrain | median slip % (sim / book) | EKM error m (sim / book) | CKM error m (sim / book) | EKM/CKM (sim / book) |",
+             "|---|---|---|---|---|"]
+    for t, r in results["terrains"].items():
+        bs, be, bc = BOOK[t]
+        lines.append(f"| {t} | {r['median_slip_pct']:.2f} / {bs} | {r['ekm_error_m']:.3f} / {be} | "
+                     f"{r['ckm_error_m']:.3f} / {bc} | {r['ekm_over_ckm']:.2f} / {be / bc:.2f} |")
+    (out_dir / "results.md").write_text("\n".join(lines) + "\n")
+    bar_chart(list(TERRAINS), {"EKM": [results["terrains"][t]["ekm_error_m"] for t in TERRAINS],
+                               "CKM": [results["terrains"][t]["ckm_error_m"] for t in TERRAINS]},
+              "final position error [m]", "EKM vs CKM over 20 m", out_dir / "ekm_vs_ckm.png")
+    print("\n".join(lines))
+    print(f"  wrote {out_dir / 'results.json'}, {out_dir / 'results.md'}")
+    return 0

@@ -1,0 +1,1 @@
+"""Reporting: figures and tables from experiment artefacts (matplotlib, Agg backend)."""

@@ -1,0 +1,83 @@
+"""Run plots like the book's Figs 4.3 (trajectories), 4.6 (errors along the
+travelled distance) and 4.7 (commanded vs real track speeds)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def _distance(table: Mapping[str, np.ndarray]) -> np.ndarray:
+    d = np.hypot(np.diff(table["x_true"]), np.diff(table["y_true"]))
+    return np.concatenate([[0.0], np.cumsum(d)])
+
+
+def plot_run(table: Mapping[str, np.ndarray], out_dir: Path, title: str) -> list[Path]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.plot(table["x_ref"], table["y_ref"], "k--", label="reference")
+    ax.plot(table["x_true"], table["y_true"], "b-", label="robot (ground truth)")
+    if np.isfinite(table["x_est"]).any():
+        ax.plot(table["x_est"], table["y_est"], "g:", label="estimate (/odom)")
+    ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]"), ax.axis("equal"), ax.grid(True), ax.legend()
+    ax.set_title(f"Trajectory (cf. Fig. 4.3): {title}")
+    paths.append(out_dir / "trajectory.png")
+    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    d = _distance(table)
+    fig, axs = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    for ax, key, lab in zip(axs, ("e_x", "e_y", "e_th"), ("e_x [m]", "e_y [m]", "e_theta [deg]")):
+        y = np.degrees(table[key]) if key == "e_th" else table[key]
+        ax.plot(d, y), ax.set_ylabel(lab), ax.grid(True)
+    axs[-1].set_xlabel("travelled distance [m]")
+    axs[0].set_title(f"Tracking errors (cf. Fig. 4.6): {title}")
+    paths.append(out_dir / "errors.png")
+    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, axs = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    for ax, side, name in zip(axs, ("r", "l"), ("right", "left")):
+        ax.plot(table["t"], table[f"v_{side}_ref"], "k--", label=f"v_{side}^rf")
+        ax.plot(table["t"], table[f"v_{side}_cmd"], "r-", label=f"v_{side} (command)")
+        ax.plot(table["t"], table[f"v_{side}_meas"], "b-", alpha=0.7, label=f"{name} encoder")
+        ax.set_ylabel("[m/s]"), ax.grid(True), ax.legend(loc="lower right")
+    axs[-1].set_xlabel("t [s]")
+    axs[0].set_title(f"Track speeds (cf. Fig. 4.7): {title}")
+    paths.append(out_dir / "track_speeds.png")
+    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return paths
+
+
+def bar_chart(labels: Sequence[str], series: Mapping[str, Sequence[float]], ylabel: str, title: str, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(labels) * max(1, len(series))), 4))
+    x = np.arange(len(labels))
+    w = 0.8 / max(1, len(series))
+    for k, (name, vals) in enumerate(series.items()):
+        ax.bar(x + k * w - 0.4 + w / 2, vals, w, label=name)
+    ax.set_xticks(x, labels, rotation=30, ha="right")
+    ax.set_ylabel(ylabel), ax.set_title(title), ax.grid(True, axis="y"), ax.legend()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def plot_paths(paths: Mapping[str, np.ndarray], title: str, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(7, 6))
+    for name, xy in paths.items():
+        ax.plot(xy[:, 0], xy[:, 1], label=name)
+    ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]"), ax.axis("equal"), ax.grid(True), ax.legend()
+    ax.set_title(title)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path

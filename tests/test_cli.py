@@ -1,0 +1,75 @@
+"""The command-line contract: outputs, keys, and error handling."""
+
+import json
+
+import pytest
+
+from fitorobot_nav.cli import main
+
+SUMMARY_KEYS = {"scenario", "controller", "terrain", "localization", "transport", "seed", "sim_time_s",
+                "wall_time_s", "distance_m", "tracking", "slip", "compute", "constraints", "faults"}
+TRACKING_KEYS = {"mean_ex_m", "std_ex_m", "mean_ey_m", "std_ey_m", "mean_eth_deg", "std_eth_deg",
+                 "mean_abs_ex_m", "mean_abs_ey_m", "mean_abs_eth_deg", "max_abs_ey_m"}
+
+
+def test_run_writes_the_contract(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "--scenario", "u-shape", "--controller", "oc", "--terrain", "sand",
+                 "--localization", "wheel-odometry", "--duration", "20", "--seed", "4", "--out", str(out), "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(s)
+    assert set(s["tracking"]) == TRACKING_KEYS
+    assert {"mean_position_error_m", "final_position_error_m", "relative_error_pct", "mean_abs_heading_error_deg"} <= set(s["localization"])
+    assert set(s["slip"]) == {"true_mean_right_pct", "true_mean_left_pct", "estimated_mean_pct"}
+    assert set(s["compute"]) == {"controller_ms_median", "controller_ms_p99"}
+    assert set(s["constraints"]) == {"state_violations", "input_violations"}
+    assert set(s["faults"]) == {"rejected_messages", "command_timeouts"}
+    assert (s["scenario"], s["controller"], s["terrain"], s["localization"]["method"], s["seed"]) == ("u-shape", "oc", "sand", "wheel-odometry", 4)
+    assert s["sim_time_s"] == 20.0 and 0 < s["distance_m"] < 20 * 0.31
+    # wheel odometry on 12 % slip overestimates the distance: a real localisation error
+    assert s["localization"]["final_position_error_m"] > 0.05
+    header = (out / "trajectory.csv").read_text().splitlines()[0].split(",")
+    assert {"t", "x_ref", "x_true", "x_est", "e_x", "slip_r_true", "v_r_cmd", "v_r_meas"} <= set(header)
+    for png in ("trajectory.png", "errors.png", "track_speeds.png"):
+        assert (out / png).stat().st_size > 10_000
+    assert "mean |e_x|" in capsys.readouterr().out
+
+
+def test_bad_option_exits_2(tmp_path, capsys):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text("track_loops: {ros__parameters: {timeout_s: 0}}\n")
+    assert main(["run", "--config", str(cfg), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert "track_loops.timeout_s' = 0 is out of range [0.01, 60.0]" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["run", "--terrain", "mud"])
+
+
+def test_experiment_ekm_vs_ckm(tmp_path):
+    out = tmp_path / "ekm"
+    assert main(["experiment", "ekm-vs-ckm", "--out", str(out), "--quiet"]) == 0
+    r = json.loads((out / "results.json").read_text())
+    assert set(r["terrains"]) == {"sand", "gravel", "grass", "pavement"}
+    for t, v in r["terrains"].items():
+        assert v["ekm_error_m"] <= 0.5 * v["ckm_error_m"], t  # the issue's bar (book: 0.25-0.4)
+    assert r["terrains"]["sand"]["median_slip_pct"] == pytest.approx(12.0, abs=1.0)
+    assert (out / "results.md").read_text().count("|") > 20
+
+
+def test_experiment_controllers_schema(tmp_path):
+    from fitorobot_nav.experiments import controllers
+
+    out = tmp_path / "ctl"
+    assert controllers.main(out_dir=out, n_seeds=1, quiet=True, controllers=["oc", "fl"]) == 0
+    r = json.loads((out / "results.json").read_text())
+    assert len(r["runs"]) == 2 * 2 * 2
+    for row in r["runs"]:
+        assert {"scenario", "controller", "terrain", "tracking", "compute"} <= set(row)
+        assert set(row["tracking"]) == TRACKING_KEYS
+
+
+def test_bench_quick(tmp_path):
+    assert main(["bench", "--out", str(tmp_path), "--quick"]) == 0
+    b = json.loads((tmp_path / "bench.json").read_text())
+    for k in ("controller.oc.step", "controller.fl.step", "run.circle.wall"):
+        assert set(b["entries"][k]) == {"median_ms", "p99_ms", "n"} and b["entries"][k]["median_ms"] > 0
+    assert b["ratios"]["run.realtime_factor"] > 1.0

@@ -1,0 +1,61 @@
+"""Configuration errors name the key, the value and what is allowed."""
+
+import pytest
+
+from fitorobot_nav.launch import RunOptions, load_config, run
+from fitorobot_nav.params import ConfigError
+
+
+def _write(tmp_path, text):
+    p = tmp_path / "c.yaml"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("controller: {ros__parameters: {period_s: 9.0}}", "controller.period_s' = 9.0 is out of range [0.005, 5.0]"),
+    ("controller: {ros__parameters: {perod_s: 0.3}}", "unknown parameter 'controller.perod_s'"),
+    ("controller: {ros__parameters: {period_s: fast}}", "'controller.period_s' must be of type float, got 'fast'"),
+    ("track_loops: {ros__parameters: {pi: {anti_windup: magic}}}", "'track_loops.pi.anti_windup' = 'magic' is not one of back-calculation, conditional, none"),
+    ("plant: {ros__parameters: {plant: {encoder: {counts_per_rev: 2.5}}}}", "'plant.plant.encoder.counts_per_rev' must be of type int"),
+    ("robot: {ros__parameters: {b: -1.0}}", "robot.b' = -1.0 is out of range"),
+    ("planer: {ros__parameters: {}}", "unknown node section 'planer'"),
+    ("planner: {rate_hz: 3}", "section 'planner' must be {ros__parameters: {...}}"),
+    ("controller: {ros__parameters: {period_s: .nan}}", "must be finite"),
+])
+def test_bad_values_are_named(tmp_path, text, needle):
+    with pytest.raises(ConfigError) as exc:
+        load_config(_write(tmp_path, text))
+    assert needle in str(exc.value)
+
+
+def test_overlay_changes_only_what_it_names(tmp_path):
+    cfg = load_config(_write(tmp_path, "controller: {ros__parameters: {period_s: 0.2, gains: {xi: 0.8}}}"))
+    assert cfg.controller.period_s == 0.2 and cfg.controller.gains.xi == 0.8
+    assert cfg.controller.gains.beta == 1.0 and cfg.track_loops.rate_hz == 50.0
+
+
+@pytest.mark.parametrize("kw,needle", [
+    ({"scenario": "spiral"}, "--scenario 'spiral' is not one of"),
+    ({"controller": "pid"}, "--controller 'pid' is not one of"),
+    ({"duration": -3.0}, "--duration -3.0 out of range"),
+    ({"seed": -1}, "--seed -1 out of range"),
+])
+def test_bad_run_options(kw, needle):
+    with pytest.raises(ConfigError, match=None) as exc:
+        run(RunOptions(**kw))
+    assert needle in str(exc.value)
+
+
+def test_missing_config_file(tmp_path):
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "nope.yaml")
+
+
+def test_lmi_period_follows_the_controller_unless_contradicted(tmp_path):
+    cfg = load_config(_write(tmp_path, "controller: {ros__parameters: {period_s: 0.2}}"))
+    assert cfg.lmi_controller.ts == 0.2
+    with pytest.raises(ConfigError, match="'lmi_controller.ts' = 0.3 must equal 'controller.period_s' = 0.2"):
+        load_config(_write(tmp_path, "controller: {ros__parameters: {period_s: 0.2}}\nlmi_controller: {ros__parameters: {ts: 0.3}}"))
+    with pytest.raises(ConfigError, match="lmi_controller.q_l"):
+        load_config(_write(tmp_path, "lmi_controller: {ros__parameters: {q_l: [1.0, -1.0, 0.1]}}"))

@@ -1,0 +1,94 @@
+"""Controllers: closed-form checks, convergence from an offset start (every
+registered controller), and the book's slip-compensation claims on the simulated plant."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fitorobot_nav.core.control.base import ControllerContext, ReferenceState, SlipEstimate
+from fitorobot_nav.core.control.registry import controller_names, make_controller
+from fitorobot_nav.core.models import RobotParams, _unicycle_step, tracking_error
+from fitorobot_nav.launch import RunOptions, run
+
+P = RobotParams()
+CTX = ControllerContext(robot=P, ts=0.35)
+
+
+def test_oc_gains_are_the_books():
+    c = make_controller("oc", CTX)
+    ref = ReferenceState(0, 0, 0, 0, 0.6, 0.5)
+    out = c.step(np.zeros(3), ref, SlipEstimate())
+    k = 2 * 0.6 * math.sqrt(0.2**2 + 0.55**2)  # (4.5), xi = 0.6, beta = 1
+    assert out.diagnostics["k1"] == pytest.approx(k) and out.diagnostics["k2"] == pytest.approx(0.55)
+    assert (out.v_r, out.v_l) == pytest.approx((0.6, 0.5))  # zero error: the reference tracks
+
+
+@pytest.mark.parametrize("ir,il", [(0.0, 0.0), (0.12, 0.12), (0.2, 0.05)])
+def test_fl_vartheta_is_consistent_with_its_commands(ir, il):
+    c = make_controller("fl", CTX)
+    ref = ReferenceState(0, 0, 0, 0, 0.6, 0.5)
+    e = np.array([0.1, -0.08, 0.05])
+    out = c.step(e, ref, SlipEstimate(ir, il))
+    vartheta = (out.v_r * ir - out.v_l * il) / P.b  # (2.19) from the commands themselves
+    assert out.diagnostics["vartheta"] == pytest.approx(vartheta, abs=1e-12)
+    # the real velocities it asks for are those of (4.1) with (2.20)-(2.21)
+    v_sl = 0.5 * (out.v_r * (1 - ir) + out.v_l * (1 - il))
+    w_sl = (out.v_r * (1 - ir) - out.v_l * (1 - il)) / P.b
+    k1, k2 = out.diagnostics["k1"], out.diagnostics["k2"]
+    assert v_sl == pytest.approx(0.55 * math.cos(0.05) - vartheta * e[1] + k1 * e[0])
+    assert w_sl == pytest.approx(0.2 + k2 * e[1] + k1 * e[2])
+    assert k2 == pytest.approx(0.55 + 0.2 * vartheta)  # (4.6)
+
+
+def _kinematic_loop(name, slip, n=400, ts=0.35, start=(0.0, 0.0, 0.0), est_slip=None):
+    """Controller + exact EKM, no actuator lag: the discrete closed loop on a straight line."""
+    c = make_controller(name, CTX)
+    q = np.asarray(start, float)
+    errs = []
+    for k in range(n):
+        t = k * ts
+        ref = ReferenceState(t, 0.5 * t, 0.0, 0.0, 0.5, 0.5)
+        e = tracking_error(ref.pose, q)
+        out = c.step(e, ref, SlipEstimate(*(est_slip if est_slip is not None else slip)))
+        vr, vl = out.v_r * (1 - slip[0]), out.v_l * (1 - slip[1])
+        q = _unicycle_step(q, 0.5 * (vr + vl), (vr - vl) / P.b, ts)
+        errs.append(e)
+    return np.asarray(errs)
+
+
+def test_oc_steady_state_lag_matches_closed_form():
+    # OC ignores slip: on a straight line v^sl = (v^rf + k1 e_x)(1 - i) = v^rf gives e_x = v^rf i / ((1-i) k1)
+    i = 0.12
+    errs = _kinematic_loop("oc", (i, i))
+    k1 = 2 * 0.6 * 0.5
+    assert errs[-1, 0] == pytest.approx(0.5 * i / ((1 - i) * k1), rel=1e-3)
+
+
+def test_fl_removes_the_slip_lag():
+    errs = _kinematic_loop("fl", (0.12, 0.12))
+    assert abs(errs[-1, 0]) < 1e-6 and abs(errs[-1, 1]) < 1e-6
+
+
+@pytest.mark.parametrize("name", controller_names())
+def test_converges_from_offset_start(name):
+    r = run(RunOptions(scenario="circle", controller=name, terrain="gravel", seed=3, initial_error=(0.3, 0.2, 0.15)))
+    t = r.table
+    first = np.abs([t["e_x"][0], t["e_y"][0], t["e_th"][0]])
+    assert first == pytest.approx([0.3, 0.2, 0.15], abs=0.02)
+    late = t["t"] > 20.0
+    assert np.max(np.abs(t["e_y"][late])) < 0.05
+    assert np.max(np.abs(np.degrees(t["e_th"][late]))) < 3.0
+    assert np.max(np.abs(t["e_x"][late])) < 0.15  # OC keeps its slip lag (~0.04 m on gravel)
+
+
+def test_fl_meets_the_gravel_circle_targets():
+    s = run(RunOptions(scenario="circle", controller="fl", terrain="gravel", seed=0)).summary["tracking"]
+    assert s["mean_abs_ey_m"] <= 0.03 and s["mean_abs_ex_m"] <= 0.05
+
+
+@pytest.mark.parametrize("scenario", ["circle", "u-shape"])
+def test_fl_beats_oc_on_sand(scenario):
+    res = {c: run(RunOptions(scenario=scenario, controller=c, terrain="sand", seed=1)).summary["tracking"] for c in ("oc", "fl")}
+    assert res["fl"]["mean_abs_ex_m"] < res["oc"]["mean_abs_ex_m"]
+    assert res["fl"]["mean_abs_eth_deg"] < res["oc"]["mean_abs_eth_deg"]
