@@ -94,10 +94,35 @@ def bench_lmi(quick: bool) -> tuple[Samples, Ratios]:
     return samples, {"lmi.weights_lp_over_closed_form": ratio}
 
 
+def bench_vo(quick: bool) -> tuple[Samples, Ratios]:
+    """One VO+VC frame pair (both cameras, 320x240, gravel, 0.45 m/s turning gently), matched
+    in the predicted windows and over the whole image."""
+    from fitorobot_nav.core.sim.camera_rig import CameraRig, make_scene
+    from fitorobot_nav.core.sim.plant import PlantState
+    from fitorobot_nav.core.vision import VOParams, time_frame_pair
+    from fitorobot_nav.launch import load_config
+
+    cfg = load_config()
+    vo = VOParams(method="vo-vc")
+    rig = CameraRig(cfg.plant.cameras, vo.ground_camera, vo.pan_camera, make_scene("gravel", cfg.plant.cameras), cfg.robot.b)
+    rng = np.random.Generator(np.random.PCG64(3))
+    v, w, dt = 0.45, 0.1, 0.2
+    st = [PlantState(t=k * dt, pose=np.array([v * dt * k, 0.0, w * dt * k]), track_speed=np.array([v, v]),
+                     sprocket_angle=np.zeros(2), slip=np.zeros(2)) for k in (0, 1)]
+    (g0, p0), (g1, p1) = (rig.measure(s, rng) for s in st)
+    tm = time_frame_pair(vo, (g0, g1), (p0, p1), dt, predicted_forward_m=v * dt, predicted_dtheta=w * dt,
+                         repeats=30 if quick else 300)
+    samples = {"vo.frame_pair": [1000 * x for x in tm.windowed_samples_s],
+               "vo.frame_pair.full_image": [1000 * x for x in tm.full_samples_s]}
+    return samples, {"vo.full_over_windowed": float(np.median(samples["vo.frame_pair.full_image"])
+                                                   / np.median(samples["vo.frame_pair"]))}
+
+
 # name -> "module:function(quick) -> (samples, ratios)"
 PROVIDERS: Mapping[str, str] = {
     "linear": "fitorobot_nav.bench:bench_linear_controllers",
     "lmi": "fitorobot_nav.bench:bench_lmi",
+    "vo": "fitorobot_nav.bench:bench_vo",
     "run": "fitorobot_nav.bench:bench_run",
 }
 

@@ -22,6 +22,7 @@ EXPERIMENTS = {
     "ekm-vs-ckm": "fitorobot_nav.experiments.ekm_vs_ckm:main",
     "controllers": "fitorobot_nav.experiments.controllers:main",
     "lmi-corners": "fitorobot_nav.experiments.corners:main",
+    "localization": "fitorobot_nav.experiments.localization:main",
 }
 
 
@@ -109,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--scenario", default="circle", choices=SCENARIOS)
     r.add_argument("--controller", default="fl", choices=controller_names())
     r.add_argument("--terrain", default="gravel", choices=TERRAINS)
-    r.add_argument("--localization", default="ground-truth", choices=LOCALIZATION_METHODS)
+    r.add_argument("--localization", default="vo-vc", choices=LOCALIZATION_METHODS)
     r.add_argument("--transport", default="inproc", choices=transport_names())
     r.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the plan + 2 s)")
     r.add_argument("--seed", type=int, default=0)

@@ -27,14 +27,15 @@ from fitorobot_nav.core.planning import Trajectory, plan, scenario_from_mapping
 from fitorobot_nav.core.sim.terrain import TerrainParams
 from fitorobot_nav.nodes.controller_node import ControllerNode, ControllerNodeParams
 from fitorobot_nav.nodes.evaluation_node import EvaluationNode, EvaluationParams
-from fitorobot_nav.nodes.localiser_node import LOCALIZATION_METHODS, LocaliserNode, LocaliserNodeParams
+from fitorobot_nav.core.sim.camera_rig import CameraRig, Scene, make_scene
+from fitorobot_nav.nodes.localiser_node import LOCALIZATION_METHODS, VISION_METHODS, LocaliserNode, LocaliserNodeParams
 from fitorobot_nav.nodes.plant_node import PlantNode, PlantNodeParams
 from fitorobot_nav.nodes.planner_node import PlannerNode, PlannerNodeParams
 from fitorobot_nav.nodes.track_loops_node import TrackLoopsNode, TrackLoopsNodeParams
 from fitorobot_nav.params import ConfigError, from_mapping
 from fitorobot_nav.runtime.api import make_transport, transport_names
 
-SCENARIOS = ("circle", "u-shape", "square", "s-shape")
+SCENARIOS = ("circle", "u-shape", "square", "s-shape", "loc-circle")
 TERRAINS = ("sand", "gravel", "grass", "pavement")
 
 # node section name in the YAML -> its parameter dataclass
@@ -156,7 +157,7 @@ class RunOptions:
     scenario: str = "circle"
     controller: str = "fl"
     terrain: str = "gravel"
-    localization: str = "ground-truth"
+    localization: str = "vo-vc"
     transport: str = "inproc"
     duration: float | None = None  # default: the plan's duration + 2 s
     seed: int = 0
@@ -189,6 +190,7 @@ class RunResult:
     table: dict[str, np.ndarray]
     trajectory: Trajectory
     controller_diag: dict[str, Any]
+    localisers: dict[str, Any] = field(default_factory=dict)
 
 
 def _start_pose(trajectory: Trajectory, err: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -229,27 +231,42 @@ def run(
     cfg: StackConfig | None = None,
     progress: Callable[[float, float], None] | None = None,
     controller_extras: Mapping[str, Any] | None = None,
+    scene: Scene | None = None,
+    terrain_override: TerrainParams | None = None,
+    trajectory_override: Trajectory | None = None,
+    extra_localisers: Mapping[str, LocaliserNodeParams] | None = None,
 ) -> RunResult:
     """Run the whole stack once; deterministic for a given seed on the in-process backend."""
     opts.validate()
     cfg = cfg if cfg is not None else load_config(opts.config)
-    terrain = load_terrain(opts.terrain)
-    trajectory = load_trajectory(opts.scenario, cfg.robot, cfg.planner.grid_dt)
+    terrain = terrain_override if terrain_override is not None else load_terrain(opts.terrain)
+    trajectory = trajectory_override if trajectory_override is not None else load_trajectory(
+        opts.scenario, cfg.robot, cfg.planner.grid_dt)
     duration = opts.duration if opts.duration is not None else trajectory.duration + 2.0
     start = _start_pose(trajectory, opts.initial_error)
     plant_params = dataclasses.replace(cfg.plant, plant=dataclasses.replace(cfg.plant.plant, initial_pose=start))
     loc_params = dataclasses.replace(cfg.localiser, method=opts.localization, initial_pose=start)
     seeds = np.random.SeedSequence(opts.seed).spawn(4)
     rng_plant = np.random.Generator(np.random.PCG64(seeds[0]))
+    rig_params = cfg.plant.cameras
+    cameras = None
+    if rig_params.enabled == "on" or (rig_params.enabled == "auto" and opts.localization in VISION_METHODS):
+        scene = scene if scene is not None else make_scene(terrain.texture, rig_params)
+        cameras = CameraRig(rig_params, cfg.localiser.vo.ground_camera, cfg.localiser.vo.pan_camera, scene, cfg.robot.b)
 
     controller = build_controller(opts.controller, cfg, trajectory, controller_extras)
     bus = make_transport(opts.transport)
-    plant = PlantNode(bus.create_node("plant"), plant_params, cfg.robot, terrain, rng_plant)
+    plant = PlantNode(bus.create_node("plant"), plant_params, cfg.robot, terrain, rng_plant, cameras,
+                      np.random.Generator(np.random.PCG64(seeds[1])))
     loc = LocaliserNode(bus.create_node("localiser"), loc_params, cfg.robot)
+    # extra localisers (experiments): same sensors, remapped outputs, not used for control
+    extra = {name: LocaliserNode(bus.create_node(f"localiser_{name}"), dataclasses.replace(p, initial_pose=start), cfg.robot)
+             for name, p in (extra_localisers or {}).items()}
     PlannerNode(bus.create_node("planner"), cfg.planner, trajectory)
     ctrl = ControllerNode(bus.create_node("controller"), cfg.controller, cfg.robot, controller)
     tracks = TrackLoopsNode(bus.create_node("track_loops"), cfg.track_loops, cfg.robot)
-    ev = EvaluationNode(bus.create_node("evaluation"), cfg.evaluation, cfg.robot)
+    ev = EvaluationNode(bus.create_node("evaluation"), cfg.evaluation, cfg.robot,
+                        tuple(p.odom_topic for p in (extra_localisers or {}).values()))
 
     wall0 = time.perf_counter()
     bus.spin_until(duration, (lambda t: progress(t, duration)) if progress else None)
@@ -280,15 +297,27 @@ def run(
             "true_mean_left_pct": float(100 * np.mean(table["slip_l_true"])),
             "estimated_mean_pct": float(100 * np.mean(0.5 * (table["slip_r_est"] + table["slip_l_est"]))),
         },
-        "compute": {"controller_ms_median": float(np.median(cm)), "controller_ms_p99": float(np.percentile(cm, 99))},
+        "compute": {"controller_ms_median": float(np.median(cm)), "controller_ms_p99": float(np.percentile(cm, 99)),
+                    **(_frame_times(loc) if loc.vision else {})},
         "constraints": {"state_violations": StateBox().violations(errors), "input_violations": int(ctrl.saturations)},
         "faults": {
             "rejected_messages": int(plant.rejected.count + loc.rejected.count + ctrl.rejected.count + tracks.rejected.count),
             "command_timeouts": int(tracks.timeouts),
         },
+        "vision": _vision_stats(loc) if loc.vision else {},
         "controller_status": dict(sorted(ctrl.statuses.items())),
         "controller_diagnostics_max": dict(sorted(ctrl.diag_max.items())),
         "track_saturated_steps": int(tracks.saturated_steps),
     }
     return RunResult(summary=summary, table=table, trajectory=trajectory,
-                     controller_diag={"compute_ms": ctrl.compute_ms})
+                     controller_diag={"compute_ms": ctrl.compute_ms}, localisers={"main": loc, **extra})
+
+
+def _vision_stats(loc: LocaliserNode) -> dict[str, Any]:
+    return {"frames": loc.frames, "lost_frames": loc.lost_frames, "outliers": loc.outliers}
+
+
+def _frame_times(loc: LocaliserNode) -> dict[str, float]:
+    """Wall-clock per-frame localiser time (kept in 'compute' with the other wall-clock figures)."""
+    ms = np.asarray(loc.frame_ms) if loc.frame_ms else np.zeros(1)
+    return {"localiser_frame_ms_median": float(np.median(ms)), "localiser_frame_ms_p99": float(np.percentile(ms, 99))}

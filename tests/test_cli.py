@@ -21,7 +21,7 @@ def test_run_writes_the_contract(tmp_path, capsys):
     assert set(s["tracking"]) == TRACKING_KEYS
     assert {"mean_position_error_m", "final_position_error_m", "relative_error_pct", "mean_abs_heading_error_deg"} <= set(s["localization"])
     assert set(s["slip"]) == {"true_mean_right_pct", "true_mean_left_pct", "estimated_mean_pct"}
-    assert set(s["compute"]) == {"controller_ms_median", "controller_ms_p99"}
+    assert {"controller_ms_median", "controller_ms_p99"} <= set(s["compute"])
     assert set(s["constraints"]) == {"state_violations", "input_violations"}
     assert set(s["faults"]) == {"rejected_messages", "command_timeouts"}
     assert (s["scenario"], s["controller"], s["terrain"], s["localization"]["method"], s["seed"]) == ("u-shape", "oc", "sand", "wheel-odometry", 4)

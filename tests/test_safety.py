@@ -73,8 +73,8 @@ def test_nan_odometry_never_reaches_the_tracks():
     orig = launch.EvaluationNode
 
     class Injector(orig):  # also publish garbage odometry every 0.5 s
-        def __init__(self, node, params, robot):
-            super().__init__(node, params, robot)
+        def __init__(self, node, params, robot, *extra):
+            super().__init__(node, params, robot, *extra)
             self._pub = node.create_publisher(Odometry, "/odom")
             node.create_timer(0.5, lambda: self._pub.publish(odometry_msg(node.now(), np.array([math.nan, 0, 0]), 0.0, 0.0)))
 

@@ -57,16 +57,19 @@ def localization_stats(true_pose: np.ndarray, est_pose: np.ndarray) -> dict[str,
     }
 
 
-def per_leg_relative_error(true_pose: np.ndarray, est_pose: np.ndarray, leg_index: np.ndarray) -> float:
-    """The book's method (Section 3.3.2): the Euclidean error at the end of each leg,
-    relative to the distance travelled up to there, averaged over the legs (%)."""
-    t, e = np.asarray(true_pose), np.asarray(est_pose)
-    legs = np.asarray(leg_index)
-    out = []
-    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(t[:, :2], axis=0).T))])
+def leg_relative_error(true_xy: np.ndarray, est_xy: np.ndarray, legs: np.ndarray) -> dict[str, object]:
+    """The book's per-part method (Section 3.3.2): for each part of the trajectory the
+    Euclidean distance between the estimated and the true displacement from the part's
+    first to its last sample; the relative error is their sum over the distance travelled (%)."""
+    t, e, legs = np.asarray(true_xy)[:, :2], np.asarray(est_xy)[:, :2], np.asarray(legs)
+    errs, lengths = [], []
     for leg in np.unique(legs):
-        k = int(np.max(np.nonzero(legs == leg)[0]))
-        if cum[k] <= 0:
-            continue
-        out.append(100.0 * math.hypot(t[k, 0] - e[k, 0], t[k, 1] - e[k, 1]) / cum[k])
-    return float(np.mean(out)) if out else 0.0
+        idx = np.nonzero(legs == leg)[0]
+        i0, i1 = int(idx[0]), int(idx[-1])
+        if i0 > 0:
+            i0 -= 1  # a part starts where the previous one ended
+        errs.append(float(np.hypot(*((e[i1] - e[i0]) - (t[i1] - t[i0])))))
+        lengths.append(path_length(t[i0:i1 + 1]))
+    total = float(sum(lengths))
+    return {"part_errors_m": errs, "part_lengths_m": lengths,
+            "relative_error_pct": 100.0 * float(sum(errs)) / total if total > 0 else 0.0}

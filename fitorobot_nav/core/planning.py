@@ -79,6 +79,7 @@ class Trajectory:
     b: float
     name: str = ""
     segment_index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    segments: tuple[Segment, ...] = ()
 
     @property
     def duration(self) -> float:
@@ -204,6 +205,7 @@ def plan(scenario: Scenario, b: float, dt: float = 0.01) -> Trajectory:
         b=b,
         name=scenario.name,
         segment_index=np.asarray(seg_idx, dtype=int),
+        segments=tuple(segs),
     )
 
 

@@ -28,9 +28,15 @@ class EvaluationParams:
 
 
 class EvaluationNode:
-    def __init__(self, node: NodeHandle, params: EvaluationParams, robot: RobotParams) -> None:
+    def __init__(self, node: NodeHandle, params: EvaluationParams, robot: RobotParams,
+                 extra_odom_topics: tuple[str, ...] = ()) -> None:
         self.node, self.robot = node, robot
         self.rows: list[list[float]] = []
+        # other pose estimates sampled on the same ticks (side-by-side localisers)
+        self._extra_latest: dict[str, Odometry | None] = {tp: None for tp in extra_odom_topics}
+        self.extra_rows: dict[str, list[np.ndarray]] = {tp: [] for tp in extra_odom_topics}
+        for tp in extra_odom_topics:
+            node.create_subscription(Odometry, tp, lambda m, tp=tp: self._extra_latest.__setitem__(tp, m))
         self._ref = self._gt = self._odom = None
         self._slip_true = np.zeros(2)
         self._slip_est = np.zeros(2)
@@ -71,7 +77,12 @@ class EvaluationNode:
             self.node.now(), *ref, *gt, *est, *e, *self._slip_true, *self._slip_est,
             v + 0.5 * b * w, v - 0.5 * b * w, *self._cmd, *self._meas,
         ])
+        for tp, m in self._extra_latest.items():
+            self.extra_rows[tp].append(pose_of(m) if m is not None else np.full(3, np.nan))
 
     def table(self) -> dict[str, np.ndarray]:
         a = np.asarray(self.rows, dtype=float).reshape(-1, len(COLUMNS))
-        return {c: a[:, k] for k, c in enumerate(COLUMNS)}
+        out = {c: a[:, k] for k, c in enumerate(COLUMNS)}
+        for tp, rows in self.extra_rows.items():
+            out[f"pose@{tp}"] = np.asarray(rows, dtype=float).reshape(-1, 3)
+        return out

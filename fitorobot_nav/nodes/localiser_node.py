@@ -2,32 +2,49 @@
 
 Methods:
 - ``ground-truth``: /odom relays /ground_truth/odom (with a small covariance);
-- ``wheel-odometry``: dead reckoning from /joint_states with the classic model (2.3).
-In both, /slip is the plant's noisy slip reading (/slip_sensor) low-pass filtered
-with the book's 0.78 s time constant (Section 2.7.2). The vision issue adds
-``vo`` and ``vo-vc``.
+- ``wheel-odometry``: dead reckoning from /joint_states with the classic model (2.3);
+- ``vo`` / ``vo-vc``: visual odometry on /groundcam/image_raw (3.7)-(3.9), heading from
+  the ground camera (3.10)-(3.11) or from the pan camera's visual compass (3.12)-(3.14).
+  Between frames the pose is propagated from the last visual fix with the extended
+  model (2.5), the encoder track speeds and the estimated slip, so /odom keeps the
+  encoder rate. Slip is estimated from the visual speed against the encoders (2.1),
+  low-pass filtered (0.78 s), and published on /slip.
+With ``ground-truth`` and ``wheel-odometry`` /slip is the plant's noisy slip reading
+(/slip_sensor) low-pass filtered with the book's 0.78 s (Section 2.7.2).
+Output topics can be remapped (``odom_topic``, ``slip_topic``, ``diagnostics_topic``),
+so several localisers can run side by side on the same sensors.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from fitorobot_msgs_py import JointState, Odometry, SlipEstimate
+import time
+
+from fitorobot_msgs_py import Image, JointState, LocalizerDiagnostics, Odometry, SlipEstimate, sec_from_time
 from fitorobot_nav.core.filters import LowPass, WheelOdometry
-from fitorobot_nav.core.models import RobotParams
+from fitorobot_nav.core.models import RobotParams, _unicycle_step
+from fitorobot_nav.core.vision import SlipEstimator, SlipParams, VisualOdometry, VOParams
 from fitorobot_nav.nodes.common import RejectCounter, header, odometry_msg, pose_of, subscribe_finite, twist_of
 from fitorobot_nav.runtime.api import QOS_SENSOR_DATA, NodeHandle
 
-LOCALIZATION_METHODS = ("ground-truth", "wheel-odometry")
+LOCALIZATION_METHODS = ("vo-vc", "vo", "wheel-odometry", "ground-truth")
+VISION_METHODS = ("vo", "vo-vc")
 
 
 @dataclass(frozen=True)
 class LocaliserNodeParams:
-    method: str = field(default="ground-truth", metadata={"choices": LOCALIZATION_METHODS, "doc": "pose source; a run sets it from --localization"})
+    method: str = field(default="vo-vc", metadata={"choices": LOCALIZATION_METHODS, "doc": "pose source; a run sets it from --localization"})
     slip_tau_s: float = field(default=0.78, metadata={"range": (0.0, 100.0), "doc": "low-pass time constant of the slip estimate [s]"})
     initial_pose: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata={"doc": "dead-reckoning start [x, y, theta]; a run sets it to the true start pose"})
+    vo: VOParams = field(default_factory=VOParams)
+    slip: SlipParams = field(default_factory=SlipParams)
+    odom_topic: str = field(default="/odom", metadata={"doc": "output topic of the pose estimate"})
+    slip_topic: str = field(default="/slip", metadata={"doc": "output topic of the slip estimate"})
+    diagnostics_topic: str = field(default="/localiser/diagnostics", metadata={"doc": "output topic of the per-frame diagnostics"})
 
 
 class LocaliserNode:
@@ -38,9 +55,31 @@ class LocaliserNode:
         self.wheel = WheelOdometry(robot.b, np.asarray(params.initial_pose, dtype=float))
         self._last_js_t: float | None = None
         self._slip_t: float | None = None
-        self.pub_odom = node.create_publisher(Odometry, "/odom")
-        self.pub_slip = node.create_publisher(SlipEstimate, "/slip")
-        subscribe_finite(node, SlipEstimate, "/slip_sensor", self._on_slip_sensor, self.rejected, QOS_SENSOR_DATA)
+        self.pub_odom = node.create_publisher(Odometry, params.odom_topic)
+        self.pub_slip = node.create_publisher(SlipEstimate, params.slip_topic)
+        self.vision = params.method in VISION_METHODS
+        if self.vision:
+            vo_params = dataclasses.replace(params.vo, method=params.method)
+            self.vo = VisualOdometry(vo_params)
+            self.vo.reset(np.asarray(params.initial_pose, dtype=float))
+            self.slip_est = SlipEstimator(dataclasses.replace(params.slip, rho=robot.rho, b=robot.b))
+            self.pub_diag = node.create_publisher(LocalizerDiagnostics, params.diagnostics_topic)
+            self._fix_pose = np.asarray(params.initial_pose, dtype=float)  # last visual fix
+            self._cov = np.zeros((3, 3))
+            self._enc: np.ndarray | None = None  # latest sprocket angles
+            self._enc_at_frame: np.ndarray | None = None
+            self._frame_t: float | None = None
+            self._ground: tuple[float, np.ndarray] | None = None
+            self._slip_now = (params.slip.initial_slip, params.slip.initial_slip)
+            self.frames = 0
+            self.frame_ms: list[float] = []
+            self.lost_frames = 0
+            self.outliers = 0
+            subscribe_finite(node, Image, "/groundcam/image_raw", self._on_ground_image, self.rejected, QOS_SENSOR_DATA)
+            if params.method == "vo-vc":
+                subscribe_finite(node, Image, "/pancam/image_raw", self._on_pan_image, self.rejected, QOS_SENSOR_DATA)
+        else:
+            subscribe_finite(node, SlipEstimate, "/slip_sensor", self._on_slip_sensor, self.rejected, QOS_SENSOR_DATA)
         if params.method == "ground-truth":
             subscribe_finite(node, Odometry, "/ground_truth/odom", self._on_ground_truth, self.rejected)
         else:
@@ -51,17 +90,87 @@ class LocaliserNode:
         self.pub_odom.publish(odometry_msg(self.node.now(), pose_of(msg), v, w, pose_var=(1e-6, 1e-6, 1e-8)))
 
     def _on_joint_states(self, msg: JointState) -> None:
-        if len(msg.velocity) != 2:
+        if len(msg.velocity) != 2 or len(msg.position) != 2:
             self.rejected.count += 1
             return
         t = self.node.now()
         vr, vl = (self.robot.rho * float(x) for x in msg.velocity)
+        if self.vision:
+            self._enc = np.asarray(msg.position, dtype=float)
+            if self._enc_at_frame is None:
+                self._enc_at_frame = self._enc.copy()
+            # propagate from the last visual fix with (2.5): encoder distance since the fix, estimated slip
+            d = self.robot.rho * (self._enc - self._enc_at_frame) * (1.0 - np.asarray(self._slip_now))
+            pose = _unicycle_step(self._fix_pose, 0.5 * (d[0] + d[1]), (d[0] - d[1]) / self.robot.b, 1.0)
+            cov = np.diag(self._cov)
+            self.pub_odom.publish(odometry_msg(t, pose, 0.5 * (vr + vl), (vr - vl) / self.robot.b,
+                                               pose_var=(float(cov[0]), float(cov[1]), float(cov[2]))))
+            return
         if self._last_js_t is not None:
             self.wheel.update(vr, vl, t - self._last_js_t)
         self._last_js_t = t
-        # dead reckoning: variance grows with distance (1 % of it, as a 1-sigma guide)
         pose = self.wheel.pose
         self.pub_odom.publish(odometry_msg(t, pose, 0.5 * (vr + vl), (vr - vl) / self.robot.b))
+
+    # ------------------------------------------------------------------ vision
+
+    def _on_ground_image(self, msg: Image) -> None:
+        img = _image_array(msg)
+        if img is None:
+            self.rejected.count += 1
+            return
+        if self.params.method == "vo":
+            self._frame(sec_from_time(msg.header.stamp), img, None)
+        else:
+            self._ground = (sec_from_time(msg.header.stamp), img)
+
+    def _on_pan_image(self, msg: Image) -> None:
+        img = _image_array(msg)
+        if img is None or self._ground is None:
+            self.rejected.count += int(img is None)
+            return
+        t, ground = self._ground
+        if abs(t - sec_from_time(msg.header.stamp)) > 1e-6:  # frames are taken together
+            return
+        self._ground = None
+        self._frame(t, ground, img)
+
+    def _frame(self, t: float, ground: np.ndarray, pan: np.ndarray | None) -> None:
+        t0 = time.perf_counter()
+        enc = self._enc
+        dt = 0.0 if self._frame_t is None else t - self._frame_t
+        if self._frame_t is None or enc is None or self._enc_at_frame is None or dt <= 0:
+            self.vo.update(ground, pan, 1.0)  # first frame: nothing to match yet
+            self._frame_t, self._enc_at_frame = t, (enc.copy() if enc is not None else None)
+            return
+        dphi = enc - self._enc_at_frame
+        pred_fwd = self.robot.rho * 0.5 * float(dphi[0] + dphi[1])
+        pred_dth = self.robot.rho * float(dphi[0] - dphi[1]) / self.robot.b
+        i_r, i_l = self._slip_now
+        # the encoders predict the theoretical motion; the current slip estimate scales it (2.4)
+        pred_fwd *= 1.0 - 0.5 * (i_r + i_l)
+        r = self.vo.update(ground, pan, dt, predicted_forward_m=pred_fwd, predicted_dtheta=pred_dth)
+        self.frames += 1
+        self.lost_frames += int(r.lost)
+        self.outliers = r.outlier_count
+        w_r, w_l = float(dphi[0]) / dt, float(dphi[1]) / dt
+        if not r.lost:
+            s = self.slip_est.update(r.forward_m / dt, w_r, w_l, dt, omega_vision=r.dtheta / dt)
+            if s.valid:
+                self._slip_now = (s.i_r, s.i_l)
+        self._fix_pose, self._cov = r.pose, r.covariance
+        self._frame_t, self._enc_at_frame = t, enc.copy()
+        now = self.node.now()
+        ir, il = self._slip_now
+        self.pub_slip.publish(SlipEstimate(
+            header=header(now, "base_link"), slip_right=float(ir), slip_left=float(il),
+            slip_mean=float(0.5 * (ir + il)), v_vision=float(r.forward_m / dt), valid=not r.lost))
+        ms = 1000.0 * (time.perf_counter() - t0)
+        self.frame_ms.append(ms)
+        self.pub_diag.publish(LocalizerDiagnostics(
+            header=header(now, "base_link"), method=self.params.method, frame_time_ms=ms,
+            ground_score=float(r.ground_score), pan_score=float(r.pan_score), lost=bool(r.lost),
+            lost_frames=self.lost_frames, rejected_outliers=self.outliers, rejected_messages=self.rejected.count))
 
     def _on_slip_sensor(self, msg: SlipEstimate) -> None:
         t = self.node.now()
@@ -71,3 +180,10 @@ class LocaliserNode:
         self.pub_slip.publish(SlipEstimate(
             header=header(t, "base_link"), slip_right=float(s[0]), slip_left=float(s[1]),
             slip_mean=float(0.5 * (s[0] + s[1])), v_vision=0.0, valid=bool(msg.valid)))
+
+
+def _image_array(msg: Image) -> np.ndarray | None:
+    """mono8 image as an (H, W) array, or None if the message is malformed."""
+    if msg.encoding != "mono8" or msg.step != msg.width or len(msg.data) != msg.height * msg.width:
+        return None
+    return np.frombuffer(msg.data, dtype=np.uint8).reshape(msg.height, msg.width)

@@ -3,7 +3,8 @@
 Subscribes /track_effort (sensor_msgs/JointState, effort = [right, left] in [-1, 1]).
 Publishes /joint_states (encoder sprocket angles and their differentiated
 velocities), /ground_truth/odom, /ground_truth/slip (true slip, for evaluation)
-and /slip_sensor (noisy slip reading).
+and /slip_sensor (noisy slip reading); with a camera rig, /groundcam/image_raw and
+/pancam/image_raw (sensor_msgs/Image, mono8) every frame period.
 """
 
 from __future__ import annotations
@@ -12,8 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fitorobot_msgs_py import JointState, Odometry, SlipEstimate
+from fitorobot_msgs_py import Image, JointState, Odometry, SlipEstimate
 from fitorobot_nav.core.models import RobotParams
+from fitorobot_nav.core.sim.camera_rig import CameraRig, CameraRigParams
 from fitorobot_nav.core.sim.plant import Encoders, Plant, PlantParams, measured_slip
 from fitorobot_nav.core.sim.terrain import TerrainParams
 from fitorobot_nav.nodes.common import RejectCounter, header, joint_state_msg, odometry_msg, subscribe_finite
@@ -24,6 +26,7 @@ from fitorobot_nav.runtime.api import QOS_SENSOR_DATA, NodeHandle
 class PlantNodeParams:
     plant: PlantParams = field(default_factory=PlantParams)
     sensor_rate_hz: float = field(default=50.0, metadata={"range": (1.0, 1000.0), "doc": "rate of /joint_states, /ground_truth/* and /slip_sensor [Hz]"})
+    cameras: CameraRigParams = field(default_factory=CameraRigParams)
 
 
 class PlantNode:
@@ -34,6 +37,8 @@ class PlantNode:
         robot: RobotParams,
         terrain: TerrainParams,
         rng: np.random.Generator,
+        cameras: CameraRig | None = None,
+        camera_rng: np.random.Generator | None = None,
     ) -> None:
         self.node, self.params, self.robot = node, params, robot
         self.plant = Plant(robot, terrain, params.plant, rng)
@@ -51,6 +56,13 @@ class PlantNode:
         self.pub_slip_sensor = node.create_publisher(SlipEstimate, "/slip_sensor", QOS_SENSOR_DATA)
         subscribe_finite(node, JointState, "/track_effort", self._on_effort, self.rejected)
         node.create_timer(params.plant.dt, self._tick)
+        self.cameras = cameras
+        if cameras is not None:
+            # a separate Generator keeps the plant's noise sequence the same with or without cameras
+            self._cam_rng = camera_rng if camera_rng is not None else rng
+            self.pub_ground = node.create_publisher(Image, "/groundcam/image_raw", QOS_SENSOR_DATA)
+            self.pub_pan = node.create_publisher(Image, "/pancam/image_raw", QOS_SENSOR_DATA)
+            self._cam_every = max(1, round(cameras.period / params.plant.dt))
 
     def _on_effort(self, msg: JointState) -> None:
         if len(msg.effort) == 2:
@@ -61,6 +73,11 @@ class PlantNode:
     def _tick(self) -> None:
         s = self.plant.step(self.effort)
         self._k += 1
+        if self.cameras is not None and self._k % self._cam_every == 0:
+            ground, pan = self.cameras.measure(s, self._cam_rng)
+            t = self.node.now()
+            self.pub_ground.publish(_image_msg(t, "groundcam", ground))
+            self.pub_pan.publish(_image_msg(t, "pancam", pan))
         if self._k % self._every:
             return
         t = self.node.now()
@@ -86,3 +103,9 @@ def _slip_msg(t: float, slip: np.ndarray, valid: bool) -> SlipEstimate:
         v_vision=0.0,
         valid=valid,
     )
+
+
+def _image_msg(t: float, frame: str, img: np.ndarray) -> Image:
+    h, w = img.shape
+    return Image(header=header(t, frame), height=h, width=w, encoding="mono8", is_bigendian=0, step=w,
+                 data=np.ascontiguousarray(img).reshape(-1))

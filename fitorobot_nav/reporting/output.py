@@ -25,7 +25,7 @@ def write_trajectory_csv(path: Path, table: Mapping[str, np.ndarray]) -> Path:
         w = csv.writer(f)
         w.writerow(COLUMNS)
         for k in range(n):
-            w.writerow([f"{table[c][k]:.6g}" for c in COLUMNS])
+            w.writerow([f"{table[c][k]:.6g}" for c in COLUMNS])  # extra pose@ columns are experiment-only
     return path
 
 
@@ -41,6 +41,10 @@ def summary_table(s: Mapping[str, Any]) -> str:
     ]
     if 'mean_position_error_m' in lo:
         rows.append(("localisation error mean / final", f"{lo['mean_position_error_m']:.3f} m / {lo['final_position_error_m']:.3f} m ({lo['relative_error_pct']:.2f} %), heading {lo['mean_abs_heading_error_deg']:.2f} deg"))
+    vi = s.get("vision") or {}
+    if vi:
+        rows.append(("vision frames / lost / outliers", f"{vi['frames']} / {vi['lost_frames']} / {vi['outliers']}, "
+                     f"{co.get('localiser_frame_ms_median', 0):.2f} ms per frame (median)"))
     rows += [
         ("slip true R / L, estimated mean", f"{sl['true_mean_right_pct']:.2f} % / {sl['true_mean_left_pct']:.2f} %, {sl['estimated_mean_pct']:.2f} %"),
         ("controller step median / p99", f"{co['controller_ms_median']:.3f} / {co['controller_ms_p99']:.3f} ms"),

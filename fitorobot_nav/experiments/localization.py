@@ -1,0 +1,152 @@
+"""Chapter 3 in simulation: VO+VC, VO and wheel odometry on the book's three trajectories.
+
+The robot drives each trajectory on gravel with about 6 % slip (Section 3.3.2) at
+0.45 m/s, with the FL controller on ground-truth localisation so that every method
+sees the same path; the localisers under test run side by side on the same camera
+and encoder data (remapped outputs), each dead-reckoning from the true start:
+VO+VC, VO, wheel odometry, and VO+VC / VO with the outlier filter off. Each
+trajectory runs with and without shadows (the robot's own shadow and drifting
+world shadows). Errors follow the book: per part of the trajectory, the distance
+between the estimated and the true displacement, summed over the travelled
+distance (%), and the mean absolute heading error. A speed sweep on a straight line
+shows where motion blur breaks matching (lost frames).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fitorobot_nav.core.metrics import leg_relative_error, path_length
+from fitorobot_nav.core.models import wrap_angle
+from fitorobot_nav.core.planning import Scenario, Segment, plan
+from fitorobot_nav.core.sim.camera_rig import make_scene
+from fitorobot_nav.launch import RunOptions, StackConfig, load_config, load_terrain, run
+from fitorobot_nav.nodes.localiser_node import LocaliserNodeParams
+
+TRAJECTORIES = ("square", "s-shape", "loc-circle")
+BOOK = {  # relative error %, mean heading error deg (Section 3.3.2)
+    ("square", "vo-vc"): (1.45, 8.2), ("square", "vo"): (2.33, 14.1), ("square", "wheel-odometry"): (16.0, 39.37),
+    ("s-shape", "vo-vc"): (2.46, 4.8), ("s-shape", "vo"): (19.5, 148.2), ("s-shape", "wheel-odometry"): (7.6, 10.2),
+    ("loc-circle", "vo-vc"): (None, 15.02), ("loc-circle", "vo"): (None, 40.43), ("loc-circle", "wheel-odometry"): (None, 107.84),
+}
+METHODS = {  # name -> (localiser method, outlier filter on)
+    "vo-vc": ("vo-vc", True), "vo": ("vo", True), "wheel-odometry": ("wheel-odometry", True),
+    "vo-vc-nofilter": ("vo-vc", False), "vo-nofilter": ("vo", False),
+}
+GRAVEL_SLIP_CH3 = 0.06  # "slip is around 6 %" on the Chapter 3 site
+
+
+def _localisers(cfg: StackConfig) -> dict[str, LocaliserNodeParams]:
+    out = {}
+    for name, (method, filt) in METHODS.items():
+        vo = cfg.localiser.vo
+        vo = dataclasses.replace(vo, ground=dataclasses.replace(vo.ground, outlier_filter=filt),
+                                 pan=dataclasses.replace(vo.pan, outlier_filter=filt))
+        out[name] = dataclasses.replace(cfg.localiser, method=method, vo=vo, odom_topic=f"/loc/{name}/odom",
+                                        slip_topic=f"/loc/{name}/slip", diagnostics_topic=f"/loc/{name}/diagnostics")
+    return out
+
+
+def _with_shadows(cfg: StackConfig, on: bool) -> StackConfig:
+    cams = cfg.plant.cameras
+    ge = dataclasses.replace(cams.ground_effects, body_shadow=on, world_shadows=on)
+    cams = dataclasses.replace(cams, enabled="on", ground_effects=ge)
+    return dataclasses.replace(cfg, plant=dataclasses.replace(cfg.plant, cameras=cams))
+
+
+def evaluate(result: Any, name: str) -> dict[str, Any]:
+    t = result.table
+    true = np.column_stack([t["x_true"], t["y_true"], t["th_true"]])
+    est = t[f"pose@/loc/{name}/odom"]
+    ok = np.all(np.isfinite(est), axis=1)
+    legs = result.trajectory.segment_index[np.minimum((t["t"] / result.trajectory.dt).astype(int),
+                                                      len(result.trajectory.segment_index) - 1)]
+    # a part = a straight with the turn before it (the book's Parts 1..n)
+    straight = np.array([s.angle_deg == 0.0 for s in result.trajectory.segments])
+    part = np.cumsum(straight[legs] & np.r_[True, np.diff(legs) != 0]) if straight.any() else legs
+    le = leg_relative_error(true[ok], est[ok], part[ok])
+    head = np.degrees(np.abs(wrap_angle(true[ok, 2] - est[ok, 2])))
+    fin = float(np.hypot(*(true[ok][-1, :2] - est[ok][-1, :2])))
+    loc = result.localisers[name]
+    return {"distance_m": path_length(true), "relative_error_pct": le["relative_error_pct"],
+            "final_error_pct": 100.0 * fin / path_length(true), "mean_abs_heading_error_deg": float(np.mean(head)),
+            "part_errors_m": le["part_errors_m"],
+            "lost_frames": getattr(loc, "lost_frames", None), "outliers": getattr(loc, "outliers", None),
+            "frames": getattr(loc, "frames", None)}
+
+
+def speed_sweep(cfg: StackConfig, seed: int, speeds: tuple[float, ...], terrains: tuple[str, ...]) -> list[dict[str, Any]]:
+    rows = []
+    for name, v in [(te, v) for te in terrains for v in speeds]:
+        terrain = load_terrain(name)
+        scene = make_scene(terrain.texture, cfg.plant.cameras)
+        traj = plan(Scenario(name=f"straight-{v}", segments=(Segment(v, v, length_m=max(10.0, 25.0 * v)),), accel=0.5),
+                    cfg.robot.b)
+        r = run(RunOptions(scenario="circle", controller="fl", terrain="gravel", localization="ground-truth", seed=seed),
+                cfg=cfg, scene=scene, terrain_override=terrain, trajectory_override=traj,
+                extra_localisers={k: p for k, p in _localisers(cfg).items() if k == "vo-vc"})
+        ev = evaluate(r, "vo-vc")
+        rows.append({"terrain": name, "speed_mps": v, "frames": ev["frames"], "lost_frames": ev["lost_frames"],
+                     "lost_fraction": ev["lost_frames"] / max(1, ev["frames"]),
+                     "relative_error_pct": ev["final_error_pct"]})
+    return rows
+
+
+def main(out_dir: Path, seed: int = 0, quiet: bool = False,
+         trajectories: tuple[str, ...] = TRAJECTORIES, speeds: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0),
+         sweep_terrains: tuple[str, ...] = ("gravel", "sand", "pavement")) -> int:
+    from tqdm import tqdm
+
+    from fitorobot_nav.reporting.plots import bar_chart, plot_paths
+
+    base = load_config()
+    terrain = dataclasses.replace(load_terrain("gravel"), median_slip=GRAVEL_SLIP_CH3)
+    scene = make_scene(terrain.texture, base.plant.cameras)
+    runs: list[dict[str, Any]] = []
+    jobs = [(tr, sh) for tr in trajectories for sh in (False, True)]
+    for tr, sh in tqdm(jobs, desc="localization", disable=quiet or None):
+        cfg = _with_shadows(base, sh)
+        r = run(RunOptions(scenario=tr, controller="fl", terrain="gravel", localization="ground-truth", seed=seed),
+                cfg=cfg, scene=scene, terrain_override=terrain, extra_localisers=_localisers(cfg))
+        paths = {"ground truth": np.column_stack([r.table["x_true"], r.table["y_true"]])}
+        for name in METHODS:
+            ev = evaluate(r, name)
+            runs.append({"trajectory": tr, "shadows": sh, "method": name, **ev})
+            if name in ("vo-vc", "vo", "wheel-odometry"):
+                paths[name] = r.table[f"pose@/loc/{name}/odom"][:, :2]
+        tag = f"{tr}{'_shadows' if sh else ''}"
+        plot_paths(paths, f"{tr}{' with shadows' if sh else ''} (cf. Figs 3.8, 3.10, 3.13)", out_dir / f"paths_{tag}.png")
+    sweep = speed_sweep(_with_shadows(base, False), seed, speeds, sweep_terrains)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "results.json").write_text(json.dumps({"runs": runs, "speed_sweep": sweep, "seed": seed,
+                                                      "terrain_median_slip": GRAVEL_SLIP_CH3}, indent=2) + "\n")
+    lines = ["# Localisation (Chapter 3) in simulation", "",
+             f"Gravel with {100 * GRAVEL_SLIP_CH3:.0f} % median slip, 0.45 m/s, Ts = 0.2 s, seed {seed}. "
+             "Relative error: the book's per-part method (displacement error of each part, summed, over the distance).", "",
+             "| trajectory | shadows | method | distance m | relative error % | final error % | mean abs heading error deg | lost / outlier frames | book rel. % / heading deg |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r_ in runs:
+        book = BOOK.get((r_["trajectory"], r_["method"]))
+        bs = "" if book is None else f"{'' if book[0] is None else book[0]} / {book[1]}"
+        lf = "" if r_["lost_frames"] is None else f"{r_['lost_frames']} / {r_['outliers']}"
+        lines.append(f"| {r_['trajectory']} | {r_['shadows']} | {r_['method']} | {r_['distance_m']:.1f} | "
+                     f"{r_['relative_error_pct']:.2f} | {r_['final_error_pct']:.2f} | {r_['mean_abs_heading_error_deg']:.2f} | {lf} | {bs} |")
+    lines += ["", "## Speed sweep (straight line, no shadows, VO+VC, terrain slip as configured)", "",
+              "| terrain | speed m/s | frames | lost frames | lost fraction | final error % |", "|---|---|---|---|---|---|"]
+    for s in sweep:
+        lines.append(f"| {s['terrain']} | {s['speed_mps']:.2f} | {s['frames']} | {s['lost_frames']} | {s['lost_fraction']:.2f} | {s['relative_error_pct']:.2f} |")
+    (out_dir / "results.md").write_text("\n".join(lines) + "\n")
+    for tr in trajectories:
+        sel = [r_ for r_ in runs if r_["trajectory"] == tr and r_["method"] in ("vo-vc", "vo", "wheel-odometry")]
+        bar_chart([f"{r_['method']}{' (shadows)' if r_['shadows'] else ''}" for r_ in sel],
+                  {"relative error %": [r_["relative_error_pct"] for r_ in sel],
+                   "heading error deg": [r_["mean_abs_heading_error_deg"] for r_ in sel]},
+                  "", f"Localisation errors, {tr}", out_dir / f"errors_{tr}.png")
+    print("\n".join(lines))
+    print(f"  wrote {out_dir / 'results.json'}, {out_dir / 'results.md'}")
+    return 0

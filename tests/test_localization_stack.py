@@ -1,0 +1,43 @@
+"""Vision localisation in the closed loop: every controller on VO+VC, slip estimates,
+and behaviour above the blur limit (lost frames, never NaN, the robot keeps going)."""
+
+import numpy as np
+import pytest
+
+from fitorobot_nav.core.control.registry import controller_names
+from fitorobot_nav.core.planning import Scenario, Segment, plan
+from fitorobot_nav.launch import RunOptions, load_config, run
+
+
+@pytest.mark.parametrize("controller", controller_names())
+def test_every_controller_runs_on_vo_vc(controller):
+    r = run(RunOptions(scenario="circle", controller=controller, terrain="gravel", localization="vo-vc", seed=2))
+    s = r.summary
+    assert s["vision"]["frames"] > 150 and s["vision"]["lost_frames"] == 0
+    assert s["localization"]["mean_position_error_m"] < 0.1
+    assert s["tracking"]["mean_abs_ey_m"] < 0.05 and s["tracking"]["mean_abs_ex_m"] < 0.15
+    assert np.all(np.isfinite(r.table["x_est"]))
+
+
+@pytest.mark.parametrize("terrain", ["gravel", "sand"])
+def test_estimated_slip_is_within_1_5_points(terrain):
+    s = run(RunOptions(scenario="u-shape", controller="fl", terrain=terrain, localization="vo-vc", seed=5)).summary["slip"]
+    true = 0.5 * (s["true_mean_right_pct"] + s["true_mean_left_pct"])
+    assert abs(s["estimated_mean_pct"] - true) <= 1.5
+
+
+def test_above_the_blur_limit_frames_are_lost_but_the_robot_keeps_going():
+    cfg = load_config()
+    traj = plan(Scenario("fast", (Segment(1.6, 1.6, length_m=30.0),), accel=0.8), cfg.robot.b)
+    r = run(RunOptions(controller="fl", terrain="sand", localization="vo-vc", seed=1), cfg=cfg, trajectory_override=traj)
+    v = r.summary["vision"]
+    assert v["lost_frames"] >= 5  # reported, not hidden
+    assert np.all(np.isfinite(r.table["x_est"])) and np.all(np.isfinite(r.table["v_r_cmd"]))
+    assert r.summary["distance_m"] > 25.0  # the controller kept driving on the encoder fallback
+    assert r.summary["faults"]["rejected_messages"] == 0
+
+
+def test_vo_heading_from_the_ground_camera_is_worse_than_the_compass():
+    res = {m: run(RunOptions(scenario="u-shape", controller="fl", terrain="gravel", localization=m, seed=0,
+                             duration=60.0)).summary["localization"] for m in ("vo", "vo-vc")}
+    assert res["vo-vc"]["mean_abs_heading_error_deg"] < res["vo"]["mean_abs_heading_error_deg"]
