@@ -59,7 +59,7 @@ def test_experiment_controllers_schema(tmp_path):
     from fitorobot_nav.experiments import controllers
 
     out = tmp_path / "ctl"
-    assert controllers.main(out_dir=out, n_seeds=1, quiet=True, controllers=["oc", "fl"]) == 0
+    assert controllers.main(out_dir=out, n_seeds=1, quiet=True, controllers=["oc", "fl"], with_vision=False) == 0
     r = json.loads((out / "results.json").read_text())
     assert len(r["runs"]) == 2 * 2 * 2
     for row in r["runs"]:

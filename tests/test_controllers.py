@@ -72,7 +72,8 @@ def test_fl_removes_the_slip_lag():
 
 @pytest.mark.parametrize("name", controller_names())
 def test_converges_from_offset_start(name):
-    r = run(RunOptions(scenario="circle", controller=name, terrain="gravel", seed=3, initial_error=(0.3, 0.2, 0.15)))
+    r = run(RunOptions(scenario="circle", controller=name, terrain="gravel", seed=3, initial_error=(0.3, 0.2, 0.15),
+                       localization="ground-truth"))
     t = r.table
     first = np.abs([t["e_x"][0], t["e_y"][0], t["e_th"][0]])
     assert first == pytest.approx([0.3, 0.2, 0.15], abs=0.02)
@@ -83,12 +84,25 @@ def test_converges_from_offset_start(name):
 
 
 def test_fl_meets_the_gravel_circle_targets():
-    s = run(RunOptions(scenario="circle", controller="fl", terrain="gravel", seed=0)).summary["tracking"]
+    s = run(RunOptions(scenario="circle", controller="fl", terrain="gravel", seed=0,
+                       localization="ground-truth")).summary["tracking"]
     assert s["mean_abs_ey_m"] <= 0.03 and s["mean_abs_ex_m"] <= 0.05
 
 
 @pytest.mark.parametrize("scenario", ["circle", "u-shape"])
 def test_fl_beats_oc_on_sand(scenario):
-    res = {c: run(RunOptions(scenario=scenario, controller=c, terrain="sand", seed=1)).summary["tracking"] for c in ("oc", "fl")}
+    res = {c: run(RunOptions(scenario=scenario, controller=c, terrain="sand", seed=1,
+                             localization="ground-truth")).summary["tracking"] for c in ("oc", "fl")}
     assert res["fl"]["mean_abs_ex_m"] < res["oc"]["mean_abs_ex_m"]
     assert res["fl"]["mean_abs_eth_deg"] < res["oc"]["mean_abs_eth_deg"]
+
+
+@pytest.mark.parametrize("scenario,terrain", [("circle", "sand"), ("u-shape", "gravel")])
+def test_lmi_stays_in_its_ellipsoid_unsaturated_and_beats_oc(scenario, terrain):
+    res = {c: run(RunOptions(scenario=scenario, controller=c, terrain=terrain, seed=4, localization="ground-truth")).summary
+           for c in ("oc", "lmi")}
+    lmi, oc = res["lmi"], res["oc"]
+    assert lmi["controller_diagnostics_max"]["lyapunov_level"] <= 1.0  # e'Pe: inside the invariant ellipsoid
+    assert lmi["constraints"]["input_violations"] == 0 and lmi["track_saturated_steps"] == 0
+    for k in ("mean_abs_ex_m", "mean_abs_ey_m", "mean_abs_eth_deg"):
+        assert lmi["tracking"][k] < oc["tracking"][k], k

@@ -41,3 +41,27 @@ def test_vo_heading_from_the_ground_camera_is_worse_than_the_compass():
     res = {m: run(RunOptions(scenario="u-shape", controller="fl", terrain="gravel", localization=m, seed=0,
                              duration=60.0)).summary["localization"] for m in ("vo", "vo-vc")}
     assert res["vo-vc"]["mean_abs_heading_error_deg"] < res["vo"]["mean_abs_heading_error_deg"]
+
+
+def test_vision_localizer_core_recovers_a_known_slip():
+    """Core only: frames of a straight drive at 0.5 m/s whose encoders turn 1/(1 - 0.1) faster."""
+    from fitorobot_nav.core.models import RobotParams
+    from fitorobot_nav.core.sim.camera_rig import CameraRig, CameraRigParams, make_scene
+    from fitorobot_nav.core.sim.plant import PlantState
+    from fitorobot_nav.core.vision import SlipParams, VOParams
+    from fitorobot_nav.core.vision.localizer import VisionLocalizer
+
+    robot, vo = RobotParams(), VOParams(method="vo-vc")
+    rig = CameraRig(CameraRigParams(), vo.ground_camera, vo.pan_camera, make_scene("gravel", CameraRigParams()), robot.b)
+    loc = VisionLocalizer(vo, SlipParams(), robot)
+    rng = np.random.default_rng(0)
+    v, i, dt = 0.5, 0.1, 0.2
+    for k in range(60):
+        x = v * dt * k
+        loc.on_encoders(np.full(2, x / (1 - i) / robot.rho))  # theoretical distance = real / (1 - i)
+        st = PlantState(t=k * dt, pose=np.array([x, 0.0, 0.0]), track_speed=np.full(2, v / (1 - i)),
+                        sprocket_angle=np.zeros(2), slip=np.full(2, i))
+        loc.on_frame(k * dt, *rig.measure(st, rng))
+    assert loc.slip == pytest.approx((i, i), abs=0.005)
+    pose = loc.on_encoders(np.full(2, v * dt * 59 / (1 - i) / robot.rho))
+    assert pose[0] == pytest.approx(v * dt * 59, rel=2e-3) and abs(pose[1]) < 0.02

@@ -27,14 +27,15 @@ SCENARIOS = ("circle", "u-shape")
 TERRAINS = ("gravel", "sand")
 
 
-def run_matrix(controllers: Iterable[str], seeds: Iterable[int], quiet: bool = False) -> list[dict[str, Any]]:
+def run_matrix(controllers: Iterable[str], seeds: Iterable[int], quiet: bool = False,
+               localization: str = "ground-truth", terrains: tuple[str, ...] = TERRAINS) -> list[dict[str, Any]]:
     from tqdm import tqdm
 
-    jobs = [(sc, c, te, s) for sc in SCENARIOS for te in TERRAINS for c in controllers for s in seeds]
+    jobs = [(sc, c, te, s) for sc in SCENARIOS for te in terrains for c in controllers for s in seeds]
     out = []
-    for sc, c, te, s in tqdm(jobs, desc="controllers", disable=quiet or None):
-        r = run(RunOptions(scenario=sc, controller=c, terrain=te, seed=s))
-        out.append({"scenario": sc, "controller": c, "terrain": te, "seed": s,
+    for sc, c, te, s in tqdm(jobs, desc=f"controllers ({localization})", disable=quiet or None):
+        r = run(RunOptions(scenario=sc, controller=c, terrain=te, seed=s, localization=localization))
+        out.append({"scenario": sc, "controller": c, "terrain": te, "seed": s, "localization": localization,
                     "tracking": r.summary["tracking"], "compute": r.summary["compute"],
                     "constraints": r.summary["constraints"], "slip": r.summary["slip"],
                     "controller_status": r.summary["controller_status"],
@@ -60,11 +61,11 @@ def aggregate(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return agg
 
 
-def markdown(agg: list[dict[str, Any]], seeds: list[int]) -> str:
+def markdown(agg: list[dict[str, Any]], seeds: list[int], heading: str, setting: str) -> str:
     lines = [
-        "# Controller comparison (chapters 4-5) in simulation", "",
-        f"Ground-truth localisation, the plant's noisy slip reading, seeds {seeds} (means over seeds).",
-        "Book figures: the physical Fitorobot on gravel (Sections 4.4.1, 5.4), mean +- std.", "",
+        heading, "",
+        f"{setting}, seeds {seeds} (means over seeds).",
+        "Book figures: the physical Fitorobot on gravel with VO+VC localisation (Sections 4.4.1, 5.4), mean +- std.", "",
         "Saturations: commands beyond the track limit (controller) / PI effort saturated steps (tracks).",
         "max e'Pe: the LMI controller's largest Lyapunov level over the runs (<= 1: inside the invariant ellipsoid).", "",
         "| scenario | terrain | controller | e_x m (mean +- std) | e_y m | e_th deg | mean abs e_x / e_y / e_th | saturations | max e'Pe | book e_x / e_y / e_th |",
@@ -84,16 +85,24 @@ def markdown(agg: list[dict[str, Any]], seeds: list[int]) -> str:
 
 
 def main(out_dir: Path, seed: int = 0, quiet: bool = False, n_seeds: int = 3,
-         controllers: Iterable[str] | None = None) -> int:
+         controllers: Iterable[str] | None = None, with_vision: bool = True) -> int:
     from fitorobot_nav.reporting.plots import bar_chart
 
     seeds = list(range(seed, seed + n_seeds))
     ctrls = list(controllers or controller_names())
     runs = run_matrix(ctrls, seeds, quiet)
     agg = aggregate(runs)
+    # the book's own conditions: VO+VC localisation and its slip estimate, on gravel
+    runs_vo = run_matrix(ctrls, seeds, quiet, localization="vo-vc", terrains=("gravel",)) if with_vision else []
+    agg_vo = aggregate(runs_vo) if runs_vo else []
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "results.json").write_text(json.dumps({"runs": runs, "aggregate": agg, "seeds": seeds}, indent=2) + "\n")
-    md = markdown(agg, seeds)
+    (out_dir / "results.json").write_text(json.dumps({"runs": runs, "aggregate": agg, "seeds": seeds,
+                                                      "runs_vo_vc": runs_vo, "aggregate_vo_vc": agg_vo}, indent=2) + "\n")
+    md = markdown(agg, seeds, "# Controller comparison (chapters 4-5) in simulation",
+                  "Ground-truth localisation, the plant's noisy slip reading (std 1 %, low-pass 0.78 s)")
+    if agg_vo:
+        md += "\n" + markdown(agg_vo, seeds, "## The book's conditions: VO+VC localisation on gravel",
+                               "VO+VC localisation and its slip estimate (vision vs encoders)")
     (out_dir / "results.md").write_text(md)
     for sc in SCENARIOS:
         sel = [a for a in agg if a["scenario"] == sc]

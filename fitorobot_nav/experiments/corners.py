@@ -35,7 +35,8 @@ def main(out_dir: Path, seed: int = 0, quiet: bool = False, controllers: tuple[s
     rows: list[dict[str, Any]] = []
     jobs = [(c, e0) for e0 in corners(params) for c in controllers]
     for c, e0 in tqdm(jobs, desc="corners", disable=quiet or None):
-        r = run(RunOptions(scenario="circle", controller=c, terrain="sand", seed=seed, initial_error=e0), cfg=cfg)
+        r = run(RunOptions(scenario="circle", controller=c, terrain="sand", seed=seed, initial_error=e0,
+                           localization="ground-truth"), cfg=cfg)
         t = r.table
         peak = (float(np.max(np.abs(t["e_x"]))), float(np.max(np.abs(t["e_y"]))), float(np.degrees(np.max(np.abs(t["e_th"])))))
         rows.append({

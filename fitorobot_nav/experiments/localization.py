@@ -102,7 +102,7 @@ def main(out_dir: Path, seed: int = 0, quiet: bool = False,
          sweep_terrains: tuple[str, ...] = ("gravel", "sand", "pavement")) -> int:
     from tqdm import tqdm
 
-    from fitorobot_nav.reporting.plots import bar_chart, plot_paths
+    from fitorobot_nav.reporting.plots import bar_chart, plot_paths, plot_series
 
     base = load_config()
     terrain = dataclasses.replace(load_terrain("gravel"), median_slip=GRAVEL_SLIP_CH3)
@@ -114,13 +114,20 @@ def main(out_dir: Path, seed: int = 0, quiet: bool = False,
         r = run(RunOptions(scenario=tr, controller="fl", terrain="gravel", localization="ground-truth", seed=seed),
                 cfg=cfg, scene=scene, terrain_override=terrain, extra_localisers=_localisers(cfg))
         paths = {"ground truth": np.column_stack([r.table["x_true"], r.table["y_true"]])}
+        heads = {"ground truth": np.degrees(np.unwrap(r.table["th_true"]))}
         for name in METHODS:
             ev = evaluate(r, name)
             runs.append({"trajectory": tr, "shadows": sh, "method": name, **ev})
             if name in ("vo-vc", "vo", "wheel-odometry"):
-                paths[name] = r.table[f"pose@/loc/{name}/odom"][:, :2]
+                est = r.table[f"pose@/loc/{name}/odom"]
+                paths[name] = est[:, :2]
+                heads[name] = np.degrees(np.unwrap(est[:, 2]))
         tag = f"{tr}{'_shadows' if sh else ''}"
-        plot_paths(paths, f"{tr}{' with shadows' if sh else ''} (cf. Figs 3.8, 3.10, 3.13)", out_dir / f"paths_{tag}.png")
+        title = f"{tr}{' with shadows' if sh else ''}"
+        plot_paths(paths, f"{title} (cf. Figs 3.8a, 3.10a)", out_dir / f"paths_{tag}.png")
+        dist = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(r.table["x_true"]), np.diff(r.table["y_true"])))])
+        plot_series(dist, heads, "travelled distance [m]", "heading [deg]", f"{title}: orientation (cf. Figs 3.8b, 3.10b, 3.13a)",
+                    out_dir / f"headings_{tag}.png")
     sweep = speed_sweep(_with_shadows(base, False), seed, speeds, sweep_terrains)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "results.json").write_text(json.dumps({"runs": runs, "speed_sweep": sweep, "seed": seed,

@@ -26,8 +26,9 @@ import time
 
 from fitorobot_msgs_py import Image, JointState, LocalizerDiagnostics, Odometry, SlipEstimate, sec_from_time
 from fitorobot_nav.core.filters import LowPass, WheelOdometry
-from fitorobot_nav.core.models import RobotParams, _unicycle_step
-from fitorobot_nav.core.vision import SlipEstimator, SlipParams, VisualOdometry, VOParams
+from fitorobot_nav.core.models import RobotParams
+from fitorobot_nav.core.vision import SlipParams, VOParams
+from fitorobot_nav.core.vision.localizer import VisionLocalizer
 from fitorobot_nav.nodes.common import RejectCounter, header, odometry_msg, pose_of, subscribe_finite, twist_of
 from fitorobot_nav.runtime.api import QOS_SENSOR_DATA, NodeHandle
 
@@ -59,18 +60,10 @@ class LocaliserNode:
         self.pub_slip = node.create_publisher(SlipEstimate, params.slip_topic)
         self.vision = params.method in VISION_METHODS
         if self.vision:
-            vo_params = dataclasses.replace(params.vo, method=params.method)
-            self.vo = VisualOdometry(vo_params)
-            self.vo.reset(np.asarray(params.initial_pose, dtype=float))
-            self.slip_est = SlipEstimator(dataclasses.replace(params.slip, rho=robot.rho, b=robot.b))
+            self.core = VisionLocalizer(dataclasses.replace(params.vo, method=params.method), params.slip, robot,
+                                        params.initial_pose)
             self.pub_diag = node.create_publisher(LocalizerDiagnostics, params.diagnostics_topic)
-            self._fix_pose = np.asarray(params.initial_pose, dtype=float)  # last visual fix
-            self._cov = np.zeros((3, 3))
-            self._enc: np.ndarray | None = None  # latest sprocket angles
-            self._enc_at_frame: np.ndarray | None = None
-            self._frame_t: float | None = None
             self._ground: tuple[float, np.ndarray] | None = None
-            self._slip_now = (params.slip.initial_slip, params.slip.initial_slip)
             self.frames = 0
             self.frame_ms: list[float] = []
             self.lost_frames = 0
@@ -96,13 +89,8 @@ class LocaliserNode:
         t = self.node.now()
         vr, vl = (self.robot.rho * float(x) for x in msg.velocity)
         if self.vision:
-            self._enc = np.asarray(msg.position, dtype=float)
-            if self._enc_at_frame is None:
-                self._enc_at_frame = self._enc.copy()
-            # propagate from the last visual fix with (2.5): encoder distance since the fix, estimated slip
-            d = self.robot.rho * (self._enc - self._enc_at_frame) * (1.0 - np.asarray(self._slip_now))
-            pose = _unicycle_step(self._fix_pose, 0.5 * (d[0] + d[1]), (d[0] - d[1]) / self.robot.b, 1.0)
-            cov = np.diag(self._cov)
+            pose = self.core.on_encoders(np.asarray(msg.position, dtype=float))
+            cov = np.diag(self.core.covariance)
             self.pub_odom.publish(odometry_msg(t, pose, 0.5 * (vr + vl), (vr - vl) / self.robot.b,
                                                pose_var=(float(cov[0]), float(cov[1]), float(cov[2]))))
             return
@@ -137,49 +125,24 @@ class LocaliserNode:
 
     def _frame(self, t: float, ground: np.ndarray, pan: np.ndarray | None) -> None:
         t0 = time.perf_counter()
-        enc = self._enc
-        dt = 0.0 if self._frame_t is None else t - self._frame_t
-        if self._frame_t is None or enc is None or self._enc_at_frame is None or dt <= 0:
-            self.vo.update(ground, pan, 1.0)  # first frame: nothing to match yet
-            self._frame_t, self._enc_at_frame = t, (enc.copy() if enc is not None else None)
+        est = self.core.on_frame(t, ground, pan)
+        if est is None:
             return
-        dphi = enc - self._enc_at_frame
-        pred_fwd = self.robot.rho * 0.5 * float(dphi[0] + dphi[1])
-        pred_dth = self.robot.rho * float(dphi[0] - dphi[1]) / self.robot.b
-        i_r, i_l = self._slip_now
-        # the encoders predict the theoretical motion; the current slip estimate scales it (2.4)
-        pred_fwd *= 1.0 - 0.5 * (i_r + i_l)
-        r = self.vo.update(ground, pan, dt, predicted_forward_m=pred_fwd, predicted_dtheta=pred_dth)
+        r = est.vo
         self.frames += 1
         self.lost_frames += int(r.lost)
         self.outliers = r.outlier_count
-        w_r, w_l = float(dphi[0]) / dt, float(dphi[1]) / dt
-        if not r.lost:
-            s = self.slip_est.update(r.forward_m / dt, w_r, w_l, dt, omega_vision=r.dtheta / dt)
-            if s.valid:
-                self._slip_now = (s.i_r, s.i_l)
-        self._fix_pose, self._cov = r.pose, r.covariance
-        self._frame_t, self._enc_at_frame = t, enc.copy()
         now = self.node.now()
-        ir, il = self._slip_now
+        ir, il = est.slip
         self.pub_slip.publish(SlipEstimate(
             header=header(now, "base_link"), slip_right=float(ir), slip_left=float(il),
-            slip_mean=float(0.5 * (ir + il)), v_vision=float(r.forward_m / dt), valid=not r.lost))
+            slip_mean=float(0.5 * (ir + il)), v_vision=float(est.v_vision), valid=not r.lost))
         ms = 1000.0 * (time.perf_counter() - t0)
         self.frame_ms.append(ms)
         self.pub_diag.publish(LocalizerDiagnostics(
             header=header(now, "base_link"), method=self.params.method, frame_time_ms=ms,
             ground_score=float(r.ground_score), pan_score=float(r.pan_score), lost=bool(r.lost),
             lost_frames=self.lost_frames, rejected_outliers=self.outliers, rejected_messages=self.rejected.count))
-
-    def _on_slip_sensor(self, msg: SlipEstimate) -> None:
-        t = self.node.now()
-        dt = 0.0 if self._slip_t is None else t - self._slip_t
-        self._slip_t = t
-        s = self.slip_filter.update(np.array([msg.slip_right, msg.slip_left]), dt)
-        self.pub_slip.publish(SlipEstimate(
-            header=header(t, "base_link"), slip_right=float(s[0]), slip_left=float(s[1]),
-            slip_mean=float(0.5 * (s[0] + s[1])), v_vision=0.0, valid=bool(msg.valid)))
 
 
 def _image_array(msg: Image) -> np.ndarray | None:

@@ -81,3 +81,14 @@ def plot_paths(paths: Mapping[str, np.ndarray], title: str, path: Path) -> Path:
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+def plot_series(x: np.ndarray, series: Mapping[str, np.ndarray], xlabel: str, ylabel: str, title: str, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, y in series.items():
+        ax.plot(x, y, label=name)
+    ax.set_xlabel(xlabel), ax.set_ylabel(ylabel), ax.grid(True), ax.legend(), ax.set_title(title)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path

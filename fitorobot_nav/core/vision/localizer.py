@@ -1,0 +1,81 @@
+"""The vision localiser's algorithm: visual odometry fixes at the frame rate, the
+extended model (2.5) in between, and slip from vision against the encoders (2.1).
+
+Plain core code: the localiser node only converts messages and calls it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fitorobot_nav.core.models import RobotParams, _unicycle_step
+from fitorobot_nav.core.vision.odometry import VisualOdometry, VOParams, VOResult
+from fitorobot_nav.core.vision.slip import SlipEstimator, SlipParams
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class FrameEstimate:
+    """What one frame pair gives: the VO step and the slip estimate after it."""
+
+    vo: VOResult
+    slip: tuple[float, float]  # (i_r, i_l) in use after this frame
+    slip_updated: bool  # this frame changed the slip estimate
+    v_vision: float  # forward speed seen by the ground camera over the frame [m/s]
+
+
+class VisionLocalizer:
+    """VO / VO+VC pose and slip from camera frames plus encoder sprocket angles."""
+
+    def __init__(self, vo: VOParams, slip: SlipParams, robot: RobotParams,
+                 initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        self.robot = robot
+        self.vo = VisualOdometry(vo)
+        self.vo.reset(np.asarray(initial_pose, dtype=float))
+        self.slip_estimator = SlipEstimator(dataclasses.replace(slip, rho=robot.rho, b=robot.b))
+        self.slip: tuple[float, float] = (slip.initial_slip, slip.initial_slip)
+        self._fix = np.asarray(initial_pose, dtype=float)  # pose at the last frame
+        self.covariance: FloatArray = np.zeros((3, 3))
+        self._enc: FloatArray | None = None  # latest sprocket angles [rad]
+        self._enc_at_fix: FloatArray | None = None
+        self._t_fix: float | None = None
+
+    def on_encoders(self, angles: FloatArray) -> FloatArray:
+        """New sprocket angles: the pose now, the last fix propagated with (2.5), the
+        encoder distance since the fix and the estimated slip (2.4)."""
+        self._enc = np.asarray(angles, dtype=float)
+        if self._enc_at_fix is None:
+            self._enc_at_fix = self._enc.copy()
+        d = self.robot.rho * (self._enc - self._enc_at_fix) * (1.0 - np.asarray(self.slip))
+        return _unicycle_step(self._fix, 0.5 * (d[0] + d[1]), (d[0] - d[1]) / self.robot.b, 1.0)
+
+    def on_frame(self, t: float, ground: NDArray[np.uint8], pan: NDArray[np.uint8] | None) -> FrameEstimate | None:
+        """A frame pair taken at time t; None for the first frame (nothing to match yet)."""
+        enc = self._enc
+        if self._t_fix is None or enc is None or self._enc_at_fix is None or t <= self._t_fix:
+            self.vo.update(ground, pan, 1.0)  # keeps the images as the reference
+            self._t_fix = t
+            self._enc_at_fix = None if enc is None else enc.copy()
+            return None
+        dt = t - self._t_fix
+        dphi = enc - self._enc_at_fix
+        b, rho = self.robot.b, self.robot.rho
+        i_r, i_l = self.slip
+        # the encoders predict the motion; the current slip estimate scales its length (2.4)
+        pred_fwd = rho * 0.5 * float(dphi[0] + dphi[1]) * (1.0 - 0.5 * (i_r + i_l))
+        pred_dth = rho * float(dphi[0] - dphi[1]) / b
+        r = self.vo.update(ground, pan, dt, predicted_forward_m=pred_fwd, predicted_dtheta=pred_dth)
+        updated = False
+        if not r.lost:
+            s = self.slip_estimator.update(r.forward_m / dt, float(dphi[0]) / dt, float(dphi[1]) / dt, dt,
+                                           omega_vision=r.dtheta / dt)
+            if s.valid:
+                self.slip, updated = (s.i_r, s.i_l), True
+        self._fix, self.covariance = r.pose, r.covariance
+        self._t_fix, self._enc_at_fix = t, enc.copy()
+        return FrameEstimate(vo=r, slip=self.slip, slip_updated=updated, v_vision=r.forward_m / dt)
