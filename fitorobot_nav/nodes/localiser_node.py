@@ -144,6 +144,15 @@ class LocaliserNode:
             ground_score=float(r.ground_score), pan_score=float(r.pan_score), lost=bool(r.lost),
             lost_frames=self.lost_frames, rejected_outliers=self.outliers, rejected_messages=self.rejected.count))
 
+    def _on_slip_sensor(self, msg: SlipEstimate) -> None:
+        t = self.node.now()
+        dt = 0.0 if self._slip_t is None else t - self._slip_t
+        self._slip_t = t
+        s = self.slip_filter.update(np.array([msg.slip_right, msg.slip_left]), dt)
+        self.pub_slip.publish(SlipEstimate(
+            header=header(t, "base_link"), slip_right=float(s[0]), slip_left=float(s[1]),
+            slip_mean=float(0.5 * (s[0] + s[1])), v_vision=0.0, valid=bool(msg.valid)))
+
 
 def _image_array(msg: Image) -> np.ndarray | None:
     """mono8 image as an (H, W) array, or None if the message is malformed."""
