@@ -3,7 +3,6 @@ errors of the estimate, and the book's per-leg relative error (Chapter 3)."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np

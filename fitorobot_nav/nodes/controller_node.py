@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
 
 from fitorobot_msgs_py import ControllerDiagnostics, Odometry, SlipEstimate, Twist
 from fitorobot_nav.core.control.base import Controller, ReferenceState, SlipEstimate as CoreSlip
@@ -84,7 +87,8 @@ class ControllerNode:
         self.pub_cmd.publish(cmd)
         self._diag(t, e, ms, out.status, out.v_r, out.v_l, out.saturated, out.diagnostics)
 
-    def _diag(self, t, e, ms, status, vr, vl, sat, extras) -> None:  # type: ignore[no-untyped-def]
+    def _diag(self, t: float, e: np.ndarray | None, ms: float, status: str, vr: float, vl: float, sat: bool,
+              extras: Mapping[str, float]) -> None:
         keys = [k for k in extras if k != "params_clipped"]
         self.pub_diag.publish(ControllerDiagnostics(
             header=header(t, "base_link"), controller=self.controller.name, status=status,

@@ -13,7 +13,7 @@ from typing import Any, Callable, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
-from fitorobot_nav.core.models import RobotParams, track_speeds
+from fitorobot_nav.core.models import RobotParams
 
 
 @dataclass(frozen=True)
@@ -119,5 +119,4 @@ __all__ = [
     "ReferenceState",
     "SlipEstimate",
     "saturate_tracks",
-    "track_speeds",
 ]
