@@ -142,11 +142,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from fitorobot_nav.core.control.lmi_design import LmiDesignError
+
     args = build_parser().parse_args(argv)
     if getattr(args, "out", "") is None:
         args.out = f"out/{args.name}"
     try:
         return int(args.func(args))
+    except LmiDesignError as exc:
+        print(f"fitorobot-nav: error: {exc} (run 'fitorobot-nav design lmi' with the same --config "
+              "for the full diagnosis)", file=sys.stderr)
+        return 2
     except ConfigError as exc:
         print(f"fitorobot-nav: error: {exc}", file=sys.stderr)
         return 2

@@ -320,3 +320,31 @@ def test_config_validation() -> None:
         params_from_mapping({"input_bound": "whatever"})
     assert yaml.safe_load((ROOT / "config" / "default.yaml").read_text())["lmi_controller"]["ros__parameters"]
     assert box_from_params(LmiDesignParams()).hi == (0.6, 0.6, 0.25, 0.25)
+
+
+def test_lp_failure_falls_back_to_the_closed_form_and_says_so(monkeypatch, design: LmiDesign) -> None:
+    import fitorobot_nav.core.control.lmi as lmi_mod
+
+    ctrl = lmi_mod.LmiController(design, weights="lp")
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("LP (4.10) failed: simulated")
+
+    monkeypatch.setattr(lmi_mod, "weights_lp", broken)
+    ref = ReferenceState(0.0, 0.0, 0.0, 0.0, 0.5, 0.4)
+    out = ctrl.step(np.array([0.05, -0.02, 0.01]), ref, SlipEstimate(0.1, 0.1))
+    assert "lp_failed_closed_form_used" in out.status and ctrl.lp_failures == 1
+    ref_ctrl = lmi_mod.LmiController(design)  # closed form: the same command
+    same = ref_ctrl.step(np.array([0.05, -0.02, 0.01]), ref, SlipEstimate(0.1, 0.1))
+    assert (out.v_r, out.v_l) == pytest.approx((same.v_r, same.v_l))
+
+
+def test_infeasible_design_stops_the_cli_with_the_diagnosis(tmp_path, capsys) -> None:
+    from fitorobot_nav.cli import main
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("lmi_controller: {ros__parameters: {psi: [0.45, 0.45], psi_theta_deg: 18.0}}\n")
+    assert main(["run", "--controller", "lmi", "--config", str(cfg), "--duration", "2", "--quiet",
+                 "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "status 'infeasible'" in err and "psi_4_39" in err and "largest feasible Psi scaling" in err

@@ -157,13 +157,18 @@ class LmiController:
         mid = 0.5 * (np.asarray(design.box.lo) + np.asarray(design.box.hi))
         self._default_slip = (float(mid[2]), float(mid[3]))
         self._last_slip = self._default_slip
+        self.lp_failures = 0  # LP (4.10) solves that failed and fell back to the closed form
 
     def reset(self) -> None:
         self._last_slip = self._default_slip
 
     def weights(self, gamma: ArrayLike) -> FloatArray:
         if self._lp is not None:
-            return weights_lp(self._box, gamma, data=self._lp)
+            try:
+                return weights_lp(self._box, gamma, data=self._lp)
+            except RuntimeError:
+                # the closed form gives the same convex combination on the box: fall back and count
+                self.lp_failures += 1
         return weights_closed_form(self._box, gamma)
 
     def gain(self, gamma: ArrayLike) -> FloatArray:
@@ -178,7 +183,9 @@ class LmiController:
         gamma = (reference.v_r, reference.v_l, i_r, i_l)
         lo, hi = self._box.lo, self._box.hi
         clipped = any(gamma[k] < lo[k] - 1e-9 or gamma[k] > hi[k] + 1e-9 for k in range(4))  # float noise is not clipping
+        failures = self.lp_failures
         w = self.weights(gamma)  # both methods clip gamma to the box
+        lp_failed = self.lp_failures > failures
         k_gain = (w @ self._gains).reshape(2, 3)
         u = k_gain @ e  # (4.8)
         # constraint mapping (2.24)-(2.25) with the current (real) slip estimate
@@ -201,7 +208,8 @@ class LmiController:
             "saturated": 1.0 if saturated else 0.0,
             "slip_valid": 1.0 if slip.valid else 0.0,
         })
-        flags = [name for name, on in (("params_clipped", clipped), ("saturated", saturated),
+        flags = [name for name, on in (("lp_failed_closed_form_used", lp_failed),
+                                       ("params_clipped", clipped), ("saturated", saturated),
                                        ("outside_ellipsoid", level > 1.0)) if on]
         return ControlOutput(v_r=v_r_s, v_l=v_l_s, saturated=saturated, status="+".join(flags) or "ok",
                              diagnostics=diag)
