@@ -189,8 +189,7 @@ class RunResult:
     summary: dict[str, Any]
     table: dict[str, np.ndarray]
     trajectory: Trajectory
-    controller_diag: dict[str, Any]
-    localisers: dict[str, Any] = field(default_factory=dict)
+    localisers: dict[str, Any] = field(default_factory=dict)  # name -> LocaliserNode (counters)
 
 
 def _start_pose(trajectory: Trajectory, err: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -308,9 +307,11 @@ def run(
         "controller_status": dict(sorted(ctrl.statuses.items())),
         "controller_diagnostics_max": dict(sorted(ctrl.diag_max.items())),
         "track_saturated_steps": int(tracks.saturated_steps),
+        "config_file": opts.config,
+        "parameters": cfg.raw,  # the merged parameter files this run used, for reproducing it
     }
     return RunResult(summary=summary, table=table, trajectory=trajectory,
-                     controller_diag={"compute_ms": ctrl.compute_ms}, localisers={"main": loc, **extra})
+                     localisers={"main": loc, **extra})
 
 
 def _vision_stats(loc: LocaliserNode) -> dict[str, Any]:
