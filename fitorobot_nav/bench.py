@@ -9,6 +9,7 @@ Timings are wall-clock on a shared machine: compare ratios within one run.
 from __future__ import annotations
 
 import importlib
+import itertools
 import json
 import platform
 import time
@@ -46,7 +47,7 @@ def bench_linear_controllers(quick: bool) -> tuple[Samples, Ratios]:
     samples: Samples = {}
     for name in ("oc", "fl"):
         c = make_controller(name, ctx)
-        k = iter(range(10**9))
+        k = itertools.count()
         samples[f"controller.{name}.step"] = time_calls(lambda: c.step(errs[next(k) % 64], ref, slip), 500 if quick else 5000)
     return samples, {}
 
@@ -77,7 +78,7 @@ def bench_lmi(quick: bool) -> tuple[Samples, Ratios]:
     errs = rng.normal(0, [0.05, 0.03, 0.03], (64, 3))
     ctrl = LmiController(design)
     lp = lp_weight_data(box)
-    k = iter(range(10**9))
+    k = itertools.count()
     n = 300 if quick else 3000
 
     def step() -> object:

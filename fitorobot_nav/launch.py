@@ -21,7 +21,7 @@ import yaml
 
 from fitorobot_nav.core.control.base import ControllerContext
 from fitorobot_nav.core.control.registry import controller_names, make_controller
-from fitorobot_nav.core.metrics import StateBox, localization_stats, path_length, tracking_stats
+from fitorobot_nav.core.metrics import run_metrics
 from fitorobot_nav.core.models import RobotParams
 from fitorobot_nav.core.planning import Trajectory, plan, scenario_from_mapping
 from fitorobot_nav.core.sim.terrain import TerrainParams
@@ -32,7 +32,7 @@ from fitorobot_nav.nodes.localiser_node import LOCALIZATION_METHODS, VISION_METH
 from fitorobot_nav.nodes.plant_node import PlantNode, PlantNodeParams
 from fitorobot_nav.nodes.planner_node import PlannerNode, PlannerNodeParams
 from fitorobot_nav.nodes.track_loops_node import TrackLoopsNode, TrackLoopsNodeParams
-from fitorobot_nav.params import ConfigError, from_mapping
+from fitorobot_nav.params import ConfigError, from_mapping, to_mapping
 from fitorobot_nav.runtime.api import make_transport, transport_names
 
 SCENARIOS = ("circle", "u-shape", "square", "s-shape", "loc-circle")
@@ -273,32 +273,23 @@ def run(
     bus.shutdown()
 
     table = ev.table()
-    active = table["t"] <= trajectory.duration  # the plan's span (the tail only holds the end pose)
-    errors = np.column_stack([table["e_x"], table["e_y"], table["e_th"]])[active]
-    true_pose = np.column_stack([table["x_true"], table["y_true"], table["th_true"]])
-    est_pose = np.column_stack([table["x_est"], table["y_est"], table["th_est"]])
-    ok = np.all(np.isfinite(est_pose), axis=1)
+    metrics = run_metrics(table, trajectory.duration)
     cm = np.asarray(ctrl.compute_ms) if ctrl.compute_ms else np.zeros(1)
     summary: dict[str, Any] = {
         "scenario": opts.scenario, "controller": opts.controller, "terrain": opts.terrain,
         "transport": opts.transport, "seed": opts.seed,
         "sim_time_s": float(duration), "wall_time_s": float(wall),
-        "distance_m": path_length(true_pose),
+        "distance_m": metrics["distance_m"],
         "reference_length_m": trajectory.length_m,
-        "tracking": tracking_stats(errors),
+        "tracking": metrics["tracking"],
         # the method name sits inside the block (and as localization_method): the
         # issue's schema names both the method and the metrics block "localization"
         "localization_method": opts.localization,
-        "localization": {"method": opts.localization,
-                         **(localization_stats(true_pose[ok], est_pose[ok]) if ok.any() else {})},
-        "slip": {
-            "true_mean_right_pct": float(100 * np.mean(table["slip_r_true"])),
-            "true_mean_left_pct": float(100 * np.mean(table["slip_l_true"])),
-            "estimated_mean_pct": float(100 * np.mean(0.5 * (table["slip_r_est"] + table["slip_l_est"]))),
-        },
+        "localization": {"method": opts.localization, **metrics["localization"]},
+        "slip": metrics["slip"],
         "compute": {"controller_ms_median": float(np.median(cm)), "controller_ms_p99": float(np.percentile(cm, 99)),
                     **(_frame_times(loc) if loc.vision else {})},
-        "constraints": {"state_violations": StateBox().violations(errors), "input_violations": int(ctrl.saturations)},
+        "constraints": {"state_violations": metrics["state_violations"], "input_violations": int(ctrl.saturations)},
         "faults": {
             "rejected_messages": int(plant.rejected.count + loc.rejected.count + ctrl.rejected.count + tracks.rejected.count),
             "command_timeouts": int(tracks.timeouts),
@@ -308,7 +299,10 @@ def run(
         "controller_diagnostics_max": dict(sorted(ctrl.diag_max.items())),
         "track_saturated_steps": int(tracks.saturated_steps),
         "config_file": opts.config,
-        "parameters": cfg.raw,  # the merged parameter files this run used, for reproducing it
+        # every validated parameter of the run (defaults included), for reproducing it
+        "parameters": {name: to_mapping(p) for name, p in
+                       {**{n: getattr(cfg, n) for n in (*NODE_PARAMS, "lmi_controller")},
+                        "plant": plant_params, "localiser": loc_params}.items() if p is not None},
     }
     return RunResult(summary=summary, table=table, trajectory=trajectory,
                      localisers={"main": loc, **extra})

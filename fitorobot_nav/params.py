@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
 import typing
 from typing import Any, Mapping, TypeVar
 
@@ -48,7 +49,7 @@ def _type_ok(value: Any, tp: Any) -> tuple[bool, Any]:
         if not all(ok for ok, _ in items):
             return False, value
         return True, tuple(v for _, v in items)
-    if origin is typing.Union or str(origin) == "<class 'types.UnionType'>":
+    if origin is typing.Union or origin is types.UnionType:
         for a in typing.get_args(tp):
             if a is type(None) and value is None:
                 return True, None
@@ -127,6 +128,15 @@ def from_mapping(cls: type[T], values: Mapping[str, Any] | None, where: str = ""
         return cls(**kwargs)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{where or cls.__name__}: {exc}") from None
+
+
+def check_choices(obj: Any) -> None:
+    """For a parameter dataclass's __post_init__: every field with ``choices`` metadata
+    holds one of them (direct construction gets the same check as :func:`from_mapping`)."""
+    for f in dataclasses.fields(obj):
+        choices = f.metadata.get("choices")
+        if choices is not None and getattr(obj, f.name) not in choices:
+            raise ValueError(f"{f.name} must be one of {tuple(choices)}, got {getattr(obj, f.name)!r}")
 
 
 def to_mapping(obj: Any) -> dict[str, Any]:

@@ -4,6 +4,7 @@ errors of the estimate, and the book's per-leg relative error (Chapter 3)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -72,3 +73,28 @@ def leg_relative_error(true_xy: np.ndarray, est_xy: np.ndarray, legs: np.ndarray
     total = float(sum(lengths))
     return {"part_errors_m": errs, "part_lengths_m": lengths,
             "relative_error_pct": 100.0 * float(sum(errs)) / total if total > 0 else 0.0}
+
+
+def run_metrics(table: Mapping[str, np.ndarray], plan_duration: float, box: StateBox | None = None) -> dict[str, Any]:
+    """The summary's metric blocks from the evaluation table (columns of the evaluation node).
+
+    Tracking errors (2.9) are against the true pose over the plan's span (the tail after the
+    plan only holds the end pose); localisation compares the estimate with the truth
+    wherever the estimate exists.
+    """
+    active = table["t"] <= plan_duration
+    errors = np.column_stack([table["e_x"], table["e_y"], table["e_th"]])[active]
+    true_pose = np.column_stack([table["x_true"], table["y_true"], table["th_true"]])
+    est_pose = np.column_stack([table["x_est"], table["y_est"], table["th_est"]])
+    ok = np.all(np.isfinite(est_pose), axis=1)
+    return {
+        "distance_m": path_length(true_pose),
+        "tracking": tracking_stats(errors),
+        "localization": localization_stats(true_pose[ok], est_pose[ok]) if ok.any() else {},
+        "slip": {
+            "true_mean_right_pct": float(100 * np.mean(table["slip_r_true"])),
+            "true_mean_left_pct": float(100 * np.mean(table["slip_l_true"])),
+            "estimated_mean_pct": float(100 * np.mean(0.5 * (table["slip_r_est"] + table["slip_l_est"]))),
+        },
+        "state_violations": (box or StateBox()).violations(errors),
+    }

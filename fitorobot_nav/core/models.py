@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from itertools import product
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -64,10 +63,6 @@ def slipping_track_speeds(u: ArrayLike, slip: ArrayLike) -> FloatArray:
 # --------------------------------------------------------------------------- pose models
 
 
-def _unicycle_derivative(q: FloatArray, v: float, omega: float) -> FloatArray:
-    return np.array([v * math.cos(q[2]), v * math.sin(q[2]), omega])
-
-
 def _unicycle_step(q: FloatArray, v: float, omega: float, dt: float) -> FloatArray:
     """Exact integration of the unicycle for constant (v, omega) over dt.
 
@@ -98,13 +93,6 @@ def ekm_step(
     """
     u_sl = slipping_track_speeds(u, slip)
     return ckm_step(q, u_sl, dt, params)
-
-
-def ekm_derivative(q: ArrayLike, u: ArrayLike, params: RobotParams, slip: ArrayLike = (0.0, 0.0)) -> FloatArray:
-    """Right-hand side of (2.5)."""
-    u_sl = slipping_track_speeds(u, slip)
-    v, omega = body_velocities(float(u_sl[0]), float(u_sl[1]), params.b)
-    return _unicycle_derivative(np.asarray(q, dtype=float), v, omega)
 
 
 # --------------------------------------------------------------------------- tracking error
@@ -270,7 +258,3 @@ class ParameterBox:
                 w[j] *= t[k] if (j >> k) & 1 else 1.0 - t[k]
         return w
 
-
-def box_vertices_product(lo: ArrayLike, hi: ArrayLike) -> list[tuple[float, ...]]:
-    """All corners of an axis-aligned box (any dimension)."""
-    return list(product(*zip(np.asarray(lo, dtype=float), np.asarray(hi, dtype=float))))

@@ -46,8 +46,6 @@ class PlantNode:
         self.rng = rng
         self.effort = np.zeros(2)
         self.rejected = RejectCounter()
-        self._last_enc: np.ndarray | None = None
-        self._last_enc_t = 0.0
         self._every = max(1, round(1.0 / (params.sensor_rate_hz * params.plant.dt)))
         self._k = 0
         self.pub_js = node.create_publisher(JointState, "/joint_states", QOS_SENSOR_DATA)
@@ -81,12 +79,7 @@ class PlantNode:
         if self._k % self._every:
             return
         t = self.node.now()
-        enc = self.encoders.read(s.sprocket_angle, self.rng)
-        if self._last_enc is None:
-            vel = np.zeros(2)
-        else:
-            vel = (enc - self._last_enc) / (t - self._last_enc_t)
-        self._last_enc, self._last_enc_t = enc, t
+        enc, vel = self.encoders.sample(s.sprocket_angle, t, self.rng)
         self.pub_js.publish(joint_state_msg(t, enc, vel))
         v, w = s.real_velocities(self.robot.b)
         self.pub_gt.publish(odometry_msg(t, s.pose, v, w, frame_id="world"))

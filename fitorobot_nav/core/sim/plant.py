@@ -128,9 +128,19 @@ class Plant:
 
 @dataclass
 class Encoders:
-    """Incremental encoders: quantised, noisy sprocket angles."""
+    """Incremental encoders: quantised, noisy sprocket angles, and the driver's velocity
+    (the difference of two readings over their interval)."""
 
     params: EncoderParams
+    _last: np.ndarray | None = None
+    _last_t: float = 0.0
+
+    def sample(self, angle: np.ndarray, t: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """(angles, angular velocities) at time t; the first sample reports zero velocity."""
+        enc = self.read(angle, rng)
+        vel = np.zeros(2) if self._last is None else (enc - self._last) / (t - self._last_t)
+        self._last, self._last_t = enc, t
+        return enc, vel
 
     def read(self, angle: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         res = 2.0 * math.pi / self.params.counts_per_rev

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from fitorobot_nav.params import check_choices
 
 TERRAINS: tuple[str, ...] = ("sand", "gravel", "grass", "pavement")
 
@@ -44,8 +45,7 @@ class TextureParams:
                                                             "doc": "ground size of one shadow/patch pixel [m]"})
 
     def __post_init__(self) -> None:
-        if self.terrain not in TERRAINS:
-            raise ValueError(f"terrain must be one of {TERRAINS}, got {self.terrain!r}")
+        check_choices(self)
 
 
 @dataclass(frozen=True, eq=False)

@@ -38,8 +38,25 @@ def _principal(c: float | None, n: int) -> float:
     return (n - 1) / 2.0 if c is None else float(c)
 
 
+class _PrincipalPoint:
+    """cx/cy default to the image centre (fields cx, cy, width, height of the dataclass)."""
+
+    cx: float | None
+    cy: float | None
+    width: int
+    height: int
+
+    @property
+    def cx_px(self) -> float:
+        return _principal(self.cx, self.width)
+
+    @property
+    def cy_px(self) -> float:
+        return _principal(self.cy, self.height)
+
+
 @dataclass(frozen=True)
-class GroundCameraGeometry:
+class GroundCameraGeometry(_PrincipalPoint):
     """Downward-looking ground camera (Fig. 3.2, Section 3.3.1)."""
 
     width: int = field(default=320, metadata={"range": (32, 4096), "doc": "image width W^g [px]"})
@@ -56,14 +73,6 @@ class GroundCameraGeometry:
                                                      "doc": "camera height above the ground Z (Section 3.3.1) [m]"})
     offset_m: float = field(default=0.6, metadata={"range": (0.0, 5.0),
                                                     "doc": "forward offset l of the camera from the robot centre (Remark 5) [m]"})
-
-    @property
-    def cx_px(self) -> float:
-        return _principal(self.cx, self.width)
-
-    @property
-    def cy_px(self) -> float:
-        return _principal(self.cy, self.height)
 
     @property
     def metres_per_px_u(self) -> float:
@@ -84,7 +93,7 @@ class GroundCameraGeometry:
 
 
 @dataclass(frozen=True)
-class PanCameraGeometry:
+class PanCameraGeometry(_PrincipalPoint):
     """Forward-looking camera for the visual compass (Fig. 3.3)."""
 
     width: int = field(default=320, metadata={"range": (32, 4096), "doc": "image width W^e [px]"})
@@ -95,14 +104,6 @@ class PanCameraGeometry:
                                                       "doc": "principal point column [px]; None: (W-1)/2"})
     cy: float | None = field(default=None, metadata={"range": (0.0, 4096.0),
                                                       "doc": "principal point row [px]; None: (H-1)/2"})
-
-    @property
-    def cx_px(self) -> float:
-        return _principal(self.cx, self.width)
-
-    @property
-    def cy_px(self) -> float:
-        return _principal(self.cy, self.height)
 
     def column_shift(self, dtheta: float) -> float:
         """Delta u of (3.12) for a turn dtheta (CCW positive): -fx tan(dtheta), inverse of (3.13)."""

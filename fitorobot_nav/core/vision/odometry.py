@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 
 from fitorobot_nav.core.vision.geometry import GroundCameraGeometry, PanCameraGeometry
 from fitorobot_nav.core.vision.matching import Match, Rect, match, rotated_template, template_rect, window_rect
+from fitorobot_nav.params import check_choices
 
 METHODS: tuple[str, ...] = ("vo", "vo-vc")
 U8 = NDArray[np.uint8]
@@ -115,8 +116,7 @@ class VOParams:
         "range": (0.0, 10.0), "doc": "std of a fallback displacement, proportional part"})
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        check_choices(self)
 
 
 @dataclass(frozen=True, eq=False)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from fitorobot_nav.params import check_choices
 
 MEAN_MODES: tuple[str, ...] = ("ratio_of_means", "mean_of_ratios")
 
@@ -46,8 +47,7 @@ class SlipParams:
                                                        "doc": "slip reported before the first valid sample"})
 
     def __post_init__(self) -> None:
-        if self.mean_mode not in MEAN_MODES:
-            raise ValueError(f"mean_mode must be one of {MEAN_MODES}, got {self.mean_mode!r}")
+        check_choices(self)
 
 
 @dataclass(frozen=True)
