@@ -112,3 +112,28 @@ def test_multilinear_weights_reproduce_a_gamma(t):
     a_mix = sum(wj * m.discrete_error_matrices(v, 0.35, P.b)[0] for wj, v in zip(w, verts))
     assert np.allclose(a_mix, m.discrete_error_matrices(gamma, 0.35, P.b)[0], atol=1e-12)
     assert np.allclose(w @ verts, gamma)
+
+
+@given(speeds, speeds, slips, slips)
+def test_nominal_matrix_is_a_gamma_at_the_nominal_slip(vrf, vlf, ir, il):
+    # (2.29) is (2.27) with the slips fixed at their nominal values
+    a_v = m.nominal_error_matrix([vrf, vlf], [ir, il], 0.35, P.b)
+    assert np.allclose(a_v, m.discrete_error_matrices([vrf, vlf, ir, il], 0.35, P.b)[0])
+
+
+def test_fl_matrix_closed_loop_has_the_books_characteristic_polynomial():
+    # (4.2)-(4.3): with u' of (4.1) and kappa1 = kappa3 the closed loop of (2.22) has
+    # det(sI - A'_cl) = (s + k1)(s^2 + k1 s + k2 v + omega^2 - vartheta omega).
+    # With kappa2 of (4.6) the constant term is alpha^2 + omega vartheta (v - 1): the poles of
+    # (4.4) are exact only for vartheta = 0 or v = 1 m/s (kappa2 = beta v + omega vartheta / v
+    # would place them exactly); the controller keeps the book's (4.6).
+    v, w, vartheta, xi, beta = 0.55, 0.2, 0.03, 0.6, 1.0
+    alpha = math.sqrt(w * w + beta * v * v)
+    k1, k2 = 2 * xi * alpha, beta * v + w * vartheta
+    a = m.fl_continuous_matrix(v, w, vartheta)
+    bmat = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
+    k = np.array([[-k1, 0.0, 0.0], [0.0, -k2, -k1]])
+    got = np.poly(a + bmat @ k)
+    want = np.polymul([1, k1], [1, k1, k2 * v + w * w - vartheta * w])
+    assert np.allclose(got, want, atol=1e-12)
+    assert want[-1] == pytest.approx(k1 * (alpha**2 + w * vartheta * (v - 1)))
