@@ -18,7 +18,7 @@ plant:
       track_width_m: 0.2
       internal_resistance: 0.03
     plant:
-      dt: 0.01
+      dt: 0.02        # physics step: BDF2 is L-stable, halving it moves a 30 s path by ~1 cm at most (docs/plant.md)
       actuator: {tau_s: 0.25}
       encoder: {counts_per_rev: 4096, angle_noise_rad: 0.0005}
       slip_sensor: {noise_std: 0.01}

@@ -63,7 +63,7 @@ def bench_run(quick: bool) -> tuple[Samples, Ratios]:
 
     walls, sims = [], []
     for _ in range(1 if quick else 3):
-        r = run(RunOptions(scenario="circle", controller="fl", terrain="gravel", seed=0))
+        r = run(RunOptions())  # the default run, as `fitorobot-nav run` (circle, mpc, gravel, vo-vc)
         walls.append(1000.0 * r.summary["wall_time_s"])
         sims.append(r.summary["sim_time_s"])
     return {"run.circle.wall": walls}, {"run.realtime_factor": float(sims[0] / (np.median(walls) / 1000.0))}

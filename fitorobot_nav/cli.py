@@ -374,8 +374,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args: argparse.Namespace | None = None
     try:
-        from fitorobot_nav.core.control.lmi_design import LmiDesignError
-        from fitorobot_nav.core.control.tube_design import TubeDesignError
+        from fitorobot_nav.core.control.errors import LmiDesignError, TubeDesignError
 
         parser = build_parser()
         args, extra = parser.parse_known_args(argv)

@@ -216,7 +216,7 @@ def load_trajectory(name: str, robot: RobotParams, grid_dt: float = 0.01) -> Tra
 @dataclass(frozen=True)
 class RunOptions:
     scenario: str = "circle"
-    controller: str = "fl"
+    controller: str = "mpc"  # the book's best (Chapter 5), the command line's default too
     terrain: str = "gravel"
     localization: str = "vo-vc"
     transport: str = "inproc"

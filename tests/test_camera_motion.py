@@ -188,6 +188,36 @@ def test_exact_discretisation_does_not_depend_on_the_step():
     assert out[0] > 0  # a left turn rolls the chassis outwards: left side up
 
 
+@pytest.mark.parametrize("zeta", [0.01, 0.3, 1.0, 1.0 + 1e-9, 2.5, 5.0])
+@pytest.mark.parametrize("dt", [1e-4, 0.01, 0.2])
+def test_closed_form_discretisation_is_scipys_matrix_exponential(zeta, dt):
+    from scipy.linalg import expm
+
+    from fitorobot_nav.core.sim.suspension import _zoh
+
+    w = 2 * math.pi * 3.0
+    big = np.zeros((3, 3))  # [[A, b], [0, 0]] dt: the held-input exponential, computed independently
+    big[:2, :2] = np.array([[0.0, 1.0], [-w * w, -2.0 * zeta * w]]) * dt
+    big[1, 2] = w * w * dt
+    e = expm(big)
+    ad, bd = _zoh(w, zeta, dt)
+    # measured: <= 3e-14 over these cases (critical damping included)
+    assert np.abs(ad - e[:2, :2]).max() < 1e-10 and np.abs(bd - e[:2, 2]).max() < 1e-10
+
+
+def test_bilinear_height_is_the_grid_at_nodes_and_periodic():
+    g = GroundProfile(SuspensionParams(roughness_std_m=0.008))
+    n, res = g.n, g.res
+    i, j = np.array([0, 5, n - 1, 17]), np.array([0, 9, n - 1, 3])
+    assert np.allclose(g.height(j * res, i * res), g.grid[i, j], atol=1e-15)
+    # a point between four nodes: the bilinear mix, also across the periodic seam (column n-1 to 0)
+    x, y = (n - 1 + 0.25) * res, (3 + 0.5) * res
+    want = (0.75 * 0.5 * g.grid[3, n - 1] + 0.25 * 0.5 * g.grid[3, 0]
+            + 0.75 * 0.5 * g.grid[4, n - 1] + 0.25 * 0.5 * g.grid[4, 0])
+    assert float(g.height(np.array([x]), np.array([y]))[0]) == pytest.approx(want, abs=1e-15)
+    assert np.allclose(g.height(j * res + n * res, i * res - 3 * n * res), g.grid[i, j], atol=1e-12)
+
+
 def test_ground_input_of_a_tilted_plane():
     s = Suspension(SuspensionParams(), 0.5)
     alpha, beta = 0.03, -0.02  # world slopes dh/dx, dh/dy

@@ -5,3 +5,5 @@
 plant:
   ros__parameters:
     model: kinematic
+    plant:
+      dt: 0.01   # the book's model as the earlier runs integrated it (its tests' figures)

@@ -1,70 +1,124 @@
-"""Draw a run's figures in a helper process that imports matplotlib while the run simulates.
+"""Draw a run's figures in helper processes that import matplotlib while the run simulates.
 
-Importing matplotlib and drawing the three PNGs take about as long as the default run's
-simulation; on a machine with a second core the import overlaps the simulation:
+Importing matplotlib (about 0.4 s) and drawing the three PNGs (about 0.4 s) would double the
+default run's wall time. One helper, forked before the simulation, imports matplotlib and
+draws a throw-away figure on the other core while the run simulates, then forks a second
+helper (a copy with matplotlib loaded, so the import is paid once); at the end the two draw
+the figures in parallel:
 
-    figs = BackgroundFigures()            # before the simulation: forks, imports matplotlib
+    figs = BackgroundFigures()            # before the simulation
     ... simulate, write and print the summary ...
-    paths = figs.draw(table, out_dir, title)   # the figures, drawn by the helper
+    paths = figs.draw(table, out_dir, title)   # the figures, drawn by the helpers
     figs.close()
 
-Without ``fork`` (or if the helper fails to start) it draws in this process.
+Without ``fork``, or if a helper fails to start or dies, its figures are drawn in this process.
 """
 
 from __future__ import annotations
 
+import gc
 import multiprocessing
+import os
 import signal
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+# plots.RUN_FIGURES' names in its order (this module must not import matplotlib: a test checks
+# they agree), split between the two helpers by drawing time (measured: errors 0.14 s, track
+# speeds 0.14 s, trajectory 0.10 s)
+FIGURE_NAMES = ("trajectory.png", "errors.png", "track_speeds.png")
+GROUPS: tuple[tuple[str, ...], tuple[str, ...]] = (("errors.png", "trajectory.png"), ("track_speeds.png",))
 
-def _serve(conn: Connection) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it ends this process
-    from fitorobot_nav.reporting.plots import plot_run  # the slow part, overlapping the simulation
+
+def _answer(conn: Connection) -> None:
+    from fitorobot_nav.reporting.plots import plot_run
 
     try:
-        table, out_dir, title = conn.recv()
-    except EOFError:
+        table, out_dir, title, names = conn.recv()
+    except EOFError:  # the run ended without figures
         return
     try:
-        conn.send((True, [str(p) for p in plot_run(table, Path(out_dir), title)]))
+        conn.send((True, [str(p) for p in plot_run(table, Path(out_dir), title, names)]))
     except Exception as exc:  # reported to the parent, which raises it
         conn.send((False, f"{type(exc).__name__}: {exc}"))
 
 
+def _serve(first: Connection, second: Connection) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it ends this process
+    gc.freeze()  # the parent's objects stay shared: no copy-on-write from this process's collector
+    from fitorobot_nav.reporting.plots import warm_up  # the slow part, overlapping the simulation
+
+    warm_up()
+    pid = os.fork()
+    if pid == 0:  # the second helper
+        first.close()
+        try:
+            _answer(second)
+        finally:
+            os._exit(0)
+    second.close()
+    _answer(first)
+    os.waitpid(pid, 0)
+
+
 class BackgroundFigures:
     def __init__(self) -> None:
+        self.groups = GROUPS
         self._proc: Any = None
+        self._conns: list[Connection | None] = [None, None]
         if "fork" not in multiprocessing.get_all_start_methods():
             return
         ctx = multiprocessing.get_context("fork")
-        self._conn, child = ctx.Pipe()
+        pipes = [ctx.Pipe() for _ in self.groups]
         try:
-            self._proc = ctx.Process(target=_serve, args=(child,), daemon=True)
+            self._proc = ctx.Process(target=_serve, args=(pipes[0][1], pipes[1][1]), daemon=True)
             self._proc.start()
+            self._conns = [p[0] for p in pipes]
         except OSError:
             self._proc = None
-        child.close()
+        for p in pipes:
+            p[1].close()
 
     def draw(self, table: Mapping[str, np.ndarray], out_dir: Path, title: str) -> list[Path]:
-        if self._proc is None or not self._proc.is_alive():
+        """The figures of both groups, in plots.RUN_FIGURES order."""
+        data = {k: np.asarray(v) for k, v in table.items()}
+        pending: list[tuple[tuple[str, ...], Connection]] = []
+        local: list[str] = []
+        for names, conn in zip(self.groups, self._conns):
+            try:
+                if conn is None:
+                    raise OSError("no helper")
+                conn.send((data, str(out_dir), title, names))
+                pending.append((names, conn))
+            except OSError:  # no helper, or it died
+                local += names
+        done: list[Path] = []
+        for names, conn in pending:
+            try:
+                ok, res = conn.recv()
+            except (EOFError, OSError):  # the helper died: draw its figures here
+                local += names
+                continue
+            if not ok:
+                raise RuntimeError(f"drawing the figures failed: {res}")
+            done += [Path(p) for p in res]
+        if local:
             from fitorobot_nav.reporting.plots import plot_run
 
-            return plot_run(table, out_dir, title)
-        self._conn.send(({k: np.asarray(v) for k, v in table.items()}, str(out_dir), title))
-        ok, res = self._conn.recv()
-        if not ok:
-            raise RuntimeError(f"drawing the figures failed: {res}")
-        return [Path(p) for p in res]
+            done += plot_run(data, out_dir, title, local)
+        order = {n: k for k, n in enumerate(FIGURE_NAMES)}
+        return sorted(done, key=lambda p: order.get(p.name, len(order)))
 
     def close(self) -> None:
+        for conn in self._conns:
+            if conn is not None:
+                conn.close()  # a helper still waiting for figures reads EOF and ends
+        self._conns = [None, None]
         if self._proc is not None:
-            self._conn.close()
             self._proc.join(timeout=5)
             if self._proc.is_alive():
                 self._proc.terminate()

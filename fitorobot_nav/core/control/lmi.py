@@ -37,7 +37,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import linprog
 
 from fitorobot_nav.core.control.base import (
     ControllerContext,
@@ -56,6 +55,7 @@ from fitorobot_nav.core.control.lmi_design import (
     params_from_mapping,
     synthesize_lmi,
 )
+from fitorobot_nav.core.control.lp import linprog
 from fitorobot_nav.core.control.registry import ControllerConfig, Preparer
 from fitorobot_nav.core.models import ParameterBox, RobotParams
 from fitorobot_nav.core.planning import Trajectory

@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from fitorobot_nav.core.control.errors import LmiDesignError
 from fitorobot_nav.core.models import ParameterBox, RobotParams, discrete_error_matrices
 from fitorobot_nav.params import from_mapping, to_mapping
 
@@ -426,19 +427,6 @@ class LmiSolveOutcome:
     design: LmiDesign | None
     infeasibility: InfeasibilityReport | None
     solve_time_s: float
-
-
-class LmiDesignError(RuntimeError):
-    """(4.40) was not solved to a certified optimum."""
-
-    def __init__(self, outcome: LmiSolveOutcome) -> None:
-        msg = f"LMI design (4.40) status '{outcome.status}'"
-        if outcome.infeasibility is not None:
-            rep = outcome.infeasibility
-            msg += f"; infeasible families: {list(rep.culprits) or [list(p) for p in rep.culprit_pairs]}"
-            msg += f"; largest feasible Psi scaling: {rep.psi_scale_max}"
-        super().__init__(msg)
-        self.outcome = outcome
 
 
 def _frozen(a: FloatArray) -> FloatArray:

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import linprog
+
+from fitorobot_nav.core.control.lp import linprog
 
 FloatArray = NDArray[np.float64]
 

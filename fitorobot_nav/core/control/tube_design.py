@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import solve_discrete_are
 
+from fitorobot_nav.core.control.errors import TubeDesignError
 from fitorobot_nav.core.control.sets import Polytope, Zonotope, maximal_rpi
 from fitorobot_nav.core.models import RobotParams, nominal_error_matrix
 from fitorobot_nav.params import check_choices, to_mapping
@@ -85,14 +85,6 @@ class MpcParams:
         return np.array([self.w_max[0], self.w_max[1], math.radians(self.w_max[2])])
 
 
-class TubeDesignError(RuntimeError):
-    """The design cannot be completed (empty tightened set, empty or unconverged terminal set)."""
-
-    def __init__(self, message: str, report: Mapping[str, Any]) -> None:
-        super().__init__(message)
-        self.report = dict(report)
-
-
 def b_matrix(ts: float) -> FloatArray:
     return ts * np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
 
@@ -122,6 +114,8 @@ def local_gains(params: MpcParams, b: float) -> dict[str, FloatArray]:
     bd = b_matrix(ts)
     q, r = np.diag(params.q_lqr), np.diag(params.r_lqr)
     try:
+        from scipy.linalg import solve_discrete_are  # offline only: keeps scipy.linalg out of a cached run
+
         x = solve_discrete_are(a_n, bd, q, r)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise TubeDesignError(f"the LQR (5.13) about the nominal speed {vbar} m/s has no stabilising solution ({exc}): "

@@ -34,7 +34,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import expm
 
 from fitorobot_nav.core.sim.cameras import CameraAttitude
 from fitorobot_nav.core.sim.textures import _noise
@@ -83,27 +82,43 @@ class GroundProfile:
         self.grid: NDArray[np.float64] = h - h.mean()
         self.res = res
         self.n = n
+        # the grid with its first row and column repeated at the end: the four corners of a
+        # cell are then flat[k], flat[k + 1], flat[k + n + 1], flat[k + n + 2], no wrap-around
+        self._flat = np.pad(self.grid, ((0, 1), (0, 1)), mode="wrap").ravel()
 
     def height(self, x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
-        """h at world points (x, y) [m] (periodic)."""
-        c, r = x / self.res, y / self.res
+        """h at world points (x, y) [m] (periodic), bilinear between grid cells."""
+        c, r = np.asarray(x) / self.res, np.asarray(y) / self.res
         c0, r0 = np.floor(c), np.floor(r)
         a, b = c - c0, r - r0
-        i0, j0 = r0.astype(int) % self.n, c0.astype(int) % self.n
-        i1, j1 = (i0 + 1) % self.n, (j0 + 1) % self.n
-        g = self.grid
-        return np.asarray((1 - a) * (1 - b) * g[i0, j0] + a * (1 - b) * g[i0, j1]
-                          + (1 - a) * b * g[i1, j0] + a * b * g[i1, j1], dtype=np.float64)
+        n1 = self.n + 1
+        k = (r0.astype(np.int64) % self.n) * n1 + c0.astype(np.int64) % self.n
+        f = self._flat
+        v00, v01, v10, v11 = f[k], f[k + 1], f[k + n1], f[k + n1 + 1]
+        return np.asarray(v00 + a * (v01 - v00) + b * (v10 - v00) + a * b * (v00 - v01 - v10 + v11), dtype=np.float64)
 
 
 def _zoh(w: float, zeta: float, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Exact discretisation of q'' = w^2 (u - q) - 2 zeta w q' (state [q, q']) for u held over dt."""
-    a = np.array([[0.0, 1.0], [-w * w, -2.0 * zeta * w]])
-    b = np.array([[0.0], [w * w]])
-    big = np.zeros((3, 3))
-    big[:2, :2], big[:2, 2:] = a * dt, b * dt
-    e = expm(big)
-    return e[:2, :2], e[:2, 2]
+    """Exact discretisation of q'' = w^2 (u - q) - 2 zeta w q' (state [q, q']) for u held over dt.
+
+    A = [[0, 1], [-w^2, -2 zeta w]] is 2x2, so its exponential has the closed form of
+    Cayley-Hamilton: with s = tr(A) / 2 and N = A - s I, N^2 = delta I, delta = w^2 (zeta^2 - 1),
+    and exp(A dt) = e^(s dt) (C I + S N), C = cosh(sqrt(delta) dt), S = sinh(sqrt(delta) dt) /
+    sqrt(delta) (cos and sin for delta < 0; 1 and dt at delta = 0). The held input's fixed point
+    is [u, 0], so b_d = (I - A_d) [1, 0]^T. (tests/test_suspension.py checks it against scipy's expm.)
+    """
+    s = -zeta * w
+    delta = w * w * (zeta * zeta - 1.0)
+    r = math.sqrt(abs(delta))
+    if r * dt < 1e-8:
+        c, sn = 1.0, dt
+    elif delta > 0:
+        c, sn = math.cosh(r * dt), math.sinh(r * dt) / r
+    else:
+        c, sn = math.cos(r * dt), math.sin(r * dt) / r
+    n = np.array([[-s, 1.0], [-w * w, s]])
+    ad = math.exp(s * dt) * (c * np.eye(2) + sn * n)
+    return ad, np.eye(2)[:, 0] - ad[:, 0]
 
 
 class Suspension:
@@ -118,8 +133,15 @@ class Suspension:
         # body-frame sample points: right track then left track
         self._bx = np.concatenate([xs, xs])
         self._by = np.concatenate([np.full(k, -0.5 * b), np.full(k, 0.5 * b)])
-        self._xs = xs
-        self._k = k
+        # the least-squares fit of the samples is linear in the heights: heave = the mean of
+        # all, pitch slope = the mean of the two tracks' line slopes, roll = (left mean - right
+        # mean) / b, one (3, 2k) matrix applied at every step
+        xc = xs - xs.mean()
+        den = float(np.sum(xc * xc))
+        ones = np.full(k, 1.0 / k)
+        self._fit = np.array([np.concatenate([ones, ones]) / 2.0,
+                              np.concatenate([xc, xc]) / (2.0 * den),
+                              np.concatenate([-ones, ones]) / b])
         self._state = np.zeros((3, 2))  # heave, pitch, roll: [value, rate]
         self._v_prev: float | None = None
         self._pose: NDArray[np.float64] | None = None
@@ -131,12 +153,8 @@ class Suspension:
         c, s = math.cos(float(pose[2])), math.sin(float(pose[2]))
         wx = float(pose[0]) + c * self._bx - s * self._by
         wy = float(pose[1]) + s * self._bx + c * self._by
-        h = self.profile.height(wx, wy)
-        hr, hl = h[:self._k], h[self._k:]
-        xs = self._xs
-        den = float(np.sum(xs * xs))
-        slope = 0.5 * (float(np.sum(xs * (hr - hr.mean()))) + float(np.sum(xs * (hl - hl.mean())))) / den
-        return float(h.mean()), math.atan(slope), math.atan((float(hl.mean()) - float(hr.mean())) / self.b)
+        heave, slope, roll = self._fit @ self.profile.height(wx, wy)
+        return float(heave), math.atan(float(slope)), math.atan(float(roll))
 
     def step(self, pose: NDArray[np.float64], v: float, omega: float, dt: float) -> CameraAttitude:
         """Advance by dt at the plant's pose and body velocities; returns the new attitude."""

@@ -198,18 +198,26 @@ class TrackSoilModel:
         self._y3 = self.y[None, :, None]
         self._x3 = self.x[None, None, :]
         self._mr_ground, self._mr_internal = -self.r_ground, -self.r_internal
+        self._cache: tuple[tuple[float, ...], PatchConstants] | None = None
 
     def prepare(self, sign: FloatArray, factors: FloatArray, theta: float) -> PatchConstants:
         """Per-step constants: the direction each track moves (``sign`` (2,), +1 forward),
-        the local soil factors (2 fields, 2 tracks: strength, K) and the heading (slope)."""
+        the local soil factors (2 fields, 2 tracks: strength, K) and the heading (slope).
+        They change only when a track reverses, the soil factors are refreshed or (on a
+        slope) the heading moves, so the last ones are reused (compared by value)."""
+        key = (*sign.tolist(), *factors.ravel().tolist(), theta if self.slope_force else 0.0)
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1]
         d = self.L / 2 - sign[:, None] * self.x[None, :]  # distance travelled in contact (2, N)
         slope = (0.0, 0.0)
         if self.slope_force:
             a = self.slope_heading - theta
             slope = (-self.slope_force * math.cos(a), -self.slope_force * math.sin(a))
-        return PatchConstants(d=d, dq=sign[:, None] * self.q[None, :],
-                              coef=((self.tau_max * self.dA) * factors[0])[None, :, None],
-                              invK=(1.0 / (self.soil.shear_modulus_m * factors[1]))[None, :, None], slope=slope)
+        c = PatchConstants(d=d, dq=sign[:, None] * self.q[None, :],
+                           coef=((self.tau_max * self.dA) * factors[0])[None, :, None],
+                           invK=(1.0 / (self.soil.shear_modulus_m * factors[1]))[None, :, None], slope=slope)
+        self._cache = (key, c)
+        return c
 
     def forces(self, z: FloatArray, c: PatchConstants) -> tuple[FloatArray, FloatArray]:
         """Generalised forces for states z (B, 5) = (v_x, v_y, omega, V_r, V_l).
@@ -221,40 +229,34 @@ class TrackSoilModel:
         d, dq, coef, invK = c.d, c.dq, c.coef, c.invK
         zz = z[:, :, None]
         vx, vy, w, V = zz[:, 0:1], zz[:, 1:2], zz[:, 2:3], zz[:, 3:5]
-        inv = 1.0 / np.sqrt(V * V + veh.v_cap_mps ** 2)
+        inv = 1.0 / np.hypot(V, veh.v_cap_mps)
         ux = (vx - V) - w * self._y3  # slip velocity of each element (B, 2, N)
         uy = vy + w * self._x3
-        jx = ux * inv * d
-        jy = (vy * d + w * dq) * inv
-        r = np.sqrt(jx * jx + jy * jy)
+        r = np.hypot(ux * inv * d, (vy * d + w * dq) * inv)  # |j|, the shear displacement
         # |tau| from the shear displacement; its direction against the slip velocity (Wong &
         # Chiang), averaged exactly over each element: u_y varies linearly along it by
         # omega h while u_x is constant, and the lateral direction flips where u_y = 0, so
         # the cell average keeps the forces smooth as the flip moves through the elements
-        m2 = ux * ux + veh.slip_eps_mps ** 2  # |u_x| regularised over slip_eps
-        m = np.sqrt(m2)
-        dy = np.sqrt((w * self.h) ** 2 + 1e-12)  # |omega| h (>= 1e-6 m/s)
-        a, b = uy - 0.5 * dy, uy + 0.5 * dy
-        dir_y = (np.sqrt(m2 + b * b) - np.sqrt(m2 + a * a)) / dy
-        dir_x = ux * (np.arcsinh(b / m) - np.arcsinh(a / m)) / dy
-        g = coef * np.expm1(-r * invK)  # -|tau| dA
-        tx = g * dir_x
-        T = tx.sum(-1)  # (B, 2)
-        ty = g * dir_y
+        m = np.hypot(ux, veh.slip_eps_mps)  # |u_x| regularised over slip_eps
+        dy = np.hypot(w * self.h, 1e-6)  # |omega| h (>= 1e-6 m/s), (B, 1, 1)
+        inv_dy = 1.0 / dy
+        half = 0.5 * dy
+        a, b = uy - half, uy + half
+        g = coef * np.expm1(-r * invK) * inv_dy  # -|tau| dA, over the cell's u_y range
+        ty = g * (np.hypot(m, b) - np.hypot(m, a))  # mean of u_y / |u| over the cell
+        T = (g * ux * (np.arcsinh(b / m) - np.arcsinh(a / m))).sum(-1)  # (B, 2), mean of u_x / |u|
         Ty = ty.sum(-1)
         # motion resistances: ground (compaction, rolling) against the track's ground
         # speed, internal against the track speed; a smooth sign over resistance_eps
-        zt = z[:, 2:3] * self.y
-        vg = z[:, 0:1] - zt
+        vg = z[:, 0:1] - z[:, 2:3] * self.y
         Vt = z[:, 3:5]
-        e2 = veh.resistance_eps_mps ** 2
-        R = self._mr_ground * vg / np.sqrt(vg * vg + e2) + self._mr_internal * Vt / np.sqrt(Vt * Vt + e2)
-        TR = T + R
+        e = veh.resistance_eps_mps
+        TR = T + self._mr_ground * vg / np.hypot(vg, e) + self._mr_internal * Vt / np.hypot(Vt, e)
         out = np.empty((z.shape[0], 3))
         sx, sy = c.slope
         out[:, 0] = TR.sum(-1) + sx
         out[:, 1] = Ty.sum(-1) + sy
-        out[:, 2] = (ty * self.x).sum((-1, -2)) - TR @ self.y
+        out[:, 2] = (ty @ self.x).sum(-1) - TR @ self.y
         return out, T
 
 
