@@ -75,3 +75,16 @@ def test_a_failing_figure_is_an_error_not_a_missing_file(tmp_path):
     del table["e_th"]  # errors.png needs it
     with BackgroundFigures() as figs, pytest.raises(RuntimeError, match="drawing the figures failed: KeyError"):
         figs.draw(table, tmp_path, "circle")
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="the helpers need fork")
+def test_no_helper_outlives_a_run_that_draws_nothing():
+    # a run that fails or is interrupted closes the helpers without figures: both end
+    # (the second is the first one's child, so the parent cannot wait for it: it must see EOF)
+    code = ("import time, os\n"
+            "from fitorobot_nav.reporting.figure_worker import BackgroundFigures\n"
+            "f = BackgroundFigures(); time.sleep(2.0); f.close(); print('closed', flush=True)\n")
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # communicate() returns only when every process holding the pipes (the helpers too) is gone
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 0 and out.strip() == "closed", err

@@ -144,19 +144,30 @@ def test_steady_turns_match_independent_force_balance():
     assert shifts[1] > shifts[0] + 0.02
 
 
-def test_halving_the_step_changes_a_30s_path_by_millimetres():
+@pytest.mark.parametrize("hold_s", [None, 0.02])
+def test_halving_the_default_step_changes_a_30s_path_by_millimetres(hold_s):
+    """At the default physics step (config/default.yaml: 20 ms) against half of it, with a
+    smooth effort and with the effort held for 20 ms as the 50 Hz track loops hold it (its
+    kinks cost BDF2 its second order, so the held case is the larger)."""
+    from fitorobot_nav.launch import load_config
+
+    default_dt = load_config().plant.plant.dt
+    assert default_dt == 0.02
+
     def path(dt: float) -> np.ndarray:
         p = _plant(dataclasses.replace(SAND, variation_std=0.15), dt=dt, vehicle=VehicleParams())
         for k in range(round(30.0 / dt)):
-            t = k * dt
+            t = k * dt if hold_s is None else math.floor(k * dt / hold_s + 1e-9) * hold_s
             e, d = 0.35 + 0.1 * math.sin(2 * math.pi * t / 10), 0.06 * math.sin(2 * math.pi * t / 7)
             p.step(np.array([e + d, e - d]))
+        assert p.state.distance > 19.0
         return p.state.pose
 
-    a, b = path(0.01), path(0.005)
-    # measured: 0.7 mm over about 19 m (the issue's bar: 1 cm)
-    assert np.hypot(*(a[:2] - b[:2])) < 2e-3
-    assert abs(a[2] - b[2]) < 1e-3
+    a, b = path(default_dt), path(default_dt / 2)
+    # measured over the 20.1 m path: 1.1 mm smooth, 9.2 mm held (the issue's bar: 1 cm, which
+    # the held case is checked against; the smooth one at 3x its measured value)
+    assert np.hypot(*(a[:2] - b[:2])) < (3.3e-3 if hold_s is None else 1e-2)
+    assert abs(a[2] - b[2]) < 2e-3  # measured 5.7e-4 / 7.8e-4 rad
 
 
 def test_spatial_variation_is_seeded_and_kinematic_model_stays_available():

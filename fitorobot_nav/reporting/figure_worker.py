@@ -47,8 +47,10 @@ def _answer(conn: Connection) -> None:
         conn.send((False, f"{type(exc).__name__}: {exc}"))
 
 
-def _serve(first: Connection, second: Connection) -> None:
+def _serve(first: Connection, second: Connection, parents: Sequence[Connection]) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it ends this process
+    for conn in parents:  # the parent's ends, inherited by fork: closed, so that the parent's
+        conn.close()  # close() reaches both helpers as an end of file (no helper outlives it)
     gc.freeze()  # the parent's objects stay shared: no copy-on-write from this process's collector
     from fitorobot_nav.reporting.plots import warm_up  # the slow part, overlapping the simulation
 
@@ -75,7 +77,8 @@ class BackgroundFigures:
         ctx = multiprocessing.get_context("fork")
         pipes = [ctx.Pipe() for _ in self.groups]
         try:
-            self._proc = ctx.Process(target=_serve, args=(pipes[0][1], pipes[1][1]), daemon=True)
+            self._proc = ctx.Process(target=_serve, args=(pipes[0][1], pipes[1][1], [p[0] for p in pipes]),
+                                     daemon=True)
             self._proc.start()
             self._conns = [p[0] for p in pipes]
         except OSError:
