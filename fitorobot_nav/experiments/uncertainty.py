@@ -209,7 +209,7 @@ def main(out_dir: Path, seed: int = 0, quiet: bool = False, bag: str | None = No
     ts, b = cfg.controller.period_s, cfg.robot.b
     if bag is not None:
         return bag_main(Path(bag), out_dir, ts, b, mpc)
-    plant_model = getattr(getattr(cfg.plant, "plant", None), "model", "kinematic")
+    plant_model = cfg.plant.model  # the configured plant (terramechanics by default)
     runs: list[dict[str, Any]] = []
     w_gt_all, w_loc_all = [], []
     jobs = [(sc, te, loc) for sc in SCENARIOS for te in TERRAINS for loc in ("ground-truth", "vo-vc")]
