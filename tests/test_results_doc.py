@@ -25,4 +25,4 @@ def test_commands_are_the_users_and_headings_move_down():
 def test_every_experiment_named_exists_on_the_command_line():
     from fitorobot_nav.cli import EXPERIMENTS
 
-    assert {n for n, _ in rd.EXPERIMENTS} <= set(EXPERIMENTS)
+    assert {n for n, _, _ in rd.EXPERIMENTS} <= set(EXPERIMENTS)

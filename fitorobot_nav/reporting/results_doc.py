@@ -25,14 +25,19 @@ from pathlib import Path
 BEGIN = "<!-- results_doc: generated, begin (python3 -m fitorobot_nav.reporting.results_doc) -->"
 END = "<!-- results_doc: generated, end -->"
 
-# (experiment, what it reproduces)
-EXPERIMENTS: tuple[tuple[str, str], ...] = (
-    ("ekm-vs-ckm", "Table 2.1: the extended against the classic kinematic model, slip by radar and (2.1)"),
-    ("controllers", "Chapters 4-5: OC, FL, LMI and tube MPC on VO+VC with vision slip"),
-    ("localization", "Chapter 3: VO and VO+VC against the ground truth"),
-    ("vo-speed", "Chapter 3: the VO's speed range by accuracy"),
+# (experiment, what it reproduces, the configurations it is shown with: None = the default)
+BOTH: tuple[str | None, ...] = (None, "book")
+DEFAULT_ONLY: tuple[str | None, ...] = (None,)
+EXPERIMENTS: tuple[tuple[str, str, tuple[str | None, ...]], ...] = (
+    ("ekm-vs-ckm", "Table 2.1: the extended against the classic kinematic model, slip by radar and (2.1)", BOTH),
+    ("controllers", "Chapters 4-5: OC, FL, LMI and tube MPC on VO+VC with vision slip", BOTH),
+    ("localization", "Chapter 3: VO and VO+VC against the ground truth", BOTH),
+    ("vo-speed", "Chapter 3: the VO's speed range by accuracy", BOTH),
+    # the book's algorithms change neither the plant/model mismatch nor the constraint geometry
+    ("uncertainty", "Sections 2.4, 2.7.3: the additive uncertainty W identified on the plant", DEFAULT_ONLY),
+    ("lmi-corners", "Section 4.4: the LMI controller from the corners of its performance region", BOTH),
+    ("constraints", "Chapter 5: where the tube MPC's constraints bind", DEFAULT_ONLY),
 )
-PROFILES: tuple[str | None, ...] = (None, "book")
 
 
 def _commit() -> str:
@@ -82,15 +87,16 @@ def generate(names: Sequence[str], work: Path, jobs: int | None) -> str:
     parts = [BEGIN, "",
              f"Generated {stamp} on commit {_commit()} by `python3 -m fitorobot_nav.reporting.results_doc`"
              f" (in-process backend, seed 0 unless stated; {os.cpu_count()} cores). Each experiment is shown"
-             " with the default configuration and with `--profile book` (config/profiles/book.yaml: the"
+             " with the default configuration and, where the book's algorithms matter, with `--profile book` (config/profiles/book.yaml: the"
              " frame-to-frame compass, the book's position heading, the centred template without integrity"
              " checks, mean slip, LP weights), one after the other, on the same dynamic plant and sensors.", ""]
-    titles = dict(EXPERIMENTS)
-    runs = [(n, p) for n in names for p in PROFILES]
+    titles = {n: t for n, t, _ in EXPERIMENTS}
+    profiles = {n: p for n, _, p in EXPERIMENTS}
+    runs = [(n, p) for n in names for p in profiles[n]]
     with tqdm(total=len(runs), desc="results.md", unit="experiment", file=sys.stderr, disable=None) as bar:
         for name in names:
             parts += [f"### {titles[name]}", ""]
-            for profile in PROFILES:
+            for profile in profiles[name]:
                 out = work / (name + ("" if profile is None else f"-{profile}"))
                 cmd = command(name, profile, out, jobs)
                 bar.set_postfix_str(_shown(cmd), refresh=True)
@@ -120,7 +126,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--doc", default="docs/results.md", help="the document to update")
     ap.add_argument("--work", default="out/results_doc", help="the experiments' output folders")
     ap.add_argument("--jobs", type=int, default=None, help="worker processes per experiment (default: cores)")
-    ap.add_argument("--only", nargs="+", choices=[n for n, _ in EXPERIMENTS], default=None,
+    ap.add_argument("--only", nargs="+", choices=[n for n, _, _ in EXPERIMENTS], default=None,
                     help="these experiments only (the generated part then holds only them)")
     args = ap.parse_args(argv)
     if args.jobs is not None and args.jobs < 1:
@@ -128,13 +134,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     doc_path = Path(args.doc)
     if not doc_path.is_file():
         ap.error(f"--doc {doc_path} is not a file")
-    names = args.only or [n for n, _ in EXPERIMENTS]
+    names = args.only or [n for n, _, _ in EXPERIMENTS]
     generated = generate(names, Path(args.work), args.jobs)
     new = splice(doc_path.read_text(), generated)
     tmp = doc_path.with_name(doc_path.name + ".part")
     tmp.write_text(new)
     os.replace(tmp, doc_path)  # all or nothing
-    print(f"  wrote {doc_path} ({len(names)} experiments x {len(PROFILES)} configurations)")
+    print(f"  wrote {doc_path} ({len(names)} experiments)")
     return 0
 
 
