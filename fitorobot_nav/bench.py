@@ -253,16 +253,16 @@ EFFORT = np.array([0.34, 0.26])
 
 
 def bench_plant(quick: bool) -> tuple[Samples, Ratios]:
-    """One 10 ms physics step of the dynamic track-soil plant (sand, turning at 0.6 m/s,
-    warm), and of the kinematic plant for comparison."""
+    """One physics step (the default config's plant.dt) of the dynamic track-soil plant (sand,
+    turning at 0.6 m/s, warm), and of the kinematic plant for comparison."""
     from fitorobot_nav.core.models import RobotParams
-    from fitorobot_nav.core.sim.plant import PlantParams, make_plant
+    from fitorobot_nav.core.sim.plant import make_plant
     from fitorobot_nav.launch import load_config, load_terrain
 
     cfg = load_config()
     samples: Samples = {}
     for model, name in (("terramechanics", "plant.step"), ("kinematic", "plant.kinematic.step")):
-        p = make_plant(model, RobotParams(), load_terrain("sand"), PlantParams(), cfg.plant.vehicle,
+        p = make_plant(model, RobotParams(), load_terrain("sand"), cfg.plant.plant, cfg.plant.vehicle,
                        np.random.Generator(np.random.PCG64(4)))
         for _ in range(300):  # reach the steady turn
             p.step(EFFORT)

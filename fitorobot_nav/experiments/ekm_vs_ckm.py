@@ -65,7 +65,8 @@ def setpoints(t: float, travelled: float, p: DriveProfile) -> tuple[float, float
 def drive(terrain: TerrainParams, seed: int, robot: RobotParams | None = None,
           profile: DriveProfile | None = None, plant_params: PlantParams | None = None,
           model: str = "terramechanics", vehicle: VehicleParams | None = None,
-          radar_params: RadarParams | None = None, slip_source: str = "radar") -> dict[str, Any]:
+          radar_params: RadarParams | None = None, slip_source: str = "radar",
+          pi_rate_hz: float = 50.0) -> dict[str, Any]:
     robot = robot or RobotParams()
     p = profile or DriveProfile()
     pp = plant_params or PlantParams()
@@ -79,7 +80,9 @@ def drive(terrain: TerrainParams, seed: int, robot: RobotParams | None = None,
     pi = (PIController(PIParams()), PIController(PIParams()))
     ekm, ckm = WheelOdometry(robot.b), WheelOdometry(robot.b)
     slip_lp = LowPass(0.78)
-    pi_every = 2  # PI at 50 Hz on the 100 Hz plant
+    # the PI loops (and the encoder and radar samples they take) at the track loops' rate on
+    # the plant's steps, whatever the physics step
+    pi_every = max(1, round(1.0 / (pi_rate_hz * pp.dt)))
     model_every = round(p.ts_model / pp.dt)
     k, effort = 0, np.zeros(2)
     last_enc = enc.read(plant.state.sprocket_angle, rng)
@@ -141,7 +144,8 @@ def drive_task(task: tuple[str, int, str | None, str]) -> dict[str, Any]:
     terrain, s, config, slip_source = task
     cfg = load_config(config)
     return drive(load_terrain(terrain), s, cfg.robot, plant_params=cfg.plant.plant, model=cfg.plant.model,
-                 vehicle=cfg.plant.vehicle, radar_params=cfg.plant.radar, slip_source=slip_source)
+                 vehicle=cfg.plant.vehicle, radar_params=cfg.plant.radar, slip_source=slip_source,
+                 pi_rate_hz=cfg.track_loops.rate_hz)
 
 
 def main(out_dir: Path, seed: int = 0, quiet: bool = False, n_seeds: int = 5, jobs: int | None = None,
