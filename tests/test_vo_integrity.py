@@ -185,3 +185,51 @@ def test_vo_speed_cli_writes_one_row_per_cell(tmp_path):
         main(["experiment", "vo-speed", "--terrain", "moon"])
     with pytest.raises(SystemExit):
         main(["experiment", "localization", "--speeds", "1.0"])  # an option it does not declare
+
+
+def test_motion_template_size_follows_the_predicted_shift():
+    """The template is as large as the predicted shift leaves room for: image - 2 edge -
+    margin - |shift| along each axis (320 - 4 - 24 - |Ds|), capped at 160 px, never below
+    the book's 80 px; without a prediction, and with the book's centred placement, 80 px."""
+    vo = VisualOdometry()
+    assert vo._ground_template((None, None)) == Rect(120, 80, 80, 80)
+    assert vo._ground_template((-36.0, 0.0)) == Rect(80, 40, 160, 160)  # 0.45 m/s: centred, 160 px
+    # 150 px (1.9 m/s): 142 px wide, at the trailing edge so that its match plus the margin fits
+    t = vo._ground_template((-150.0, 0.0))
+    assert (t.w, t.h) == (142, 160) and t.s + 150 + t.w + 24 <= 320
+    assert vo._ground_template((-250.0, 0.0)) == Rect(2, 40, 80, 160)  # 3.1 m/s: the book's side
+    assert vo._ground_template((250.0, 0.0)).s == 320 - 80 - 2  # backwards: the other edge
+    book = VisualOdometry(VOParams(ground=dataclasses.replace(VOParams().ground, placement="centred")))
+    assert book._ground_template((-36.0, 0.0)) == Rect(120, 80, 80, 80)
+
+
+def test_large_template_is_accurate_under_the_stacks_vibration_blur():
+    """ORACLE on rendered frames: grass at 1 m/s with the stack's camera effects (motion blur,
+    noise, vibration blur across the motion of 60 px per (m/s)^2, 30-60 px at 1 m/s), level
+    camera so the true shift is the closed form -d / (Z / f). The motion-sized template (160 px)
+    keeps every frame within 3 px; the book's 80 px template (the control) does not."""
+    grass = make_ground_texture(TextureParams(terrain="grass"))
+    cam = GroundCamera(GEO, grass, dataclasses.replace(CameraEffects(), vibration_blur_px_per_mps2=60.0))
+    rng = np.random.default_rng(0)
+    n = 40
+    d = 0.2 * (1.0 + 0.03 * rng.standard_normal(n))  # 1 m/s at 5 Hz, with a varying slip
+    x = np.concatenate([[0.0], np.cumsum(d)])
+    imgs = [cam.render(np.array([xi, 0.0, 0.0]), 1.0, 0.0, 0.2 * k, rng) for k, xi in enumerate(x)]
+    pred = d * (1.0 + 0.02 * rng.standard_normal(n))  # the encoders with a 2 % slip error
+    err = {}
+    for side in (160, 0):
+        vo = VisualOdometry(VOParams(method="vo", ground=dataclasses.replace(VOParams().ground,
+                                                                              motion_template_px=side)))
+        vo.update(imgs[0], None, 0.2)
+        e = []
+        for k in range(n):
+            r = vo.update(imgs[k + 1], None, 0.2, predicted_forward_m=float(pred[k]), predicted_dtheta=0.0,
+                          predicted_sigma_forward_m=0.004)
+            e.append(math.hypot(r.ds_px + d[k] / ZF, r.dv_px))
+            assert r.ground_template_size == ((160, 160) if side else (80, 80))
+        err[side] = np.asarray(e)
+    assert np.max(err[160]) < 3.0  # no bad frame: measured max 1.75 px (1.1-2.2 px on seeds 0-4)
+    assert np.median(err[160]) < 1.0  # measured 0.43 px (0.28-0.46 px on seeds 0-4)
+    # control: the 80 px template, 4 of 40 frames over 3 px (10-12.5 % on seeds 0-4), max 6.7 px
+    assert np.mean(err[0] > 3.0) >= 0.05
+    assert np.median(err[0]) > 1.5 * np.median(err[160])  # measured 2.6x (2.5-3.9x on seeds 0-4)

@@ -49,16 +49,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="perfect (default: the matching accuracy alone) or the rig's default calibration error (a 1.5 %% scale bias)")
 
 
-def true_shift(camera: Any, pose0: np.ndarray, pose1: np.ndarray, tmpl_s: int, tmpl_v: int, side: int,
-               att0: Any = None, att1: Any = None) -> tuple[float, float]:
+def true_shift(camera: Any, pose0: np.ndarray, pose1: np.ndarray, tmpl_s: int, tmpl_v: int,
+               side: int | tuple[int, int], att0: Any = None, att1: Any = None) -> tuple[float, float]:
     """ORACLE: the (Delta s, Delta v) of (3.7) of the template at top-left (tmpl_s, tmpl_v)
-    between the renderer's frames at pose0 and pose1 (chassis attitudes att0, att1): the world
-    point seen at the template's centre in the first frame, projected into the second, with
-    the renderer's own (true) geometry."""
+    (``side``: its side, or its (width, height)) between the renderer's frames at pose0 and
+    pose1 (chassis attitudes att0, att1): the world point seen at the template's centre in the
+    first frame, projected into the second, with the renderer's own (true) geometry."""
     from fitorobot_nav.core.sim.cameras import ground_homography
 
     g = camera.geometry
-    uc, vc = tmpl_s + (side - 1) / 2.0, tmpl_v + (side - 1) / 2.0
+    w, h = (side, side) if isinstance(side, int) else side
+    uc, vc = tmpl_s + (w - 1) / 2.0, tmpl_v + (h - 1) / 2.0
     wx, wy = camera.world_point(pose0, uc, vc, att0)
     c, s = math.cos(pose1[2]), math.sin(pose1[2])
     dx, dy = wx - pose1[0], wy - pose1[1]
@@ -134,7 +135,8 @@ def drive(terrain_name: str, speed: float, motion: str, seed: int, frames: int =
         est = loc.on_frame(t, g_img, p_img)
         if est is not None and prev_pose is not None:
             r = est.vo
-            ts, tv = true_shift(rig.ground, prev_pose, pose, r.ground_template[0], r.ground_template[1], side,
+            size = r.ground_template_size if r.ground_template_size[0] > 0 else (side, side)
+            ts, tv = true_shift(rig.ground, prev_pose, pose, r.ground_template[0], r.ground_template[1], size,
                                 prev_att, rig.last_attitude)
             errs.append(math.hypot(r.ds_px - ts, r.dv_px - tv) if r.ground_score > -1 else float("inf"))
             flagged.append(bool(r.ground_reject))

@@ -98,6 +98,12 @@ class MatcherParams:
                "the image size minus the template, not half of it)"})
     placement_edge_px: int = field(default=2, metadata={
         "range": (0, 1024), "doc": "motion placement keeps the template this far from the image edge [px]"})
+    motion_template_px: int = field(default=160, metadata={
+        "range": (0, 4096),
+        "doc": "with placement motion: the template's largest side [px] (0: the (3.16) side H / rho^q). Along "
+               "an axis with a prediction the side is what the predicted shift leaves room for (image - 2 edge "
+               "- margin - the shift), capped here and never below H / rho^q; without a prediction H / rho^q. "
+               "A larger template averages the blur and the noise of a low-contrast ground over more texture"})
     # ---- integrity checks (beyond the book); a rejected match falls back to the prediction ----
     max_second_peak_ratio: float = field(default=0.9, metadata={
         "range": (0.0, 1.0),
@@ -122,7 +128,8 @@ class MatcherParams:
 def _ground_defaults() -> MatcherParams:
     # the class defaults are the ground camera's (an overlay of `vo.ground` starts from them);
     # the integrity defaults were chosen on `fitorobot-nav experiment vo-speed` (docs/vision.md)
-    return MatcherParams(template_factor=3.0, window_factor=1.2, predicted_margin_px=24, outlier_threshold_px=12.0)
+    return MatcherParams(template_factor=3.0, window_factor=1.2, predicted_margin_px=24, outlier_threshold_px=12.0,
+                         motion_template_px=160)
 
 
 def _pan_defaults() -> MatcherParams:
@@ -211,6 +218,7 @@ class VOResult:
     ground_reject: str = ""  # why the ground match was not used (one of REJECT_REASONS), "" if used
     pan_reject: str = ""
     ground_template: tuple[int, int] = (0, 0)  # top-left (s, v) of the ground template in the previous image
+    ground_template_size: tuple[int, int] = (0, 0)  # its (width, height) [px]
     reject_counts: Mapping[str, int] = field(default_factory=dict)  # cumulative per reason, both cameras
 
     @property
@@ -276,6 +284,7 @@ class _GroundStep:
     lateral_m: float | None = None
     reject: str = ""
     template: tuple[int, int] = (0, 0)
+    template_size: tuple[int, int] = (0, 0)
 
 
 @dataclass(frozen=True)
@@ -507,6 +516,7 @@ class VisualOdometry:
             lost_count=self._lost, outlier_count=self._outliers, covariance=cov,
             compute_time_s=time.perf_counter() - t0,
             ground_reject=ground.reject, pan_reject=pan.reject if vc else "", ground_template=ground.template,
+            ground_template_size=ground.template_size,
             reject_counts=dict(self._rejects),
         )
 
@@ -573,7 +583,8 @@ class VisualOdometry:
                         reject=reject)
 
     def _ground_template(self, pred_shift: tuple[float | None, float | None]) -> Rect:
-        """The ground template: centred (3.15), or with ``placement: motion`` moved against the
+        """The ground template: centred (3.15), or with ``placement: motion`` as large as the
+        predicted shift leaves room for (up to ``motion_template_px``) and moved against the
         predicted shift by as much as its predicted match would leave the image (with the
         search margin): centred at moderate speeds, at the trailing edge at high ones."""
         mp, g, t = self.params.ground, self.params.ground_camera, self._tg
@@ -581,14 +592,22 @@ class VisualOdometry:
             return t
         e, margin = mp.placement_edge_px, mp.predicted_margin_px
 
-        def place(t0: int, shift: float | None, size: int, side: int) -> int:
+        def side(shift: float | None, size: int, book: int) -> int:
+            if shift is None or mp.motion_template_px <= book:
+                return book
+            # the template, its predicted match and the search margin must fit in the image
+            return int(min(mp.motion_template_px, max(book, size - 2 * e - margin - math.ceil(abs(shift)))))
+
+        def place(shift: float | None, size: int, side: int) -> int:
+            t0 = int(round(size / 2 - side / 2))  # centred (3.15)
             if shift is None:
                 return t0
             room = t0 - margin  # the centred template's predicted match fits this far, with the margin
             excess = max(0.0, abs(shift) - room)
             return int(round(min(max(t0 + math.copysign(excess, shift), e), size - side - e)))
 
-        return Rect(place(t.s, pred_shift[0], g.width, t.w), place(t.v, pred_shift[1], g.height, t.h), t.w, t.h)
+        w, h = side(pred_shift[0], g.width, t.w), side(pred_shift[1], g.height, t.h)
+        return Rect(place(pred_shift[0], g.width, w), place(pred_shift[1], g.height, h), w, h)
 
     def _ground_point(self, tmpl: Rect) -> tuple[float, float]:
         """Robot-frame ground point (x, y) [m] seen at the template's centre."""
@@ -656,7 +675,8 @@ class VisualOdometry:
         self._account(self._g, prm.ground, (m.ds / dt, dv / dt), reject not in ("", "outlier", "lateral"),
                       outlier)
         return _GroundStep(ds=m.ds, dv=m.dv, score=m.score, lost=lost, outlier=outlier, retried=retried,
-                           forward_m=fwd, lateral_m=lat, reject=reject, template=(tmpl.s, tmpl.v))
+                           forward_m=fwd, lateral_m=lat, reject=reject, template=(tmpl.s, tmpl.v),
+                           template_size=(tmpl.w, tmpl.h))
 
     def _fallback(self, ground: _GroundStep, pan: _PanStep, pred: _Predictions, dt: float,
                   predicted_forward_m: float | None, predicted_dtheta: float | None) -> _Step:
