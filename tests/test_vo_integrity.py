@@ -177,7 +177,7 @@ def test_vo_speed_cli_writes_one_row_per_cell(tmp_path):
     assert [(r["terrain"], r["speed_mps"], r["motion"]) for r in rows] == [("gravel", 1.5, "straight"),
                                                                           ("gravel", 1.5, "curve")]
     for r in rows:
-        assert {"bad_fraction", "bad_recall", "false_reject_fraction", "relative_path_error_pct",
+        assert {"bad_fraction", "bad_recall", "false_reject_fraction", "bad_unflagged_fraction", "relative_path_error_pct",
                 "frame_ms_median"} <= set(r)
         assert r["relative_path_error_pct"] < 1.5  # measured 0.1-0.4 % with 120 frames
     assert (out / "vo_speed.png").stat().st_size > 0 and "oracle" in (out / "results.md").read_text()

@@ -11,6 +11,8 @@ score, never by the localiser):
 * ``bad_recall``: share of those bad frames that the localiser rejected or flagged
   (lost, outlier, or an integrity check);
 * ``false_reject_fraction``: share of the good frames that it rejected;
+* ``bad_unflagged_fraction``: share of ALL frames that are bad and were not flagged (what
+  reaches the pose; unlike the recall it does not depend on how many frames are bad);
 * ``relative_path_error_pct``: final position error of the localiser over the distance;
 * ``frame_ms_median``: VO time per frame pair (both cameras).
 """
@@ -153,6 +155,9 @@ def drive(terrain_name: str, speed: float, motion: str, seed: int, frames: int =
         "bad_fraction": float(bad.mean()) if err.size else 0.0,
         "bad_recall": float((bad & flag).sum() / bad.sum()) if bad.any() else None,
         "false_reject_fraction": float((~bad & flag).sum() / max(1, (~bad).sum())),
+        # what reaches the pose unflagged: bad and not caught, as a share of ALL frames (a better
+        # matcher lowers bad_fraction, so recall is then taken over fewer frames; this is not)
+        "bad_unflagged_fraction": float((bad & ~flag).sum() / max(1, err.size)),
         "relative_path_error_pct": 100.0 * float(np.hypot(*(final[:2] - pose[:2]))) / max(dist, 1e-9),
         "frame_ms_median": float(np.median(times)) if times else 0.0,
         "distance_m": dist,
@@ -200,12 +205,12 @@ def main(out_dir: Path, seed: int = 0, quiet: bool = False, terrain: list[str] |
              f"curve radius {CURVE_RADIUS_M} m. "
              f"Bad: more than {BAD_PX:g} px off the renderer's true shift (oracle, scoring only).", "",
              "| terrain | speed m/s | motion | bad fraction | bad recall | false reject fraction | "
-             "relative path error % | ms/frame | rejected by reason |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "bad unflagged fraction | relative path error % | ms/frame | rejected by reason |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         rej = ", ".join(f"{k} {n}" for k, n in r["rejected"].items()) or "-"
         lines.append(f"| {r['terrain']} | {r['speed_mps']:.2f} | {r['motion']} | {r['bad_fraction']:.3f} | "
-                     f"{_fmt(r['bad_recall'])} | {r['false_reject_fraction']:.3f} | "
+                     f"{_fmt(r['bad_recall'])} | {r['false_reject_fraction']:.3f} | {r['bad_unflagged_fraction']:.3f} | "
                      f"{r['relative_path_error_pct']:.2f} | {r['frame_ms_median']:.2f} | {rej} |")
     (out_dir / "results.md").write_text("\n".join(lines) + "\n")
     _plot(rows, out_dir / "vo_speed.png")
