@@ -201,6 +201,12 @@ def test_motion_template_size_follows_the_predicted_shift():
     assert vo._ground_template((250.0, 0.0)).s == 320 - 80 - 2  # backwards: the other edge
     book = VisualOdometry(VOParams(ground=dataclasses.replace(VOParams().ground, placement="centred")))
     assert book._ground_template((-36.0, 0.0)) == Rect(120, 80, 80, 80)
+    # --profile book keeps the book's centred 80 px template without the checks
+    from fitorobot_nav.launch import load_config
+
+    prof = load_config(profile="book").localiser.vo
+    assert VisualOdometry(prof)._ground_template((-36.0, 0.0)) == Rect(120, 80, 80, 80)
+    assert not prof.ground.encoder_gate and prof.ground.max_second_peak_ratio == 1.0
 
 
 def test_large_template_is_accurate_under_the_stacks_vibration_blur():
