@@ -11,6 +11,8 @@ score, never by the localiser):
 * ``bad_recall``: share of those bad frames that the localiser rejected or flagged
   (lost, outlier, or an integrity check);
 * ``false_reject_fraction``: share of the good frames that it rejected;
+* ``bad_unflagged_fraction``: share of ALL frames that are bad and were not flagged (what
+  reaches the pose; unlike the recall it does not depend on how many frames are bad);
 * ``relative_path_error_pct``: final position error of the localiser over the distance;
 * ``frame_ms_median``: VO time per frame pair (both cameras).
 """
@@ -49,16 +51,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="perfect (default: the matching accuracy alone) or the rig's default calibration error (a 1.5 %% scale bias)")
 
 
-def true_shift(camera: Any, pose0: np.ndarray, pose1: np.ndarray, tmpl_s: int, tmpl_v: int, side: int,
-               att0: Any = None, att1: Any = None) -> tuple[float, float]:
+def true_shift(camera: Any, pose0: np.ndarray, pose1: np.ndarray, tmpl_s: int, tmpl_v: int,
+               side: int | tuple[int, int], att0: Any = None, att1: Any = None) -> tuple[float, float]:
     """ORACLE: the (Delta s, Delta v) of (3.7) of the template at top-left (tmpl_s, tmpl_v)
-    between the renderer's frames at pose0 and pose1 (chassis attitudes att0, att1): the world
-    point seen at the template's centre in the first frame, projected into the second, with
-    the renderer's own (true) geometry."""
+    (``side``: its side, or its (width, height)) between the renderer's frames at pose0 and
+    pose1 (chassis attitudes att0, att1): the world point seen at the template's centre in the
+    first frame, projected into the second, with the renderer's own (true) geometry."""
     from fitorobot_nav.core.sim.cameras import ground_homography
 
     g = camera.geometry
-    uc, vc = tmpl_s + (side - 1) / 2.0, tmpl_v + (side - 1) / 2.0
+    w, h = (side, side) if isinstance(side, int) else side
+    uc, vc = tmpl_s + (w - 1) / 2.0, tmpl_v + (h - 1) / 2.0
     wx, wy = camera.world_point(pose0, uc, vc, att0)
     c, s = math.cos(pose1[2]), math.sin(pose1[2])
     dx, dy = wx - pose1[0], wy - pose1[1]
@@ -134,7 +137,8 @@ def drive(terrain_name: str, speed: float, motion: str, seed: int, frames: int =
         est = loc.on_frame(t, g_img, p_img)
         if est is not None and prev_pose is not None:
             r = est.vo
-            ts, tv = true_shift(rig.ground, prev_pose, pose, r.ground_template[0], r.ground_template[1], side,
+            size = r.ground_template_size if r.ground_template_size[0] > 0 else (side, side)
+            ts, tv = true_shift(rig.ground, prev_pose, pose, r.ground_template[0], r.ground_template[1], size,
                                 prev_att, rig.last_attitude)
             errs.append(math.hypot(r.ds_px - ts, r.dv_px - tv) if r.ground_score > -1 else float("inf"))
             flagged.append(bool(r.ground_reject))
@@ -151,6 +155,9 @@ def drive(terrain_name: str, speed: float, motion: str, seed: int, frames: int =
         "bad_fraction": float(bad.mean()) if err.size else 0.0,
         "bad_recall": float((bad & flag).sum() / bad.sum()) if bad.any() else None,
         "false_reject_fraction": float((~bad & flag).sum() / max(1, (~bad).sum())),
+        # what reaches the pose unflagged: bad and not caught, as a share of ALL frames (a better
+        # matcher lowers bad_fraction, so recall is then taken over fewer frames; this is not)
+        "bad_unflagged_fraction": float((bad & ~flag).sum() / max(1, err.size)),
         "relative_path_error_pct": 100.0 * float(np.hypot(*(final[:2] - pose[:2]))) / max(dist, 1e-9),
         "frame_ms_median": float(np.median(times)) if times else 0.0,
         "distance_m": dist,
@@ -198,12 +205,12 @@ def main(out_dir: Path, seed: int = 0, quiet: bool = False, terrain: list[str] |
              f"curve radius {CURVE_RADIUS_M} m. "
              f"Bad: more than {BAD_PX:g} px off the renderer's true shift (oracle, scoring only).", "",
              "| terrain | speed m/s | motion | bad fraction | bad recall | false reject fraction | "
-             "relative path error % | ms/frame | rejected by reason |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "bad unflagged fraction | relative path error % | ms/frame | rejected by reason |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         rej = ", ".join(f"{k} {n}" for k, n in r["rejected"].items()) or "-"
         lines.append(f"| {r['terrain']} | {r['speed_mps']:.2f} | {r['motion']} | {r['bad_fraction']:.3f} | "
-                     f"{_fmt(r['bad_recall'])} | {r['false_reject_fraction']:.3f} | "
+                     f"{_fmt(r['bad_recall'])} | {r['false_reject_fraction']:.3f} | {r['bad_unflagged_fraction']:.3f} | "
                      f"{r['relative_path_error_pct']:.2f} | {r['frame_ms_median']:.2f} | {rej} |")
     (out_dir / "results.md").write_text("\n".join(lines) + "\n")
     _plot(rows, out_dir / "vo_speed.png")
