@@ -98,3 +98,20 @@ def test_bench_quick(tmp_path):
     for k in ("controller.oc.step", "controller.fl.step", "run.circle.wall"):
         assert set(b["entries"][k]) == {"median_ms", "p99_ms", "n"} and b["entries"][k]["median_ms"] > 0
     assert b["ratios"]["run.realtime_factor"] > 0  # present; how fast is bench's business, not a test's
+
+
+def test_ekm_vs_ckm_drive_does_not_depend_on_the_physics_step():
+    """The open-loop drive samples the encoders and the radar, and runs the PI loops, at the
+    track loops' rate whatever plant.dt is (it once assumed a 100 Hz plant: at 20 ms its PI and
+    sensors ran at 25 Hz and the measured median slip fell from 1.99 % to 0.87 %)."""
+    from fitorobot_nav.core.sim.plant import PlantParams
+    from fitorobot_nav.experiments.ekm_vs_ckm import drive
+    from fitorobot_nav.launch import load_config, load_terrain
+
+    cfg = load_config()
+    r = {dt: drive(load_terrain("sand"), 0, cfg.robot, plant_params=PlantParams(dt=dt), model="terramechanics",
+                   vehicle=cfg.plant.vehicle, radar_params=cfg.plant.radar, pi_rate_hz=cfg.track_loops.rate_hz)
+         for dt in (0.01, 0.02)}
+    # measured: 1.988 / 1.990 % measured median, 3.690 / 3.711 m EKM error (seed 0)
+    assert r[0.02]["median_slip_pct"] == pytest.approx(r[0.01]["median_slip_pct"], rel=0.05)
+    assert r[0.02]["ekm_error_m"] == pytest.approx(r[0.01]["ekm_error_m"], rel=0.03)
