@@ -2,9 +2,9 @@
 
 Importing matplotlib (about 0.4 s) and drawing the three PNGs (about 0.4 s) would double the
 default run's wall time. One helper, forked before the simulation, imports matplotlib and
-draws a throw-away figure on the other core while the run simulates, then forks a second
-helper (a copy with matplotlib loaded, so the import is paid once); at the end the two draw
-the figures in parallel:
+draws a throw-away figure on the other core while the run simulates, then forks one more
+helper per further figure (copies with matplotlib loaded, so the import is paid once); at
+the end they draw the figures in parallel, one figure each:
 
     figs = BackgroundFigures()            # before the simulation
     ... simulate, write and print the summary ...
@@ -28,10 +28,10 @@ from typing import Any
 import numpy as np
 
 # plots.RUN_FIGURES' names in its order (this module must not import matplotlib: a test checks
-# they agree), split between the two helpers by drawing time (measured: errors 0.14 s, track
-# speeds 0.14 s, trajectory 0.10 s)
+# they agree), one helper each (drawing times measured: errors 0.14 s, track speeds 0.14 s,
+# trajectory 0.10 s; three helpers on two cores end about 0.1 s sooner than two)
 FIGURE_NAMES = ("trajectory.png", "errors.png", "track_speeds.png")
-GROUPS: tuple[tuple[str, ...], tuple[str, ...]] = (("errors.png", "trajectory.png"), ("track_speeds.png",))
+GROUPS: tuple[tuple[str, ...], ...] = (("errors.png",), ("track_speeds.png",), ("trajectory.png",))
 
 
 def _answer(conn: Connection) -> None:
@@ -47,37 +47,45 @@ def _answer(conn: Connection) -> None:
         conn.send((False, f"{type(exc).__name__}: {exc}"))
 
 
-def _serve(first: Connection, second: Connection, parents: Sequence[Connection]) -> None:
+def _serve(conns: Sequence[Connection], parents: Sequence[Connection]) -> None:
+    """The first helper: imports matplotlib, then forks one copy of itself per further group."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it ends this process
     for conn in parents:  # the parent's ends, inherited by fork: closed, so that the parent's
-        conn.close()  # close() reaches both helpers as an end of file (no helper outlives it)
+        conn.close()  # close() reaches every helper as an end of file (no helper outlives it)
     gc.freeze()  # the parent's objects stay shared: no copy-on-write from this process's collector
     from fitorobot_nav.reporting.plots import warm_up  # the slow part, overlapping the simulation
 
     warm_up()
-    pid = os.fork()
-    if pid == 0:  # the second helper
-        first.close()
-        try:
-            _answer(second)
-        finally:
-            os._exit(0)
-    second.close()
-    _answer(first)
-    os.waitpid(pid, 0)
+    children = []
+    for k in range(1, len(conns)):
+        pid = os.fork()
+        if pid == 0:  # a further helper: serves its group only
+            for j, conn in enumerate(conns):
+                if j != k:
+                    conn.close()
+            try:
+                _answer(conns[k])
+            finally:
+                os._exit(0)
+        children.append(pid)
+    for conn in conns[1:]:
+        conn.close()
+    _answer(conns[0])
+    for pid in children:
+        os.waitpid(pid, 0)
 
 
 class BackgroundFigures:
     def __init__(self) -> None:
         self.groups = GROUPS
         self._proc: Any = None
-        self._conns: list[Connection | None] = [None, None]
+        self._conns: list[Connection | None] = [None] * len(self.groups)
         if "fork" not in multiprocessing.get_all_start_methods():
             return
         ctx = multiprocessing.get_context("fork")
         pipes = [ctx.Pipe() for _ in self.groups]
         try:
-            self._proc = ctx.Process(target=_serve, args=(pipes[0][1], pipes[1][1], [p[0] for p in pipes]),
+            self._proc = ctx.Process(target=_serve, args=([p[1] for p in pipes], [p[0] for p in pipes]),
                                      daemon=True)
             self._proc.start()
             self._conns = [p[0] for p in pipes]
@@ -120,7 +128,7 @@ class BackgroundFigures:
         for conn in self._conns:
             if conn is not None:
                 conn.close()  # a helper still waiting for figures reads EOF and ends
-        self._conns = [None, None]
+        self._conns = [None] * len(self.groups)
         if self._proc is not None:
             self._proc.join(timeout=5)
             if self._proc.is_alive():
