@@ -1,6 +1,9 @@
 """Vision localisation in the closed loop: every controller on VO+VC, slip estimates,
 and behaviour above the blur limit (lost frames, never NaN, the robot keeps going)."""
 
+import dataclasses
+import math
+
 import numpy as np
 import pytest
 
@@ -98,3 +101,57 @@ def test_default_miscalibration_biases_the_vision_slip():
     slip, pose, (v, i, dt) = _known_slip_drive(CameraRigParams())
     assert slip == pytest.approx((1 - (1 - i) * k,) * 2, abs=0.005)  # 0.086, not 0.1
     assert pose[0] == pytest.approx(v * dt * 59 * k, rel=3e-3)
+
+
+def _skid_turn(prior: float):
+    """VO only (no compass): 4 s straight at 0.4 m/s (the slip's std shrinks to its floor), then
+    a left turn whose true yaw rate is 0.68 of what the tracks' speed difference says through
+    (2.5): a skid-steered robot's turn (docs/plant.md: effective gauge 1.47 b). Perfect, level
+    cameras; the encoders see the tracks."""
+    from fitorobot_nav.core.models import RobotParams
+    from fitorobot_nav.core.sim.camera_rig import CalibrationErrorParams, CameraRig, CameraRigParams, make_scene
+    from fitorobot_nav.core.sim.plant import PlantState
+    from fitorobot_nav.core.sim.suspension import SuspensionParams
+    from fitorobot_nav.core.vision import SlipParams, VOParams
+    from fitorobot_nav.core.vision.localizer import VisionLocalizer
+
+    robot = RobotParams()
+    vo = dataclasses.replace(VOParams(method="vo"), prediction_turn_prior=prior)
+    rig_p = CameraRigParams(calibration_error=CalibrationErrorParams.none(), suspension=SuspensionParams(enabled=False))
+    rig = CameraRig(rig_p, vo.ground_camera, vo.pan_camera, make_scene("gravel", rig_p), robot.b)
+    loc = VisionLocalizer(vo, SlipParams(), robot)
+    rng = np.random.default_rng(0)
+    v, ratio, dt = 0.4, 0.68, 0.2
+    pose, phi = np.zeros(3), np.zeros(2)
+    est, turned = None, 0.0
+    for k in range(50):
+        w = 0.0 if k < 20 else 0.2
+        w_enc = w / ratio
+        track = np.array([v + 0.5 * robot.b * w_enc, v - 0.5 * robot.b * w_enc])  # right, left
+        loc.on_encoders(phi.copy())
+        st = PlantState(t=k * dt, pose=pose.copy(), track_speed=track, sprocket_angle=phi.copy(),
+                        slip=np.zeros(2), body_velocity=np.array([v, 0.0, w]))
+        r = loc.on_frame(k * dt, *rig.measure(st, rng))
+        est = r.vo if r is not None else est
+        turned = pose[2]  # the true heading at this frame
+        c, s_ = math.cos(pose[2] + 0.5 * w * dt), math.sin(pose[2] + 0.5 * w * dt)
+        pose = pose + np.array([v * dt * c, v * dt * s_, w * dt])
+        phi = phi + track * dt / robot.rho
+    return est, turned, loc
+
+
+def test_the_encoder_gate_learns_the_skid_steer_turn():
+    est, heading, loc = _skid_turn(0.3)  # the default prior
+    turn, _ = loc._prediction_turn()
+    # ORACLE: the true ratio is 0.68; the VO's own (3.10) turn, which the ratio is learnt
+    # from, reads 7 % short here: measured 0.635
+    assert turn == pytest.approx(0.68, abs=0.1)
+    assert est.reject_counts["encoder"] == 0
+    # measured -0.079 rad after a 1.16 rad turn: (3.10)'s own shortfall, never an over-turn
+    assert -0.16 < est.theta - heading < 0.0
+    # control: without the turn's uncertainty (the prior 0, and no ratio learnt before the turn)
+    # the gate rejects the camera in the turn and the VO falls back on the encoders, which
+    # over-turn by 1 / 0.68: measured 9 rejections, +0.116 rad
+    est0, heading0, _ = _skid_turn(0.0)
+    assert est0.reject_counts["encoder"] >= 5
+    assert est0.theta - heading0 > 0.05

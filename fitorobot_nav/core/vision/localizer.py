@@ -48,6 +48,7 @@ class VisionLocalizer:
         self._t_fix: float | None = None
         # per-frame slips of the last accepted frames: the encoder prediction and its gate
         self._recent_slip: deque[float] = deque(maxlen=vo.prediction_slip_history)
+        self._recent_turn: deque[float] = deque(maxlen=vo.prediction_turn_history)
 
     def on_encoders(self, angles: FloatArray) -> FloatArray:
         """New sprocket angles: the pose now, the last fix propagated with (2.5), the
@@ -78,11 +79,14 @@ class VisionLocalizer:
         i_pred, sig_i = self._prediction_slip()
         theory = rho * 0.5 * float(dphi[0] + dphi[1])
         pred_fwd = theory * (1.0 - i_pred)
-        pred_dth = rho * float(dphi[0] - dphi[1]) / b
+        enc_dth = rho * float(dphi[0] - dphi[1]) / b  # (2.5) without slip
+        turn, sig_turn = self._prediction_turn()
+        pred_dth = turn * enc_dth
         travel = rho * 0.5 * float(abs(dphi[0]) + abs(dphi[1]))
         # the gate's stds: the track travel times the slip's uncertainty; a turn from the track
-        # difference, both tracks' slip uncertain by as much
-        sf, st = travel * sig_i, 2.0 * travel * sig_i / b
+        # difference, both tracks' slip uncertain by as much, and the skid-steer's turn (the
+        # ratio of the turn seen to the tracks' one) uncertain by its own spread
+        sf, st = travel * sig_i, math.hypot(2.0 * travel * sig_i / b, sig_turn * abs(pred_dth))
         r = self.vo.update(ground, pan, dt, predicted_forward_m=pred_fwd, predicted_dtheta=pred_dth,
                            predicted_sigma_forward_m=sf, predicted_sigma_dtheta=st)
         updated = False
@@ -94,9 +98,31 @@ class VisionLocalizer:
                 self._recent_slip.append(1.0 - r.forward_m / theory)
             if s.valid:
                 self.slip, updated = ((s.i_mean, s.i_mean) if book else (s.i_r, s.i_l)), True
+        if abs(enc_dth) >= self.vo.params.prediction_turn_min_rad and self._turn_measured(r):
+            self._recent_turn.append(r.dtheta / enc_dth)
         self._fix, self.covariance = r.pose, r.covariance
         self._t_fix, self._enc_at_fix = t, enc.copy()
         return FrameEstimate(vo=r, slip=self.slip, slip_updated=updated, v_vision=r.forward_m / dt)
+
+    def _turn_measured(self, r: VOResult) -> bool:
+        """The frame's turn came from a camera (the compass with vo-vc, the ground camera's
+        (3.10) with vo), not from the prediction it is compared with."""
+        if self.vo.params.method == "vo-vc":
+            return not (r.pan_lost or r.pan_outlier) and r.pan_reject == ""
+        return not (r.ground_lost or r.ground_outlier) and r.ground_reject == ""
+
+    def _prediction_turn(self) -> tuple[float, float]:
+        """Ratio of the turn the camera(s) saw to the encoders' (2.5) turn, for the prediction of
+        the next frame, and its std: the median of the last turning frames, else 1 with the
+        prior's std (a skid-steered robot turns less than its tracks say, by a ratio that
+        depends on the soil and the turn: measured, not assumed)."""
+        p = self.vo.params
+        if len(self._recent_turn) < 3:
+            return 1.0, p.prediction_turn_prior
+        a = np.asarray(self._recent_turn)
+        med = float(np.median(a))
+        spread = 1.4826 * float(np.median(np.abs(a - med))) / math.sqrt(a.size)  # std of the median
+        return med, max(p.prediction_turn_min, spread)
 
     def _prediction_slip(self) -> tuple[float, float]:
         """Slip for the encoder prediction of the next frame and its std: the median of the

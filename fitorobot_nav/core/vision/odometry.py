@@ -183,6 +183,20 @@ class VOParams:
         "range": (3, 1000),
         "doc": "the localiser predicts the next frame with the median slip of this many recent accepted "
                "frames (their spread sizes the gate)"})
+    prediction_turn_prior: float = field(default=0.3, metadata={
+        "range": (0.0, 10.0),
+        "doc": "std of the ratio of the measured to the encoder-predicted turn before vision measured it: "
+               "a skid-steered robot turns less than its track speed difference says (docs/plant.md: "
+               "effective gauge about 1.5 b on sand, a third less turn), so the gate must not reject "
+               "the camera for that"})
+    prediction_turn_min: float = field(default=0.03, metadata={
+        "range": (0.0, 10.0), "doc": "lower bound of the turn ratio's std once measured"})
+    prediction_turn_min_rad: float = field(default=0.005, metadata={
+        "range": (0.0, 1.0), "doc": "a frame measures the turn ratio when the encoders predict at least this turn [rad]"})
+    prediction_turn_history: int = field(default=5, metadata={
+        "range": (3, 1000),
+        "doc": "the localiser scales the encoders' turn by the median ratio of this many recent turning "
+               "frames (their spread sizes the gate)"})
 
     def __post_init__(self) -> None:
         check_choices(self)
