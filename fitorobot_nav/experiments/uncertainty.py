@@ -287,7 +287,7 @@ def main(out_dir: Path, seed: int = 0, quiet: bool = False, bag: str | None = No
               f"{list(mpc.w_max)}. Tube design with it (N = {mpc.horizon}): {feasibility['chosen']['status']}.", "",
               f"Enlarged for the VO+VC localisation error ({MARGIN} x (truth part + largest |w_vo - w_gt|)): "
               f"|w_x| <= {cl['w_x_m']:.4f} m, |w_y| <= {cl['w_y_m']:.4f} m, |w_theta| <= {cl['w_theta_deg']:.3f} deg; "
-              f"tube design with it: {feasibility['with_localisation']['status']}.", "", "Figures: " + ", ".join(str(f) for f in figs)]
+              f"tube design with it: {feasibility['with_localisation']['status']}.", "", "Figures (beside this file): " + ", ".join(Path(f).name for f in figs)]
     md = "\n".join(lines) + "\n"
     (out_dir / "results.md").write_text(md)
     print(md)
