@@ -240,7 +240,7 @@ def test_heavy_blur_is_lost_but_moderate_speed_is_not(pano):
     assert lost[0.3] == 0 and lost[1.5] >= 5
 
 
-def test_windowed_and_full_image_agree_and_windowed_is_faster(gravel, pano):
+def test_windowed_and_full_image_agree(gravel, pano):
     eff = CameraEffects()
     cam, pc = GroundCamera(GEO, gravel, eff), PanCamera(PGEO, pano, eff)
     (a, b), _ = _pair(cam, pc, [0.0, 0.0, 0.0], 0.45, 0.3, 0.2)
@@ -248,8 +248,8 @@ def test_windowed_and_full_image_agree_and_windowed_is_faster(gravel, pano):
                          predicted_forward_m=0.45 * 0.2 * 0.94, predicted_dtheta=0.3 * 0.2 * 0.9, repeats=15)
     assert tm.windowed_forward_m == pytest.approx(tm.full_forward_m, abs=1e-4)
     assert tm.windowed_dtheta == pytest.approx(tm.full_dtheta, abs=1e-5)
-    assert tm.ratio > 1.5  # ~4-6 measured; loose bound against a loaded CI machine
-    assert tm.windowed_median_s < 0.02
+    # how much faster the windows are is a benchmark, not a test (shared, noisy machines):
+    # `fitorobot-nav bench` reports vo.frame_pair, vo.frame_pair.full_image and their ratio
 
 
 def test_vo_params_validate_from_mapping():
