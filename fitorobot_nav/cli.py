@@ -371,7 +371,32 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that every ``with`` block cleans up on the way out: the
+    output folder's temporary copy is removed and an experiment's worker processes are
+    stopped (the default action would kill this process alone and leave both behind)."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise Terminated()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    else:  # pragma: no cover - embedded in a thread: signals stay the host's
+        previous = None
+    try:
+        return _main(argv)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     args: argparse.Namespace | None = None
     try:
         from fitorobot_nav.core.control.errors import LmiDesignError, TubeDesignError
@@ -386,11 +411,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "design" and args.what == "tube-mpc":
             return cmd_design_tube_mpc(args)
         return int(args.func(args))
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         out = getattr(args, "out", None)
         where = f"; {Path(out).absolute()} left as it was" if out else ""
-        print(f"fitorobot-nav: interrupted: nothing written{where}", file=sys.stderr)
-        return 130
+        what = "terminated" if isinstance(exc, Terminated) else "interrupted"
+        print(f"fitorobot-nav: {what}: nothing written{where}", file=sys.stderr)
+        return 143 if isinstance(exc, Terminated) else 130
     except TubeDesignError as exc:
         print(f"fitorobot-nav: error: tube MPC design failed: {exc} (status {exc.report.get('status')}; "
               "'fitorobot-nav design tube-mpc' writes the partial report to design.json)", file=sys.stderr)

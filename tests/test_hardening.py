@@ -230,6 +230,32 @@ def test_ctrl_c_exits_130_with_one_line_and_writes_nothing(tmp_path: Path) -> No
     assert [f.name for f in tmp_path.iterdir()] == ["run"]
 
 
+def test_sigterm_stops_an_experiment_and_its_workers_and_writes_nothing(tmp_path: Path) -> None:
+    """SIGTERM to the command (a supervisor, `kill`, a closed session) ends it like Ctrl-C: exit
+    143, one line, no temporary folder, and no worker process left (the default action killed
+    the parent alone and left its spawn workers running, found after a `pkill`)."""
+    out = tmp_path / "exp"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+    p = subprocess.Popen([sys.executable, "-m", "fitorobot_nav", "experiment", "controllers", "--quiet", "--jobs", "2",
+                          "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                         cwd=tmp_path, start_new_session=True)  # its own process group: the workers join it
+    time.sleep(8.0)  # the pool is up and running
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 143, err
+    assert err.strip().splitlines()[-1] == f"fitorobot-nav: terminated: nothing written; {out} left as it was", err
+    assert [f.name for f in tmp_path.iterdir()] == []
+    deadline = time.monotonic() + 30  # a guard, not a speed check: the workers are terminated, then reaped
+    alive = True
+    while alive and time.monotonic() < deadline:
+        try:
+            os.killpg(p.pid, 0)  # any process left in the command's group?
+            time.sleep(0.2)
+        except ProcessLookupError:
+            alive = False
+    assert not alive, "a worker process outlived the terminated experiment"
+
+
 def test_design_lmi_infeasible_prints_the_diagnosis_and_leaves_no_stale_figure(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "design"

@@ -50,6 +50,7 @@ def _answer(conn: Connection) -> None:
 def _serve(conns: Sequence[Connection], parents: Sequence[Connection]) -> None:
     """The first helper: imports matplotlib, then forks one copy of itself per further group."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it ends this process
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the parent's terminate() ends it quietly
     for conn in parents:  # the parent's ends, inherited by fork: closed, so that the parent's
         conn.close()  # close() reaches every helper as an end of file (no helper outlives it)
     gc.freeze()  # the parent's objects stay shared: no copy-on-write from this process's collector
