@@ -103,7 +103,7 @@ def test_default_miscalibration_biases_the_vision_slip():
     assert pose[0] == pytest.approx(v * dt * 59 * k, rel=3e-3)
 
 
-def _skid_turn(prior: float):
+def _skid_turn(prior: float, learn: bool = True):
     """VO only (no compass): 4 s straight at 0.4 m/s (the slip's std shrinks to its floor), then
     a left turn whose true yaw rate is 0.68 of what the tracks' speed difference says through
     (2.5): a skid-steered robot's turn (docs/plant.md: effective gauge 1.47 b). Perfect, level
@@ -116,7 +116,7 @@ def _skid_turn(prior: float):
     from fitorobot_nav.core.vision.localizer import VisionLocalizer
 
     robot = RobotParams()
-    vo = dataclasses.replace(VOParams(method="vo"), prediction_turn_prior=prior)
+    vo = dataclasses.replace(VOParams(method="vo"), prediction_turn_prior=prior, prediction_turn_learn=learn)
     rig_p = CameraRigParams(calibration_error=CalibrationErrorParams.none(), suspension=SuspensionParams(enabled=False))
     rig = CameraRig(rig_p, vo.ground_camera, vo.pan_camera, make_scene("gravel", rig_p), robot.b)
     loc = VisionLocalizer(vo, SlipParams(), robot)
@@ -155,3 +155,6 @@ def test_the_encoder_gate_learns_the_skid_steer_turn():
     est0, heading0, _ = _skid_turn(0.0)
     assert est0.reject_counts["encoder"] >= 5
     assert est0.theta - heading0 > 0.05
+    # the book profile's switch: the encoders' turn as it is, nothing learnt
+    _, _, loc_book = _skid_turn(0.3, learn=False)
+    assert loc_book._prediction_turn() == (1.0, 0.0)

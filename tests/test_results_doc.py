@@ -19,7 +19,7 @@ def test_commands_are_the_users_and_headings_move_down():
     assert cmd[1:] == ["-m", "fitorobot_nav", "experiment", "controllers", "--quiet", "--out", "/tmp/x",
                        "--jobs", "2", "--profile", "book"]
     assert rd._shown(cmd) == "fitorobot-nav experiment controllers --quiet --jobs 2 --profile book"
-    assert rd._demote("# Title\ntext\n## Sub\n") == "### Title\ntext\n#### Sub\n"
+    assert rd._demote("# Title\ntext\n## Sub\n") == "##### Title\ntext\n###### Sub\n"
 
 
 def test_every_experiment_named_exists_on_the_command_line():

@@ -207,6 +207,7 @@ def test_motion_template_size_follows_the_predicted_shift():
     prof = load_config(profile="book").localiser.vo
     assert VisualOdometry(prof)._ground_template((-36.0, 0.0)) == Rect(120, 80, 80, 80)
     assert not prof.ground.encoder_gate and prof.ground.max_second_peak_ratio == 1.0
+    assert not prof.prediction_turn_learn and load_config().localiser.vo.prediction_turn_learn
 
 
 def test_large_template_is_accurate_under_the_stacks_vibration_blur():

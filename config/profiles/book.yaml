@@ -13,6 +13,8 @@ localiser:
       # (no motion placement, second-peak test or encoder gate: docs/vision.md, issue 11)
       ground: {center_on_prediction: false, placement: centred, max_second_peak_ratio: 1.0, encoder_gate: false}
       pan: {center_on_prediction: false}
+      # the encoders' (2.5) turn predicts the next frame as it is (no learnt skid-steer turn ratio)
+      prediction_turn_learn: false
     slip:
       # (2.1) with the one body speed for both tracks, and both tracks use the mean of the two
       # estimates (Section 4.4.1), not each track against its own ground speed

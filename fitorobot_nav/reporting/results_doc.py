@@ -70,11 +70,11 @@ def _shown(cmd: Sequence[str]) -> str:
 
 
 def _demote(md: str) -> str:
-    """An experiment's results.md under a level-4 heading: its own headings two levels down."""
+    """An experiment's results.md under a level-4 heading: its own headings four levels down."""
     lines = []
     for line in md.splitlines():
         if line.startswith("#"):
-            line = "##" + line
+            line = "####" + line
         lines.append(line)
     return "\n".join(lines).strip() + "\n"
 
@@ -84,7 +84,7 @@ def generate(names: Sequence[str], work: Path, jobs: int | None) -> str:
 
     work.mkdir(parents=True, exist_ok=True)
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
-    parts = [BEGIN, "",
+    parts = [BEGIN, "", "## The experiments (generated)", "",
              f"Generated {stamp} on commit {_commit()} by `python3 -m fitorobot_nav.reporting.results_doc`"
              f" (in-process backend, seed 0 unless stated; {os.cpu_count()} cores). Each experiment is shown"
              " with the default configuration and, where the book's algorithms matter, with `--profile book` (config/profiles/book.yaml: the"

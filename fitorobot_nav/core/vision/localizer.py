@@ -117,6 +117,8 @@ class VisionLocalizer:
         prior's std (a skid-steered robot turns less than its tracks say, by a ratio that
         depends on the soil and the turn: measured, not assumed)."""
         p = self.vo.params
+        if not p.prediction_turn_learn:
+            return 1.0, 0.0  # the encoders' (2.5) turn as it is (the book)
         if len(self._recent_turn) < 3:
             return 1.0, p.prediction_turn_prior
         a = np.asarray(self._recent_turn)

@@ -183,6 +183,10 @@ class VOParams:
         "range": (3, 1000),
         "doc": "the localiser predicts the next frame with the median slip of this many recent accepted "
                "frames (their spread sizes the gate)"})
+    prediction_turn_learn: bool = field(default=True, metadata={
+        "doc": "scale the encoders' predicted turn by the learnt ratio of the measured to the predicted "
+               "turn, and widen the encoder gate by its spread (beyond the book; the book profile turns "
+               "it off)"})
     prediction_turn_prior: float = field(default=0.3, metadata={
         "range": (0.0, 10.0),
         "doc": "std of the ratio of the measured to the encoder-predicted turn before vision measured it: "
