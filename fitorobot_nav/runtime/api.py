@@ -118,6 +118,40 @@ class PeriodicTimer:
         self._canceled = True
 
 
+class ScheduledNode:
+    """What the two executors' node handles (inproc, dds) share: the handles a node owns, the
+    check that it is alive, its timers on the executor's clock (``bus._add_timer``), the
+    topic list and destroy. Each backend adds publishers, subscriptions, ``now`` and ``log``."""
+
+    def __init__(self, bus: Any, name: str, parameters: Mapping[str, Any]) -> None:
+        self._bus, self.name, self.parameters = bus, name, parameters
+        self._handles: list[Any] = []
+        self.alive = True
+
+    def _check(self) -> None:
+        if not self.alive:
+            raise RuntimeError(f"node {self.name} was destroyed")
+
+    def create_timer(self, period_s: float, callback: Callable[[], None]) -> PeriodicTimer:
+        self._check()
+        if not period_s > 0:
+            raise ValueError(f"{self.name}: timer period must be > 0, got {period_s}")
+        timer = PeriodicTimer(round(period_s * 1_000_000_000), callback, self.name)
+        self._bus._add_timer(timer)
+        self._handles.append(timer)
+        return timer
+
+    def get_topic_names_and_types(self) -> list[TopicInfo]:
+        return list(self._bus.topics())
+
+    def destroy(self) -> None:
+        if self.alive:
+            self.alive = False
+            for h in self._handles:
+                h.destroy()
+            self._handles.clear()
+
+
 @runtime_checkable
 class NodeHandle(Protocol):
     name: str

@@ -55,7 +55,7 @@ from fitorobot_msgs_py import (
     ros_type_name,
     time_from_nanoseconds,
 )
-from fitorobot_nav.runtime.api import QOS_DEFAULT, QoS, TopicInfo
+from fitorobot_nav.runtime.api import QOS_DEFAULT, QoS, ScheduledNode, TopicInfo
 from fitorobot_nav.runtime.api import PeriodicTimer as _Timer
 
 NS = 1_000_000_000
@@ -178,15 +178,8 @@ class _Subscription:
             r.__del__()
 
 
-class _NodeHandle:
-    def __init__(self, bus: DdsTransport, name: str, parameters: Mapping[str, Any]) -> None:
-        self._bus, self.name, self.parameters = bus, name, parameters
-        self._handles: list[Any] = []
-        self.alive = True
-
-    def _check(self) -> None:
-        if not self.alive:
-            raise RuntimeError(f"node {self.name} was destroyed")
+class _NodeHandle(ScheduledNode):
+    _bus: DdsTransport
 
     def create_publisher(self, msg_type: type, topic: str, qos: QoS = QOS_DEFAULT) -> _Publisher:
         self._check()
@@ -201,30 +194,11 @@ class _NodeHandle:
         self._handles.append(sub)
         return sub
 
-    def create_timer(self, period_s: float, callback: Callable[[], None]) -> _Timer:
-        self._check()
-        if not period_s > 0:
-            raise ValueError(f"{self.name}: timer period must be > 0, got {period_s}")
-        timer = _Timer(round(period_s * NS), callback, self.name)
-        self._bus._add_timer(timer)
-        self._handles.append(timer)
-        return timer
-
     def now(self) -> float:
         return self._bus.now_ns() / NS
 
     def log(self, level: str, message: str) -> None:
         self._bus.log(self.name, level, message)
-
-    def get_topic_names_and_types(self) -> list[TopicInfo]:
-        return self._bus.topics()
-
-    def destroy(self) -> None:
-        if self.alive:
-            self.alive = False
-            for h in self._handles:
-                h.destroy()
-            self._handles.clear()
 
 
 class DdsTransport:

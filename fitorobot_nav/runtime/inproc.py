@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from fitorobot_msgs_py import ros_type_name
-from fitorobot_nav.runtime.api import QOS_DEFAULT, QoS, TopicInfo
+from fitorobot_nav.runtime.api import QOS_DEFAULT, QoS, ScheduledNode, TopicInfo
 from fitorobot_nav.runtime.api import PeriodicTimer as _Timer
 
 NS = 1_000_000_000
@@ -66,15 +66,8 @@ class _Publisher:
             self._bus._pubs[self.topic].remove(self)
 
 
-class _NodeHandle:
-    def __init__(self, bus: InProcTransport, name: str, parameters: Mapping[str, Any]) -> None:
-        self._bus, self.name, self.parameters = bus, name, parameters
-        self._handles: list[Any] = []
-        self.alive = True
-
-    def _check(self) -> None:
-        if not self.alive:
-            raise RuntimeError(f"node {self.name} was destroyed")
+class _NodeHandle(ScheduledNode):
+    _bus: InProcTransport
 
     def create_publisher(self, msg_type: type, topic: str, qos: QoS = QOS_DEFAULT) -> _Publisher:
         self._check()
@@ -99,15 +92,6 @@ class _NodeHandle:
                         self._bus._queue.append((topic, msg, pub, sub))
         return sub
 
-    def create_timer(self, period_s: float, callback: Callable[[], None]) -> _Timer:
-        self._check()
-        if not period_s > 0:
-            raise ValueError(f"{self.name}: timer period must be > 0, got {period_s}")
-        timer = _Timer(round(period_s * NS), callback, self.name)
-        self._bus._add_timer(timer)
-        self._handles.append(timer)
-        return timer
-
     def now(self) -> float:
         return self._bus._now_ns / NS
 
@@ -115,16 +99,6 @@ class _NodeHandle:
         self._bus.logs.append((self._bus._now_ns / NS, self.name, level, message))
         if level in ("warn", "error") and self._bus.echo_logs:
             print(f"[{level.upper()}] [{self._bus._now_ns / NS:.3f}] [{self.name}]: {message}", file=sys.stderr)
-
-    def get_topic_names_and_types(self) -> list[TopicInfo]:
-        return self._bus.topics()
-
-    def destroy(self) -> None:
-        if self.alive:
-            self.alive = False
-            for h in self._handles:
-                h.destroy()
-            self._handles.clear()
 
 
 class InProcTransport:
