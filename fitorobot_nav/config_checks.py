@@ -62,20 +62,22 @@ def _period_vs_track_timeout(cfg: Any) -> str | None:
     return None
 
 
-def _reference_rate_vs_input_timeout(cfg: Any) -> str | None:
-    rate, timeout = cfg.planner.rate_hz, cfg.controller.input_timeout_s
+def _rate_vs_input_timeout(key: str, rate: float, gives: str, stale: str, timeout: float) -> str | None:
+    """An input published every 1/rate s must arrive within the controller's input timeout."""
     if 1.0 / rate >= timeout:
-        return (f"'planner.rate_hz' = {rate:g} Hz publishes /reference every {1.0 / rate:g} s, not within "
-                f"'controller.input_timeout_s' = {timeout:g} s: the controller would idle on a stale reference")
+        return (f"'{key}' = {rate:g} Hz {gives} every {1.0 / rate:g} s, not within "
+                f"'controller.input_timeout_s' = {timeout:g} s: the controller would idle on a stale {stale}")
     return None
+
+
+def _reference_rate_vs_input_timeout(cfg: Any) -> str | None:
+    return _rate_vs_input_timeout("planner.rate_hz", cfg.planner.rate_hz, "publishes /reference", "reference",
+                                  cfg.controller.input_timeout_s)
 
 
 def _sensor_rate_vs_input_timeout(cfg: Any) -> str | None:
-    rate, timeout = cfg.plant.sensor_rate_hz, cfg.controller.input_timeout_s
-    if 1.0 / rate >= timeout:
-        return (f"'plant.sensor_rate_hz' = {rate:g} Hz gives an estimate (/odom) every {1.0 / rate:g} s, not within "
-                f"'controller.input_timeout_s' = {timeout:g} s: the controller would idle on a stale estimate")
-    return None
+    return _rate_vs_input_timeout("plant.sensor_rate_hz", cfg.plant.sensor_rate_hz, "gives an estimate (/odom)",
+                                  "estimate", cfg.controller.input_timeout_s)
 
 
 CHECKS: tuple[Callable[[Any], str | None], ...] = (

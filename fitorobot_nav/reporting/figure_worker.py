@@ -101,12 +101,13 @@ class BackgroundFigures:
         pending: list[tuple[tuple[str, ...], Connection]] = []
         local: list[str] = []
         for names, conn in zip(self.groups, self._conns):
+            if conn is None:  # no helper (no fork)
+                local += names
+                continue
             try:
-                if conn is None:
-                    raise OSError("no helper")
                 conn.send((data, str(out_dir), title, names))
                 pending.append((names, conn))
-            except OSError:  # no helper, or it died
+            except OSError:  # the helper died
                 local += names
         done: list[Path] = []
         for names, conn in pending:

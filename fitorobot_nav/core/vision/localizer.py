@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -121,9 +122,7 @@ class VisionLocalizer:
             return 1.0, 0.0  # the encoders' (2.5) turn as it is (the book)
         if len(self._recent_turn) < 3:
             return 1.0, p.prediction_turn_prior
-        a = np.asarray(self._recent_turn)
-        med = float(np.median(a))
-        spread = 1.4826 * float(np.median(np.abs(a - med))) / math.sqrt(a.size)  # std of the median
+        med, spread = _median_and_its_std(self._recent_turn)
         return med, max(p.prediction_turn_min, spread)
 
     def _prediction_slip(self) -> tuple[float, float]:
@@ -134,7 +133,13 @@ class VisionLocalizer:
         i_est = 0.5 * (self.slip[0] + self.slip[1])
         if len(self._recent_slip) < 3:
             return i_est, p.prediction_slip_prior
-        a = np.asarray(self._recent_slip)
-        med = float(np.median(a))
-        spread = 1.4826 * float(np.median(np.abs(a - med))) / math.sqrt(a.size)  # std of the median
+        med, spread = _median_and_its_std(self._recent_slip)
         return med, max(p.prediction_slip_min, math.hypot(spread, p.prediction_slip_fraction * abs(med)))
+
+
+def _median_and_its_std(values: Iterable[float]) -> tuple[float, float]:
+    """The median of recent per-frame values and its std (the MAD's normal-equivalent std over
+    sqrt(n)): robust to the odd bad frame, no filter lag."""
+    a = np.asarray(list(values), dtype=float)
+    med = float(np.median(a))
+    return med, 1.4826 * float(np.median(np.abs(a - med))) / math.sqrt(a.size)
