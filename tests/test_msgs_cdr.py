@@ -399,22 +399,17 @@ def test_cyclonedds_topics_and_local_loopback() -> None:
     import time
 
     from cyclonedds.core import Policy, Qos
-    from cyclonedds.domain import Domain, DomainParticipant
     from cyclonedds.pub import DataWriter
     from cyclonedds.sub import DataReader
     from cyclonedds.topic import Topic
     from cyclonedds.util import duration
 
-    config = (
-        '<CycloneDDS><Domain Id="any"><General><Interfaces>'
-        '<NetworkInterface name="lo" multicast="false"/></Interfaces>'
-        "<AllowMulticast>false</AllowMulticast></General><Discovery>"
-        "<ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>32</MaxAutoParticipantIndex>"
-        '<Peers><Peer address="127.0.0.1"/></Peers></Discovery></Domain></CycloneDDS>'
-    )
-    domain_id = 201
-    _domain = Domain(domain_id, config)  # keep a reference: the config lives with it
-    dp = DomainParticipant(domain_id)
+    from fitorobot_nav.runtime.dds import free_domain, participant
+
+    # A domain no other test or run is on. A fixed id collided with free_domain's probes,
+    # which configure the domains they try in this process (Cyclone then refuses a second
+    # Domain(id, config) with PRECONDITION_NOT_MET).
+    dp = participant(free_domain(100, 230))
     qos = Qos(
         Policy.Reliability.Reliable(duration(seconds=1)),
         Policy.History.KeepLast(10),
