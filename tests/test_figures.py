@@ -88,3 +88,67 @@ def test_no_helper_outlives_a_run_that_draws_nothing():
     # communicate() returns only when every process holding the pipes (the helpers too) is gone
     out, err = p.communicate(timeout=60)
     assert p.returncode == 0 and out.strip() == "closed", err
+
+
+# --- previews: the helpers build and draw the figures part-way through a run ------------------
+
+def _pixels(png):
+    import matplotlib.image
+
+    return matplotlib.image.imread(str(png))
+
+
+def _head(table: dict[str, np.ndarray], n: int) -> dict[str, np.ndarray]:
+    return {k: v[:n] for k, v in table.items()}
+
+
+@pytest.mark.parametrize("cut", [20, 120, 199])
+def test_a_previewed_figure_is_the_image_drawn_afresh(tmp_path, cut):
+    # finishing a figure built and drawn from the first rows gives the very same pixels:
+    # data limits, ticks and legends follow the final data
+    from fitorobot_nav.reporting.plots import RUN_FIGURES, plot_run, prepare_run
+
+    table = _table()
+    table["e_y"] = table["e_y"] + np.where(table["t"] > 8.0, 0.5, 0.0)  # a late jump: new limits
+    fresh = plot_run(table, tmp_path / "fresh", "circle")
+    prepared = prepare_run(_head(table, cut), "circle")
+    assert sorted(prepared) == sorted(RUN_FIGURES)
+    finished = plot_run(table, tmp_path / "finished", "circle", prepared=prepared)
+    assert not prepared  # each one used (and closed)
+    for a, b in zip(fresh, finished):
+        assert a.name == b.name
+        assert np.array_equal(_pixels(a), _pixels(b)), a.name
+
+
+def test_a_preview_without_the_estimate_is_drawn_again_with_it(tmp_path):
+    # the estimate's curve appears only once /odom arrived: the prepared trajectory lacks the
+    # artist, so it is built afresh rather than finished without it
+    from fitorobot_nav.reporting.plots import plot_run, prepare_run
+
+    table = _table()
+    early = _head(table, 50)
+    early["x_est"] = early["y_est"] = np.full(50, np.nan)
+    fresh = plot_run(table, tmp_path / "fresh", "circle", ["trajectory.png"])
+    finished = plot_run(table, tmp_path / "finished", "circle", ["trajectory.png"],
+                        prepared=prepare_run(early, "circle", ["trajectory.png"]))
+    assert np.array_equal(_pixels(fresh[0]), _pixels(finished[0]))
+    assert count_colour(finished[0], (0.0, 0.5, 0.0)) > 50  # the green estimate is drawn
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="the helpers need fork")
+def test_helpers_finish_what_a_preview_started(tmp_path):
+    from fitorobot_nav.reporting.plots import plot_run
+
+    table = _table()
+    with BackgroundFigures() as figs:
+        assert figs.preview(_head(table, 100), "circle") == 0  # not ready yet: no wait, no preview
+        deadline = time.monotonic() + 60.0  # a guard on a loaded machine, not a speed check
+        sent = 0
+        while sent < len(figure_worker.GROUPS) and time.monotonic() < deadline:
+            time.sleep(0.05)
+            sent = figs.preview(_head(table, 100), "circle")
+        assert sent == len(figure_worker.GROUPS)  # every helper took it once ready
+        paths = figs.draw(table, tmp_path / "helpers", "circle")
+    assert [p.name for p in paths] == list(figure_worker.FIGURE_NAMES)
+    for a, b in zip(paths, plot_run(table, tmp_path / "here", "circle")):
+        assert np.array_equal(_pixels(a), _pixels(b)), a.name

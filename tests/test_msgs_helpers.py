@@ -91,6 +91,9 @@ def test_is_finite_at_depth_examples() -> None:
     assert not fm.is_finite(odom)
     odom.pose.pose.orientation.w = 1e308  # huge but finite
     assert fm.is_finite(odom)
+    # the generated checker sums x * 0.0 over the scalars: huge finite values never overflow it
+    odom.pose.pose.position.x = odom.pose.pose.position.y = odom.pose.pose.orientation.z = -1e308
+    assert fm.is_finite(odom)
 
 
 def test_is_finite_with_numpy_arrays() -> None:

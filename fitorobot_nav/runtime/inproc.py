@@ -4,8 +4,9 @@ Time is kept in integer nanoseconds. Timers fire in order of (due time, creation
 order); each callback's published messages are queued and delivered FIFO to the
 subscriptions in creation order before the next timer fires. Nothing depends on
 wall time, so a seed fixes the run; it runs as fast as the callbacks allow.
-A /clock message (rosgraph_msgs/Clock) is published at ``clock_rate_hz``: the executor
-is the simulated clock (what ``use_sim_time`` means on the other backends).
+A /clock message (rosgraph_msgs/Clock) is published at ``clock_rate_hz`` whenever /clock has
+a subscription (a recorder, a test): the executor is the simulated clock (what
+``use_sim_time`` means on the other backends).
 
 QoS: by default (``qos="ideal"``) every message reaches every subscription, whatever
 its QoS, so the deterministic run is the reference. With ``qos="honoured"`` the
@@ -132,7 +133,13 @@ class InProcTransport:
 
             clock_node = self.create_node("clock")
             pub = clock_node.create_publisher(Clock, "/clock")
-            clock_node.create_timer(1.0 / clock_rate_hz, lambda: pub.publish(Clock(clock=time_from_sec(self._now_ns / NS))))
+            def tick() -> None:
+                # a message only for a listener (a recorder, a test): nothing else can see it,
+                # and building 100 a second is a few per cent of a run's wall time
+                if any(s.alive for s in self._subs.get("/clock", ())):
+                    pub.publish(Clock(clock=time_from_sec(self._now_ns / NS)))
+
+            clock_node.create_timer(1.0 / clock_rate_hz, tick)
 
     def _check_type(self, topic: str, msg_type: type) -> None:
         known = self._types.setdefault(topic, msg_type)
