@@ -93,13 +93,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     # matplotlib on the other core while the run simulates.
     with OutputFolder(args.out) as out, BackgroundFigures() as figures:
         progress = None if args.quiet else _progress_bar(f"{opts.scenario}/{opts.controller}/{opts.terrain}")
-        title = f"{opts.scenario}, {opts.controller}, {opts.terrain}"
-        result = run(opts, progress=progress, out_dir=out.path, record=args.record, rate=args.rate,
-                     preview=lambda table: figures.preview(table, title))
+        result = run(opts, progress=progress, out_dir=out.path, record=args.record, rate=args.rate)
         write_json(out.path / "summary.json", result.summary)
         write_trajectory_csv(out.path / "trajectory.csv", result.table)
         print(summary_table(result.summary), flush=True)  # the summary first, then the figures
-        plots = figures.draw(result.table, out.path, title)
+        plots = figures.draw(result.table, out.path, f"{opts.scenario}, {opts.controller}, {opts.terrain}")
         folder = out.commit()
     print(_wrote(folder, ["summary.json", "trajectory.csv", *(p.name for p in plots)]))
     _print_recording(result.summary)

@@ -386,7 +386,6 @@ def run(
     record: str | Path | None = None,
     rate: float = 1.0,
     bus_hooks: Sequence[Callable[[Any], Any]] = (),
-    preview: Callable[[dict[str, np.ndarray]], object] | None = None,
 ) -> RunResult:
     """Run the whole stack once; deterministic for a given seed on the in-process backend.
 
@@ -398,14 +397,12 @@ def run(
     ``record``: write every topic to this MCAP bag (``bags.start_recording``); the bag gets
     its final name only if the run completes. ``bus_hooks`` (in-process only) are called
     with the transport after the nodes are built and before it spins (test taps).
-    ``preview`` (in-process only) is called once, at PREVIEW_AT of the run's simulated time,
-    with the evaluation table so far (the figure helpers start drawing with it).
     """
     opts.validate()
     cfg = cfg if cfg is not None else load_config(opts.config, opts.profile)
     if opts.transport == "inproc":
         graph = build_graph(opts, cfg, terrain_override, scenario_override, extra_localisers)
-        results, table, wall, recording = _run_inproc(opts, graph, progress, extra_nodes, record, bus_hooks, preview)
+        results, table, wall, recording = _run_inproc(opts, graph, progress, extra_nodes, record, bus_hooks)
         result = _result(opts, graph, results, table, wall)
         if recording is not None:
             result.summary["recording"] = recording
@@ -453,8 +450,7 @@ def _run_info(opts: RunOptions, graph: GraphPlan) -> dict[str, Any]:
 
 def _run_inproc(opts: RunOptions, graph: GraphPlan, progress: Callable[[float, float], None] | None,
                 extra_nodes: Mapping[str, Callable[[Any], Any]] | None, record: str | Path | None,
-                bus_hooks: Sequence[Callable[[Any], Any]],
-                preview: Callable[[dict[str, np.ndarray]], object] | None = None,
+                bus_hooks: Sequence[Callable[[Any], Any]]
                 ) -> tuple[dict[str, Any], dict[str, np.ndarray], float, dict[str, Any] | None]:
     from fitorobot_nav.nodes.registry import node_factory
 
@@ -475,8 +471,6 @@ def _run_inproc(opts: RunOptions, graph: GraphPlan, progress: Callable[[float, f
     if progress is not None:  # while recording, the bar also shows the bag's messages and size
         spin_progress = ((lambda t: progress(t, duration)) if recorder is None else
                          (lambda t: progress(t, duration, recorder.status())))  # type: ignore[call-arg]
-    if preview is not None:
-        spin_progress = _with_preview(spin_progress, preview, ev, PREVIEW_AT * duration)
     wall0 = time.perf_counter()
     try:
         bus.spin_until(duration, spin_progress)
@@ -492,27 +486,6 @@ def _run_inproc(opts: RunOptions, graph: GraphPlan, progress: Callable[[float, f
         recording = {"path": str(bag), "messages": recorder.messages, "bytes": bag.stat().st_size,
                      "topics": len(recorder.topics)}
     return ev.results(), ev.table(), wall, recording
-
-
-# the share of a run's simulated time after which ``run(preview=...)`` gets the table so far:
-# late enough that the figure helpers' first drawing has most of the axes' ticks, early
-# enough that it ends before the run does
-PREVIEW_AT = 0.6
-
-
-def _with_preview(progress: Callable[[float], None] | None, preview: Callable[[dict[str, np.ndarray]], object],
-                  evaluation: Any, at: float) -> Callable[[float], None]:
-    sent = False
-
-    def report(t: float) -> None:
-        nonlocal sent
-        if not sent and t >= at:
-            sent = True
-            preview(evaluation.table())
-        if progress is not None:
-            progress(t)
-
-    return report
 
 
 def _result(opts: RunOptions, graph: GraphPlan, res: Mapping[str, Any], table: dict[str, np.ndarray],

@@ -57,25 +57,3 @@ def test_same_seed_same_numbers_other_seed_differs():
     assert _strip(a.summary) == _strip(b.summary)
     c = run(RunOptions(scenario="u-shape", controller="oc", terrain="sand", seed=8, duration=30.0))
     assert _strip(c.summary)["slip"] != _strip(a.summary)["slip"]
-
-
-def test_a_preview_sees_the_table_so_far_and_changes_nothing():
-    # run(preview=...) hands the figure helpers the evaluation table part-way (launch.PREVIEW_AT);
-    # it is the final table's first rows, and the run's numbers are those of a run without it
-    import numpy as np
-
-    from fitorobot_nav.launch import PREVIEW_AT
-
-    o = RunOptions(scenario="u-shape", controller="oc", terrain="sand", localization="ground-truth", duration=10.0)
-    seen = []
-    a = run(o, preview=seen.append)
-    b = run(o)
-    assert len(seen) == 1
-    part = seen[0]
-    # progress (hence the preview) is reported every 0.5 simulated seconds
-    assert PREVIEW_AT * 10.0 - 0.1 <= part["t"][-1] <= PREVIEW_AT * 10.0 + 0.5
-    n = len(part["t"])
-    assert 0 < n < len(a.table["t"])
-    for k, v in part.items():
-        assert np.array_equal(v, a.table[k][:n], equal_nan=True), k
-    assert _strip(a.summary) == _strip(b.summary)

@@ -4,13 +4,10 @@ Importing matplotlib (about 0.4 s) and drawing the three PNGs (about 0.4 s) woul
 default run's wall time. One helper, forked before the simulation, imports matplotlib and
 draws a throw-away figure on the other core while the run simulates, then forks one more
 helper per further figure (copies with matplotlib loaded, so the import is paid once); at
-the end they draw the figures in parallel, one figure each. Given the table so far part-way
-through the run (``preview``), they build and draw their figures then, so that at the end
-only the final data are drawn (the same images, about 40 % sooner):
+the end they draw the figures in parallel, one figure each:
 
     figs = BackgroundFigures()            # before the simulation
-    ... simulate; part-way: figs.preview(table_so_far, title) ...
-    ... write and print the summary ...
+    ... simulate, write and print the summary ...
     paths = figs.draw(table, out_dir, title)   # the figures, drawn by the helpers
     figs.close()
 
@@ -35,35 +32,17 @@ import numpy as np
 # trajectory 0.10 s; three helpers on two cores end about 0.1 s sooner than two)
 FIGURE_NAMES = ("trajectory.png", "errors.png", "track_speeds.png")
 GROUPS: tuple[tuple[str, ...], ...] = (("errors.png",), ("track_speeds.png",), ("trajectory.png",))
-# the messages: helper -> parent READY once it can draw; parent -> helper PREVIEW (optional,
-# the table so far) then DRAW (the whole table); helper -> parent (ok, paths or error)
-READY, PREVIEW, DRAW = "ready", "preview", "draw"
 
 
 def _answer(conn: Connection) -> None:
-    """Serve one group: say ready, build and draw its figures from a preview of the table
-    if one comes, then draw the final figures and answer (True, paths) or (False, error)."""
-    from fitorobot_nav.reporting.plots import Prepared, discard, plot_run, prepare_run
+    from fitorobot_nav.reporting.plots import plot_run
 
-    prepared: Prepared = {}
     try:
-        conn.send((READY,))
-        while True:
-            msg = conn.recv()
-            if msg[0] == PREVIEW:
-                _, table, title, names = msg
-                discard(prepared)
-                try:
-                    prepared = prepare_run(table, title, names)
-                except Exception:  # a preview is an optimisation: the final drawing reports errors
-                    discard(prepared)
-                continue
-            _, table, out_dir, title, names = msg
-            break
-    except (EOFError, OSError):  # the run ended without figures
+        table, out_dir, title, names = conn.recv()
+    except EOFError:  # the run ended without figures
         return
     try:
-        conn.send((True, [str(p) for p in plot_run(table, Path(out_dir), title, names, prepared)]))
+        conn.send((True, [str(p) for p in plot_run(table, Path(out_dir), title, names)]))
     except Exception as exc:  # reported to the parent, which raises it
         conn.send((False, f"{type(exc).__name__}: {exc}"))
 
@@ -102,7 +81,6 @@ class BackgroundFigures:
         self.groups = GROUPS
         self._proc: Any = None
         self._conns: list[Connection | None] = [None] * len(self.groups)
-        self._ready = [False] * len(self.groups)
         if "fork" not in multiprocessing.get_all_start_methods():
             return
         ctx = multiprocessing.get_context("fork")
@@ -117,31 +95,6 @@ class BackgroundFigures:
         for p in pipes:
             p[1].close()
 
-    def preview(self, table: Mapping[str, np.ndarray], title: str) -> int:
-        """Give the helpers that are ready (matplotlib imported) the table so far, to build
-        and draw their figures while the run goes on; :meth:`draw` then only finishes them.
-        Never waits for a helper (one not ready yet gets no preview). Returns how many got it."""
-        data = {k: np.asarray(v) for k, v in table.items()}
-        sent = 0
-        for k, (names, conn) in enumerate(zip(self.groups, self._conns)):
-            if conn is None or not self._poll_ready(k, conn):
-                continue
-            try:
-                conn.send((PREVIEW, data, title, names))
-                sent += 1
-            except OSError:  # the helper died: draw() finds out
-                pass
-        return sent
-
-    def _poll_ready(self, k: int, conn: Connection) -> bool:
-        if not self._ready[k]:
-            try:
-                if conn.poll(0):  # the only message a helper sends before its answer
-                    self._ready[k] = conn.recv() == (READY,)
-            except (EOFError, OSError):
-                pass
-        return self._ready[k]
-
     def draw(self, table: Mapping[str, np.ndarray], out_dir: Path, title: str) -> list[Path]:
         """The figures of both groups, in plots.RUN_FIGURES order."""
         data = {k: np.asarray(v) for k, v in table.items()}
@@ -152,17 +105,14 @@ class BackgroundFigures:
                 local += names
                 continue
             try:
-                conn.send((DRAW, data, str(out_dir), title, names))
+                conn.send((data, str(out_dir), title, names))
                 pending.append((names, conn))
             except OSError:  # the helper died
                 local += names
         done: list[Path] = []
         for names, conn in pending:
             try:
-                reply = conn.recv()
-                if reply == (READY,):  # not read by preview()
-                    reply = conn.recv()
-                ok, res = reply
+                ok, res = conn.recv()
             except (EOFError, OSError):  # the helper died: draw its figures here
                 local += names
                 continue

@@ -11,9 +11,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.axes import Axes
 from matplotlib.figure import Figure
-from matplotlib.lines import Line2D
 
 
 def _distance(table: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -30,129 +28,56 @@ def _margins(fig: Figure, left: float = 0.8, right: float = 0.2, bottom: float =
     fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h, hspace=hspace)
 
 
-# A run figure is built once (``_build_*``: the artists, with the table at hand) and can be
-# given a longer table of the same run later (its ``update``). The figure helpers build
-# and draw each figure once while the run simulates (a preview of the table so far), so
-# that at the end only the final data are drawn: a figure's second drawing reuses its tick
-# and text objects and costs about 40 % less. ``update`` returns False when the new table
-# needs other artists (the estimate appeared); the figure is then built afresh.
-Update = Callable[[Mapping[str, np.ndarray]], bool]
-
-
-def _set_lines(ax: Axes, lines: Sequence[Line2D], data: Sequence[tuple[np.ndarray, np.ndarray]]) -> None:
-    for line, (x, y) in zip(lines, data):
-        line.set_data(x, y)
-    ax.relim()
-    ax.autoscale_view()
-
-
-def _build_trajectory(table: Mapping[str, np.ndarray], title: str) -> tuple[Figure, Update]:
+def plot_trajectory(table: Mapping[str, np.ndarray], path: Path, title: str) -> Path:
     """Fig. 4.3: reference, true and estimated paths."""
     fig, ax = plt.subplots(figsize=(6.6, 6))
     _margins(fig)
-    with_est = bool(np.isfinite(table["x_est"]).any())
-    keys = [("x_ref", "y_ref"), ("x_true", "y_true")] + ([("x_est", "y_est")] if with_est else [])
-    lines = [ax.plot(table["x_ref"], table["y_ref"], "k--", label="reference")[0],
-             ax.plot(table["x_true"], table["y_true"], "b-", label="robot (ground truth)")[0]]
-    if with_est:
-        lines += ax.plot(table["x_est"], table["y_est"], "g:", label="estimate (/odom)")
+    ax.plot(table["x_ref"], table["y_ref"], "k--", label="reference")
+    ax.plot(table["x_true"], table["y_true"], "b-", label="robot (ground truth)")
+    if np.isfinite(table["x_est"]).any():
+        ax.plot(table["x_est"], table["y_est"], "g:", label="estimate (/odom)")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.axis("equal")
     ax.grid(True)
     ax.legend()
     ax.set_title(f"Trajectory (cf. Fig. 4.3): {title}", fontsize="medium")
-
-    def update(t: Mapping[str, np.ndarray]) -> bool:
-        if bool(np.isfinite(t["x_est"]).any()) != with_est:
-            return False
-        _set_lines(ax, lines, [(t[kx], t[ky]) for kx, ky in keys])
-        return True
-
-    return fig, update
-
-
-_ERROR_ROWS = (("e_x", "e_x [m]"), ("e_y", "e_y [m]"), ("e_th", "e_theta [deg]"))
-
-
-def _error_rows(table: Mapping[str, np.ndarray]) -> list[tuple[np.ndarray, np.ndarray]]:
-    d = _distance(table)
-    return [(d, np.degrees(table[k]) if k == "e_th" else table[k]) for k, _ in _ERROR_ROWS]
-
-
-def _build_errors(table: Mapping[str, np.ndarray], title: str) -> tuple[Figure, Update]:
-    """Fig. 4.6: tracking errors along the travelled distance."""
-    fig, axs = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
-    _margins(fig)
-    lines = []
-    for ax, (x, y), (_, lab) in zip(axs, _error_rows(table), _ERROR_ROWS):
-        lines += ax.plot(x, y)
-        ax.set_ylabel(lab)
-        ax.grid(True)
-    axs[-1].set_xlabel("travelled distance [m]")
-    axs[0].set_title(f"Tracking errors (cf. Fig. 4.6): {title}", fontsize="medium")
-
-    def update(t: Mapping[str, np.ndarray]) -> bool:
-        for ax, line, xy in zip(axs, lines, _error_rows(t)):
-            _set_lines(ax, [line], [xy])
-        return True
-
-    return fig, update
-
-
-_SPEED_KEYS = ("v_{}_ref", "v_{}_cmd", "v_{}_meas")
-
-
-def _build_track_speeds(table: Mapping[str, np.ndarray], title: str) -> tuple[Figure, Update]:
-    """Fig. 4.7: reference, commanded and measured track speeds."""
-    fig, axs = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    _margins(fig)
-    lines: list[list[Line2D]] = []
-    for ax, side, name in zip(axs, ("r", "l"), ("right", "left")):
-        t = table["t"]
-        lines.append([ax.plot(t, table[f"v_{side}_ref"], "k--", label=f"v_{side}^rf")[0],
-                      ax.plot(t, table[f"v_{side}_cmd"], "r-", label=f"v_{side} (command)")[0],
-                      ax.plot(t, table[f"v_{side}_meas"], "b-", alpha=0.7, label=f"{name} encoder")[0]])
-        ax.set_ylabel("[m/s]")
-        ax.grid(True)
-        ax.legend(loc="lower right")
-    axs[-1].set_xlabel("t [s]")
-    axs[0].set_title(f"Track speeds (cf. Fig. 4.7): {title}", fontsize="medium")
-
-    def update(t: Mapping[str, np.ndarray]) -> bool:
-        for ax, side, ls in zip(axs, ("r", "l"), lines):
-            _set_lines(ax, ls, [(t["t"], t[k.format(side)]) for k in _SPEED_KEYS])
-        return True
-
-    return fig, update
-
-
-_BUILDERS: Mapping[str, Callable[[Mapping[str, np.ndarray], str], tuple[Figure, Update]]] = {
-    "trajectory.png": _build_trajectory,
-    "errors.png": _build_errors,
-    "track_speeds.png": _build_track_speeds,
-}
-
-
-def _save(fig: Figure, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
-def plot_trajectory(table: Mapping[str, np.ndarray], path: Path, title: str) -> Path:
-    """Fig. 4.3: reference, true and estimated paths."""
-    return _save(_build_trajectory(table, title)[0], path)
-
-
 def plot_errors(table: Mapping[str, np.ndarray], path: Path, title: str) -> Path:
     """Fig. 4.6: tracking errors along the travelled distance."""
-    return _save(_build_errors(table, title)[0], path)
+    d = _distance(table)
+    fig, axs = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    _margins(fig)
+    for ax, key, lab in zip(axs, ("e_x", "e_y", "e_th"), ("e_x [m]", "e_y [m]", "e_theta [deg]")):
+        y = np.degrees(table[key]) if key == "e_th" else table[key]
+        ax.plot(d, y), ax.set_ylabel(lab), ax.grid(True)
+    axs[-1].set_xlabel("travelled distance [m]")
+    axs[0].set_title(f"Tracking errors (cf. Fig. 4.6): {title}", fontsize="medium")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def plot_track_speeds(table: Mapping[str, np.ndarray], path: Path, title: str) -> Path:
     """Fig. 4.7: reference, commanded and measured track speeds."""
-    return _save(_build_track_speeds(table, title)[0], path)
+    fig, axs = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    _margins(fig)
+    for ax, side, name in zip(axs, ("r", "l"), ("right", "left")):
+        ax.plot(table["t"], table[f"v_{side}_ref"], "k--", label=f"v_{side}^rf")
+        ax.plot(table["t"], table[f"v_{side}_cmd"], "r-", label=f"v_{side} (command)")
+        ax.plot(table["t"], table[f"v_{side}_meas"], "b-", alpha=0.7, label=f"{name} encoder")
+        ax.set_ylabel("[m/s]")
+        ax.grid(True)
+        ax.legend(loc="lower right")
+    axs[-1].set_xlabel("t [s]")
+    axs[0].set_title(f"Track speeds (cf. Fig. 4.7): {title}", fontsize="medium")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 # file name -> drawing function, in the order "wrote ..." lists them
@@ -161,8 +86,6 @@ RUN_FIGURES: Mapping[str, Callable[[Mapping[str, np.ndarray], Path, str], Path]]
     "errors.png": plot_errors,
     "track_speeds.png": plot_track_speeds,
 }
-
-Prepared = dict[str, tuple[Figure, Update, str]]
 
 
 def warm_up() -> None:
@@ -186,41 +109,11 @@ def warm_up() -> None:
     plt.close(fig)
 
 
-def prepare_run(table: Mapping[str, np.ndarray], title: str, names: Sequence[str] | None = None) -> Prepared:
-    """The run figures ``names`` built from a partial table of the run and drawn once (in
-    memory), for :func:`plot_run` to finish with the whole table."""
-    prepared: Prepared = {}
-    for n in RUN_FIGURES if names is None else names:
-        fig, update = _BUILDERS[n](table, title)
-        fig.canvas.draw()
-        prepared[n] = (fig, update, title)
-    return prepared
-
-
-def discard(prepared: Prepared) -> None:
-    for fig, _, _ in prepared.values():
-        plt.close(fig)
-    prepared.clear()
-
-
 def plot_run(table: Mapping[str, np.ndarray], out_dir: Path, title: str,
-             names: Sequence[str] | None = None, prepared: Prepared | None = None) -> list[Path]:
-    """The run's figures (all of RUN_FIGURES, or those ``names``) in ``out_dir``; those in
-    ``prepared`` (from :func:`prepare_run` with the same title) are finished rather than
-    drawn afresh: the same image."""
+             names: Sequence[str] | None = None) -> list[Path]:
+    """The run's figures (all of RUN_FIGURES, or those ``names``) in ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for n in RUN_FIGURES if names is None else names:
-        fig, update, ptitle = prepared.pop(n) if prepared and n in prepared else (None, None, None)
-        if fig is not None and update is not None and (ptitle != title or not update(table)):
-            plt.close(fig)
-            fig = None
-        if fig is None:
-            fig = _BUILDERS[n](table, title)[0]
-        paths.append(_save(fig, out_dir / n))
-    if prepared:
-        discard(prepared)
-    return paths
+    return [RUN_FIGURES[n](table, out_dir / n, title) for n in (RUN_FIGURES if names is None else names)]
 
 
 def bar_chart(labels: Sequence[str], series: Mapping[str, Sequence[float]], ylabel: str, title: str, path: Path) -> Path:
