@@ -107,10 +107,15 @@ def _deep_merge(base: dict, over: Mapping) -> dict:
     return out
 
 
+# libyaml's parser when PyYAML has it (the same safe constructors; about 8x quicker: the
+# default configuration is parsed on every run and every experiment worker)
+SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
 def _read_yaml(path: Path) -> dict:
     try:
         with open(path, encoding="utf-8") as f:
-            data = yaml.safe_load(f) or {}
+            data = yaml.load(f, Loader=SAFE_LOADER) or {}
     except FileNotFoundError:
         raise ConfigError(f"config file {path} does not exist") from None
     except IsADirectoryError:

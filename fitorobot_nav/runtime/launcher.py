@@ -64,10 +64,11 @@ def _plain(v: Any, ros: bool = False) -> Any:
 
 def load_parameter_file(path: Path | str, name: str | None = None) -> dict[str, Any]:
     """The ros__parameters of ``name`` (or of '/**', or of the only section) in a parameter file."""
+    from fitorobot_nav.launch import SAFE_LOADER
     from fitorobot_nav.params import ConfigError
 
     try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
+        data = yaml.load(Path(path).read_text(encoding="utf-8"), Loader=SAFE_LOADER) or {}
     except FileNotFoundError:
         raise ConfigError(f"parameter file {path} does not exist") from None
     if not isinstance(data, dict):
