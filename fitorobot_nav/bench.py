@@ -76,14 +76,21 @@ def bench_cli_run(quick: bool) -> tuple[Samples, Ratios]:
     import sys
     import tempfile
 
-    walls = []
+    walls, outside = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(1 if quick else 3):
             t0 = time.perf_counter()
             subprocess.run([sys.executable, "-m", "fitorobot_nav", "run", "--quiet", "--out", f"{tmp}/run"],
                            check=True, capture_output=True)
             walls.append(1000.0 * (time.perf_counter() - t0))
-    return {"cli.run.default.wall": walls}, {}
+            # the same process's simulation loop (summary wall_time_s): what is left is start-up,
+            # imports, building the nodes, the output and the figures; their ratio does not move
+            # with this shared machine's speed, which the absolute times do (by up to 1.8x)
+            sim_ms = 1000.0 * json.loads(Path(f"{tmp}/run/summary.json").read_text())["wall_time_s"]
+            outside.append(walls[-1] - sim_ms)
+    ratios = [w / (w - o) for w, o in zip(walls, outside)]
+    return ({"cli.run.default.wall": walls, "cli.run.default.outside_simulation": outside},
+            {"cli.run.default_over_its_simulation": float(np.median(ratios))})
 
 
 def bench_experiment_parallel(quick: bool) -> tuple[Samples, Ratios]:

@@ -98,6 +98,9 @@ def test_bench_quick(tmp_path):
     for k in ("controller.oc.step", "controller.fl.step", "run.circle.wall"):
         assert set(b["entries"][k]) == {"median_ms", "p99_ms", "n"} and b["entries"][k]["median_ms"] > 0
     assert b["ratios"]["run.realtime_factor"] > 0  # present; how fast is bench's business, not a test's
+    # the whole command includes its own simulation loop and more (start-up, figures)
+    assert b["entries"]["cli.run.default.outside_simulation"]["median_ms"] > 0
+    assert b["ratios"]["cli.run.default_over_its_simulation"] > 1.0
 
 
 def test_ekm_vs_ckm_drive_does_not_depend_on_the_physics_step():
