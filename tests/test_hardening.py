@@ -222,16 +222,8 @@ def test_ctrl_c_exits_130_with_one_line_and_writes_nothing(tmp_path: Path) -> No
                          # and the child would inherit that: give it the default disposition
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(4.0)
-    p.send_signal(signal.SIGINT)
-    try:
-        _, err = p.communicate(timeout=10)
-    except subprocess.TimeoutExpired:
-        # Known limitation (closing note of issue 10): OSQP installs its own SIGINT handler for
-        # the length of each solve and checks it between iterations only, so a Ctrl-C that lands
-        # in its solution polishing (about 1 % of this run's wall time) is swallowed and the
-        # run goes on. A user presses Ctrl-C again; so does this test, once.
-        p.send_signal(signal.SIGINT)
-        _, err = p.communicate(timeout=120)
+    p.send_signal(signal.SIGINT)  # one Ctrl-C is enough, also inside an OSQP solve (test_mpc.py)
+    _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
     assert err.strip().splitlines() == [f"fitorobot-nav: interrupted: nothing written; {out} left as it was"], err
     assert [f.name for f in out.iterdir()] == ["summary.json"] and (out / "summary.json").read_text() == "{}"

@@ -186,3 +186,37 @@ def test_osqp_matches_an_independent_cvxpy_formulation(design):
         assert np.max(np.abs(z[:2 * n].reshape(n, 2) - g_ref)) < 1e-4
         compared += 1
     assert compared > 150
+
+
+def test_a_ctrl_c_that_osqp_swallows_still_stops_the_controller(design, monkeypatch):
+    """OSQP's own SIGINT handler, installed for each solve, is read between iterations only: a
+    Ctrl-C in the solution polishing was swallowed and the run went on (a CI run of the Ctrl-C
+    test exited 0). Here the SIGINT reaches OSQP's handler right at the end of a real solve,
+    as one landing in the polishing does; the step must end with KeyboardInterrupt."""
+    import ctypes
+    import os
+    import signal
+
+    ctrl = TubeMpcController(design)
+    assert ctrl._interrupted is not None  # the wheel's extension exports the flag
+    lib = ctypes.CDLL(ctrl._osqp.ext.__file__)
+    real = ctrl._osqp.solve
+    took = []
+
+    def solve_then_ctrl_c_in_polishing(*a, **k):
+        res = real(*a, **k)
+        lib.osqp_start_interrupt_listener()  # OSQP's handler, as during its polishing
+        os.kill(os.getpid(), signal.SIGINT)  # delivered to this thread before kill returns
+        lib.osqp_end_interrupt_listener()
+        took.append(bool(lib.osqp_is_interrupted()))  # OSQP's handler had it, not Python's
+        return res
+
+    monkeypatch.setattr(ctrl._osqp, "solve", solve_then_ctrl_c_in_polishing)
+    prm = design.params
+    v = np.mean(prm.v_ref_range)
+    with pytest.raises(KeyboardInterrupt):
+        ctrl.step(np.zeros(3), ReferenceState(0.0, 0, 0, 0, v, v), SlipEstimate(*prm.nominal_slip))
+    assert took == [True]
+    # and a solve without a Ctrl-C leaves the flag clear
+    monkeypatch.setattr(ctrl._osqp, "solve", real)
+    ctrl.step(np.zeros(3), ReferenceState(0.0, 0, 0, 0, v, v), SlipEstimate(*prm.nominal_slip))

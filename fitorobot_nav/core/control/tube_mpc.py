@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -218,6 +218,28 @@ def solve_piqp(p: FloatArray, a: FloatArray, lb: FloatArray, u: FloatArray) -> t
     return None, str(status)
 
 
+def osqp_interrupt_flag(solver: Any) -> Callable[[], bool] | None:
+    """OSQP's own Ctrl-C flag, ``osqp_is_interrupted()`` of its C library, or None if the
+    solver's extension does not export it.
+
+    For the length of each solve OSQP replaces the SIGINT handler with one that only sets this
+    flag (cleared when the next solve starts), and it reads the flag between iterations only:
+    a Ctrl-C that lands in the solution polishing is swallowed and the solve reports success.
+    Read right after the solve, the flag still shows it. (``ctypes.CDLL`` of the loaded
+    extension returns the same library, hence the same flag.)"""
+    import ctypes
+
+    path = getattr(getattr(solver, "ext", None), "__file__", None)
+    if not path:
+        return None
+    try:
+        fn = ctypes.CDLL(path).osqp_is_interrupted
+    except (OSError, AttributeError):
+        return None
+    fn.restype, fn.argtypes = ctypes.c_int, []
+    return lambda: bool(fn())
+
+
 class TubeMpcController:
     """Robust tube MPC (5.22) with an OSQP set up once, warm-started, and a fallback chain."""
 
@@ -243,6 +265,7 @@ class TubeMpcController:
         a = self.qp.a.copy()
         a.data[self.qp.a_idx] = ax0
         self._osqp.setup(P=self.qp.p, q=np.zeros(5 * self.n), A=a, l=l0, u=u0, **self._settings)
+        self._interrupted = osqp_interrupt_flag(self._osqp)
         self._c_rows = input_rows(design.b)
         self._w_box = design.params.w_box
         self.counters: dict[str, int] = {k: 0 for k in FALLBACKS}
@@ -274,8 +297,9 @@ class TubeMpcController:
         else:
             self._osqp.warm_start(x=np.zeros(5 * self.n), y=np.zeros(self.qp.lb.size))
         res = self._osqp.solve(raise_error=False)
-        if "interrupt" in str(res.info.status).lower():
-            # OSQP catches SIGINT during a solve and returns; the user's Ctrl-C must still stop the run
+        if "interrupt" in str(res.info.status).lower() or (self._interrupted is not None and self._interrupted()):
+            # OSQP takes SIGINT during a solve (see osqp_interrupt_flag); the user's Ctrl-C must
+            # still stop the run, also when it landed after OSQP's last look at it
             raise KeyboardInterrupt
         ok = res.info.status_val == 1 and res.x is not None and bool(np.all(np.isfinite(res.x)))
         return (np.asarray(res.x, dtype=float) if ok else None), str(res.info.status), int(res.info.iter)
