@@ -412,6 +412,11 @@ def _main(argv: Sequence[str] | None) -> int:
             return cmd_design_tube_mpc(args)
         return int(args.func(args))
     except KeyboardInterrupt as exc:
+        # CPython marks a KeyboardInterrupt that leaves code run by exec/eval of a string (the
+        # dataclass and message-checker factories at start-up) as unhandled, and at exit kills
+        # the process with SIGINT (status -2 to a parent) even though it was handled here; the
+        # next such exec clears the mark, so one empty exec keeps the exit status 130
+        exec("pass")
         out = getattr(args, "out", None)
         where = f"; {Path(out).absolute()} left as it was" if out else ""
         what = "terminated" if isinstance(exc, Terminated) else "interrupted"

@@ -230,6 +230,25 @@ def test_ctrl_c_exits_130_with_one_line_and_writes_nothing(tmp_path: Path) -> No
     assert [f.name for f in tmp_path.iterdir()] == ["run"]
 
 
+def test_ctrl_c_during_start_up_still_exits_130(tmp_path: Path) -> None:
+    # A Ctrl-C that lands in code run by exec of a string (the dataclass and message-checker
+    # factories at start-up: 5 of 16 interrupts sent 0.3-0.65 s after start) was handled, but
+    # CPython then ended a ``python -m`` process by SIGINT (status -2 to a parent, not 130).
+    pkg = tmp_path / "ctrlc_at_start"
+    pkg.mkdir()
+    (pkg / "__main__.py").write_text(
+        "from fitorobot_nav import cli\n"
+        "def parser():\n"
+        "    exec('raise KeyboardInterrupt')  # as when the signal lands in a dataclass factory\n"
+        "cli.build_parser = parser\n"
+        "raise SystemExit(cli.main(['run']))\n")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    p = subprocess.run([sys.executable, "-m", pkg.name], capture_output=True, text=True, env=env, cwd=tmp_path,
+                       timeout=120)
+    assert p.returncode == 130, (p.returncode, p.stderr)
+    assert p.stderr.strip().splitlines() == ["fitorobot-nav: interrupted: nothing written"], p.stderr
+
+
 def test_sigterm_stops_an_experiment_and_its_workers_and_writes_nothing(tmp_path: Path) -> None:
     """SIGTERM to the command (a supervisor, `kill`, a closed session) ends it like Ctrl-C: exit
     143, one line, no temporary folder, and no worker process left (the default action killed
