@@ -1,5 +1,12 @@
 """`python -m fitorobot_nav` is the `fitorobot-nav` command."""
 
-from fitorobot_nav.cli import main
+import sys
+
+try:
+    from fitorobot_nav.cli import main
+except KeyboardInterrupt:  # Ctrl-C in the first tens of ms, before the command's own handler
+    exec("pass")  # clears CPython's "unhandled" mark (see cli._main), so the status is 130
+    print("fitorobot-nav: interrupted: nothing written", file=sys.stderr)
+    raise SystemExit(130) from None
 
 raise SystemExit(main())

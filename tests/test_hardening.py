@@ -249,6 +249,22 @@ def test_ctrl_c_during_start_up_still_exits_130(tmp_path: Path) -> None:
     assert p.stderr.strip().splitlines() == ["fitorobot-nav: interrupted: nothing written"], p.stderr
 
 
+def test_ctrl_c_while_the_command_is_imported_is_one_line_and_130() -> None:
+    # before cli.main's own handler exists (the first tens of ms after the interpreter's own
+    # start-up), python -m fitorobot_nav printed a KeyboardInterrupt traceback
+    code = ("import runpy, sys\n"
+            "class Interrupt:\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name == 'fitorobot_nav.cli':\n"
+            "            raise KeyboardInterrupt  # Ctrl-C while the command's module is imported\n"
+            "sys.meta_path.insert(0, Interrupt())\n"
+            "runpy.run_module('fitorobot_nav', run_name='__main__')\n")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert p.returncode == 130, (p.returncode, p.stderr)
+    assert p.stderr.strip().splitlines() == ["fitorobot-nav: interrupted: nothing written"], p.stderr
+
+
 def test_sigterm_stops_an_experiment_and_its_workers_and_writes_nothing(tmp_path: Path) -> None:
     """SIGTERM to the command (a supervisor, `kill`, a closed session) ends it like Ctrl-C: exit
     143, one line, no temporary folder, and no worker process left (the default action killed
