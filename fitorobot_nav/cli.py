@@ -440,5 +440,20 @@ def _main(argv: Sequence[str] | None) -> int:
         raise
 
 
+def command(argv: Sequence[str] | None = None) -> int:
+    """The ``fitorobot-nav`` executable (and ``python -m fitorobot_nav``): :func:`main`, then a
+    quick exit. Everything the command wrote is closed when main returns; the interpreter's
+    last collection at exit would walk every object of a run (about 80 ms of the default
+    command, more while the figure helpers share its pages), so they are frozen and freed by
+    reference counting as the modules are torn down. Not after DDS or rclpy, whose
+    participants are left to the collector to delete, so that peers see them leave."""
+    import gc
+
+    status = main(argv)
+    if not any(m in sys.modules for m in ("fitorobot_nav.runtime.dds", "fitorobot_nav.runtime.rclpy_backend", "rclpy")):
+        gc.freeze()
+    return status
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(command())
