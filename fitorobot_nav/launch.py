@@ -46,7 +46,7 @@ from fitorobot_nav.nodes.localiser_node import (
 from fitorobot_nav.nodes.planner_node import PlannerNodeParams, scenario_parameters
 from fitorobot_nav.nodes.plant_node import PlantNodeParams
 from fitorobot_nav.nodes.track_loops_node import TrackLoopsNodeParams
-from fitorobot_nav.params import ConfigError, from_mapping, to_mapping
+from fitorobot_nav.params import ConfigError, from_mapping, load_yaml, to_mapping
 from fitorobot_nav.reporting.health import run_status
 from fitorobot_nav.runtime.api import make_transport, transport_names
 
@@ -107,15 +107,10 @@ def _deep_merge(base: dict, over: Mapping) -> dict:
     return out
 
 
-# libyaml's parser when PyYAML has it (the same safe constructors; about 8x quicker: the
-# default configuration is parsed on every run and every experiment worker)
-SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-
-
 def _read_yaml(path: Path) -> dict:
     try:
         with open(path, encoding="utf-8") as f:
-            data = yaml.load(f, Loader=SAFE_LOADER) or {}
+            data = load_yaml(f) or {}
     except FileNotFoundError:
         raise ConfigError(f"config file {path} does not exist") from None
     except IsADirectoryError:

@@ -19,6 +19,15 @@ from typing import Any, TypeVar
 T = TypeVar("T")
 
 
+def load_yaml(source: Any) -> Any:
+    """A YAML document (text or an open file) with the safe constructors, through libyaml's
+    parser when PyYAML has it (about 8x quicker: the configuration is parsed on every run,
+    every experiment worker and every node process)."""
+    import yaml
+
+    return yaml.load(source, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+
+
 class ConfigError(ValueError):
     """A configuration value is unknown, of the wrong type, or out of range."""
 

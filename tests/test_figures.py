@@ -1,4 +1,4 @@
-"""The run's figures: drawn by two forked helpers, or here when a helper is gone."""
+"""The run's figures: drawn by forked helpers (one per figure), or here when a helper is gone."""
 
 from __future__ import annotations
 
@@ -79,8 +79,8 @@ def test_a_failing_figure_is_an_error_not_a_missing_file(tmp_path):
 
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="the helpers need fork")
 def test_no_helper_outlives_a_run_that_draws_nothing():
-    # a run that fails or is interrupted closes the helpers without figures: both end
-    # (the second is the first one's child, so the parent cannot wait for it: it must see EOF)
+    # a run that fails or is interrupted closes the helpers without figures: all end (the
+    # further ones are the first one's children, so the parent cannot wait for them: they must see EOF)
     code = ("import time, os\n"
             "from fitorobot_nav.reporting.figure_worker import BackgroundFigures\n"
             "f = BackgroundFigures(); time.sleep(2.0); f.close(); print('closed', flush=True)\n")

@@ -96,7 +96,7 @@ class BackgroundFigures:
             p[1].close()
 
     def draw(self, table: Mapping[str, np.ndarray], out_dir: Path, title: str) -> list[Path]:
-        """The figures of both groups, in plots.RUN_FIGURES order."""
+        """The figures of every group, in plots.RUN_FIGURES order."""
         data = {k: np.asarray(v) for k, v in table.items()}
         pending: list[tuple[tuple[str, ...], Connection]] = []
         local: list[str] = []

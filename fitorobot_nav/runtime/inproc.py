@@ -133,6 +133,7 @@ class InProcTransport:
 
             clock_node = self.create_node("clock")
             pub = clock_node.create_publisher(Clock, "/clock")
+
             def tick() -> None:
                 # a message only for a listener (a recorder, a test): nothing else can see it,
                 # and building 100 a second is a few per cent of a run's wall time

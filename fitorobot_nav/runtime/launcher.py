@@ -64,11 +64,10 @@ def _plain(v: Any, ros: bool = False) -> Any:
 
 def load_parameter_file(path: Path | str, name: str | None = None) -> dict[str, Any]:
     """The ros__parameters of ``name`` (or of '/**', or of the only section) in a parameter file."""
-    from fitorobot_nav.launch import SAFE_LOADER
-    from fitorobot_nav.params import ConfigError
+    from fitorobot_nav.params import ConfigError, load_yaml
 
     try:
-        data = yaml.load(Path(path).read_text(encoding="utf-8"), Loader=SAFE_LOADER) or {}
+        data = load_yaml(Path(path).read_text(encoding="utf-8")) or {}
     except FileNotFoundError:
         raise ConfigError(f"parameter file {path} does not exist") from None
     if not isinstance(data, dict):

@@ -128,8 +128,7 @@ class MatcherParams:
 def _ground_defaults() -> MatcherParams:
     # the class defaults are the ground camera's (an overlay of `vo.ground` starts from them);
     # the integrity defaults were chosen on `fitorobot-nav experiment vo-speed` (docs/vision.md)
-    return MatcherParams(template_factor=3.0, window_factor=1.2, predicted_margin_px=24, outlier_threshold_px=12.0,
-                         motion_template_px=160)
+    return MatcherParams(template_factor=3.0, window_factor=1.2, predicted_margin_px=24, outlier_threshold_px=12.0)
 
 
 def _pan_defaults() -> MatcherParams:
