@@ -3,6 +3,9 @@
 # before any --config file (which can still change every key).
 localiser:
   ros__parameters:
+    # the book's localiser: the last visual fix propagated with the EKM (Chapter 3), not the
+    # fused filter (core/fused.py)
+    method: vo-vc
     vo:
       # the visual compass matches consecutive frames (3.12)-(3.13), no keyframe
       pan_keyframe_px: 0.0

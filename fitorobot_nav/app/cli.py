@@ -381,7 +381,8 @@ def _add_run(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     r.add_argument("--scenario", default="circle", choices=SCENARIOS, help="reference path (config/scenarios/)")
     r.add_argument("--controller", default="mpc", choices=controller_names(), help="motion controller")
     r.add_argument("--terrain", default="gravel", choices=TERRAINS, help="soil and ground texture (config/terrains/)")
-    r.add_argument("--localization", default="vo-vc", choices=LOCALIZATION_METHODS, help="pose estimate fed to the controller")
+    r.add_argument("--localization", default="", choices=LOCALIZATION_METHODS,
+                   help="pose estimate fed to the controller (default: the configuration's localiser.method: fused; vo-vc with --profile book)")
     r.add_argument("--transport", default="inproc", choices=transport_names(), help="message transport")
     r.add_argument("--slip-source", default="auto", choices=("auto", *SLIP_SOURCES),
                    help="slip given to the controller: vision (vo/vo-vc), radar (Doppler radar + encoders, (2.1)), "

@@ -219,7 +219,7 @@ class RunOptions:
     scenario: str = "circle"
     controller: str = "mpc"  # the book's best (Chapter 5), the command line's default too
     terrain: str = "gravel"
-    localization: str = "vo-vc"
+    localization: str = ""  # "": the configuration's localiser.method (fused; vo-vc with --profile book)
     transport: str = "inproc"
     duration: float | None = None  # default: the plan's duration + 2 s
     seed: int = 0
@@ -228,12 +228,20 @@ class RunOptions:
     slip_source: str = "auto"  # vision (vo/vo-vc), radar, oracle; auto: vision with vo/vo-vc, radar otherwise
     profile: str | None = None  # config/profiles/<name>.yaml under --config (None: FITOROBOT_NAV_PROFILE)
 
+    def resolved(self, cfg: StackConfig) -> RunOptions:
+        """These options with the localisation method filled in from the configuration."""
+        if self.localization:
+            return self
+        opts = dataclasses.replace(self, localization=cfg.localiser.method)
+        opts.validate()
+        return opts
+
     def validate(self) -> None:
         checks = [
             ("scenario", self.scenario, SCENARIOS),
             ("controller", self.controller, controller_names()),
             ("terrain", self.terrain, TERRAINS),
-            ("localization", self.localization, LOCALIZATION_METHODS),
+            ("localization", self.localization, ("", *LOCALIZATION_METHODS)),
             ("transport", self.transport, transport_names()),
             ("slip-source", self.slip_source, ("auto", *SLIP_SOURCES)),
         ]
@@ -243,7 +251,8 @@ class RunOptions:
         if self.duration is not None and not (0 < self.duration <= 36000):
             raise ConfigError(f"--duration {self.duration} out of range (0, 36000] s")
         try:
-            resolve_slip_source(self.slip_source, self.localization)
+            if self.localization:
+                resolve_slip_source(self.slip_source, self.localization)
         except ValueError as exc:
             raise ConfigError(f"--slip-source {self.slip_source}: {exc}") from None
         if not (0 <= self.seed < 2**32):
@@ -416,6 +425,7 @@ def run(
     """
     opts.validate()
     cfg = cfg if cfg is not None else load_config(opts.config, opts.profile)
+    opts = opts.resolved(cfg)
     if opts.transport == "inproc":
         graph = build_graph(opts, cfg, terrain_override, scenario_override, extra_localisers)
         results, table, wall, recording = _run_inproc(opts, graph, progress, extra_nodes, record, bus_hooks,
@@ -470,6 +480,7 @@ def run_processes(opts: RunOptions, cfg: StackConfig, out_dir: Path | str | None
 
     if opts.transport == "inproc":
         raise ConfigError("run_processes needs a multi-process transport (dds, rclpy)")
+    opts = opts.resolved(cfg)
     out = Path(out_dir) if out_dir is not None else Path("out") / "run"
     work = (out / "nodes").resolve()
     graph = build_graph(opts, cfg, use_sim_time=True, output_path=str(work / "evaluation.json"), **overrides)

@@ -125,13 +125,24 @@ def odometry_msg(
     frame_id: str = "odom",
     child_frame_id: str = "base_link",
     pose_var: tuple[float, float, float] | None = None,
+    pose_cov: np.ndarray | None = None,
+    twist_cov: np.ndarray | None = None,
+    v_y: float = 0.0,
 ) -> Odometry:
+    """nav_msgs/Odometry; ``pose_cov`` / ``twist_cov``: full 3x3 covariances of (x, y, yaw) and
+    (v_x, v_y, w) into the 6x6 row-major (x, y, z, roll, pitch, yaw) blocks, z / roll / pitch
+    marked unknown (1e6): a planar estimate."""
     msg = Odometry(header=header(t, frame_id), child_frame_id=child_frame_id)
     p = msg.pose.pose
     p.position.x, p.position.y = float(pose[0]), float(pose[1])
     p.orientation = quaternion_from_yaw(float(pose[2]))
     msg.twist.twist.linear.x = float(v)
+    msg.twist.twist.linear.y = float(v_y)
     msg.twist.twist.angular.z = float(omega)
+    if pose_cov is not None:
+        msg.pose.covariance = _planar_covariance(pose_cov)
+    if twist_cov is not None:
+        msg.twist.covariance = _planar_covariance(twist_cov)
     if pose_var is not None:
         cov = [0.0] * 36
         cov[0], cov[7], cov[35] = float(pose_var[0]), float(pose_var[1]), float(pose_var[2])
@@ -139,6 +150,16 @@ def odometry_msg(
         cov[14] = cov[21] = cov[28] = 1e6
         msg.pose.covariance = cov
     return msg
+
+
+def _planar_covariance(c3: np.ndarray) -> list[float]:
+    cov = [0.0] * 36
+    idx = (0, 1, 5)
+    for i, a in enumerate(idx):
+        for j, b in enumerate(idx):
+            cov[6 * a + b] = float(c3[i, j])
+    cov[14] = cov[21] = cov[28] = 1e6
+    return cov
 
 
 def pose_of(msg: Odometry) -> np.ndarray:

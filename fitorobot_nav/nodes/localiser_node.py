@@ -40,6 +40,8 @@ from fitorobot_msgs_py import (
 )
 from fitorobot_nav.core.filters import LowPass, WheelOdometry
 from fitorobot_nav.core.frames import ODOM, WORLD, RigidTransform
+from fitorobot_nav.core.fused import FusedParams, FusedUpdate
+from fitorobot_nav.core.fused_localizer import FusedLocalizer
 from fitorobot_nav.core.models import RobotParams
 from fitorobot_nav.core.slip import SLIP_SOURCES, RadarSlipEstimator, RadarSlipParams
 from fitorobot_nav.core.slip_filter import (
@@ -64,13 +66,14 @@ from fitorobot_nav.nodes.common import (
 from fitorobot_nav.nodes.tf import OdometryWithTf
 from fitorobot_nav.runtime.api import QOS_SENSOR_DATA, NodeHandle
 
-LOCALIZATION_METHODS = ("vo-vc", "vo", "wheel-odometry", "ground-truth")
+LOCALIZATION_METHODS = ("fused", "vo-vc", "vo", "wheel-odometry", "ground-truth")
 WHEEL_ODOMETRY_SLIP = ("online", "model", "classic")
-VISION_METHODS = ("vo", "vo-vc")
+VISION_METHODS = ("vo", "vo-vc", "fused")  # the methods that take camera frames (fused: with the vo source)
 
 
 def resolve_slip_source(source: str, method: str) -> str:
-    """``auto`` -> vision with a vision method, radar otherwise; vision needs a vision method."""
+    """``auto`` -> vision with a vision method, radar otherwise; vision needs a vision method
+    (with ``fused``, vision means the fused filter's own slip states)."""
     if source == "auto":
         return "vision" if method in VISION_METHODS else "radar"
     if source == "vision" and method not in VISION_METHODS:
@@ -80,7 +83,7 @@ def resolve_slip_source(source: str, method: str) -> str:
 
 @dataclass(frozen=True)
 class LocaliserNodeParams:
-    method: str = field(default="vo-vc", metadata={"choices": LOCALIZATION_METHODS, "doc": "pose source; a run sets it from --localization"})
+    method: str = field(default="fused", metadata={"choices": LOCALIZATION_METHODS, "doc": "pose source: fused (one EKF on encoders, VO, compass, gyro and radar: core/fused.py, docs/localisation.md), the book's vo-vc or vo, wheel-odometry, or the ground-truth oracle; --localization overrides it (the book profile: vo-vc)"})
     slip_source: str = field(default="auto", metadata={"choices": ("auto", *SLIP_SOURCES), "doc": "where /slip comes from: vision, radar or oracle; auto: vision with vo/vo-vc, radar otherwise; a run sets it from --slip-source"})
     slip_tau_s: float = field(default=0.78, metadata={"range": (0.0, 100.0), "doc": "low-pass time constant of the oracle slip reading [s]"})
     radar_slip: RadarSlipParams = field(default_factory=RadarSlipParams)
@@ -90,6 +93,8 @@ class LocaliserNodeParams:
     slip_filter: SlipFilterParams = field(default_factory=SlipFilterParams)
     slip_sources: SlipSourcesParams = field(default_factory=SlipSourcesParams)
     slip_model: SlipModel = field(default_factory=SlipModel)
+    fused: FusedParams = field(default_factory=FusedParams)
+    encoder_angle_noise_rad: float = field(default=0.0005, metadata={"range": (0.0, 0.1), "doc": "std of an encoder angle reading [rad] (the encoders' data sheet; the fused filter's prediction noise)"})
     wheel_odometry_slip: str = field(default="online", metadata={"choices": WHEEL_ODOMETRY_SLIP, "doc": "wheel-odometry: the EKM (2.5) with the online signed slip (the radar+gyro filter; the slip model while it has none), with the slip model alone (slip_model, e.g. from `fitorobot-nav calibrate`), or the classic model (2.3)"})
     odom_topic: str = field(default="/odom", metadata={"doc": "output topic of the pose estimate"})
     slip_topic: str = field(default="/slip", metadata={"doc": "output topic of the slip estimate"})
@@ -110,14 +115,20 @@ class LocaliserNode:
         # starts at initial_pose, given in world; core/frames.py)
         self.pub_odom = OdometryWithTf(node, self.pub_odom, {(WORLD, ODOM): RigidTransform()})
         self.pub_slip = node.create_publisher(SlipEstimate, params.slip_topic)
-        self.vision = params.method in VISION_METHODS
+        self.fused: FusedLocalizer | None = None
+        if params.method == "fused":
+            self.fused = FusedLocalizer(params.fused, params.vo, params.slip_filter, robot, params.initial_pose,
+                                        params.slip_model, params.encoder_angle_noise_rad)
+        self.vision = params.method in VISION_METHODS and (self.fused is None or self.fused.camera)
         self.slip_source = resolve_slip_source(params.slip_source, params.method)
         self._radar_t: float | None = None
         self._enc_t: float | None = None
         sp = params.slip_sources
         # the signed per-track filter (issue 15) unless the book's (2.1) estimators are asked for
         self.tracker: SlipTracker | None = None
-        if sp.estimator == "filter" and self.slip_source in ("vision", "radar"):
+        if self.fused is not None:
+            self._subscribe_fused(self.fused)
+        elif sp.estimator == "filter" and self.slip_source in ("vision", "radar"):
             self.tracker = SlipTracker(params.slip_filter, sp, robot.b, robot.rho, timed=self.slip_source == "radar",
                                        model=params.slip_model)
             if sp.use_gyro:
@@ -130,9 +141,10 @@ class LocaliserNode:
         if self.slip_source == "oracle":
             subscribe_finite(node, SlipEstimate, "/slip_sensor", self._on_slip_sensor, self.rejected, QOS_SENSOR_DATA)
         self._oracle_slip: tuple[float, float] | None = None
-        if self.vision:
+        if self.vision and self.fused is None:
             self.core = VisionLocalizer(dataclasses.replace(params.vo, method=params.method), params.slip, robot,
                                         params.initial_pose, tracker=self.tracker if self.slip_source == "vision" else None)
+        if self.vision:
             self.pub_diag = node.create_publisher(LocalizerDiagnostics, params.diagnostics_topic)
             self._ground: tuple[float, np.ndarray] | None = None
             # encoder readings by stamp, to pair each frame with the reading just before it
@@ -146,12 +158,40 @@ class LocaliserNode:
             self.reject_counts: dict[str, int] = {}  # cumulative per reason, as in the diagnostics
             self.flagged_frames = 0  # frames whose ground or pan match was not (fully) used
             subscribe_finite(node, Image, "/groundcam/image_raw", self._on_ground_image, self.rejected, QOS_SENSOR_DATA)
-            if params.method == "vo-vc":
+            if params.method == "vo-vc" or (self.fused is not None and self.fused.uses_compass):
                 subscribe_finite(node, Image, "/pancam/image_raw", self._on_pan_image, self.rejected, QOS_SENSOR_DATA)
         if params.method == "ground-truth":
             subscribe_finite(node, Odometry, "/ground_truth/odom", self._on_ground_truth, self.rejected)
         if params.method != "ground-truth" or self.slip_source == "radar":
             subscribe_finite(node, JointState, "/joint_states", self._on_joint_states, self.rejected, QOS_SENSOR_DATA)
+
+    def _subscribe_fused(self, fused: FusedLocalizer) -> None:
+        src, node = fused.params.sources, self.node
+        if "gyro" in src:
+            subscribe_finite(node, Imu, "/imu", self._on_imu, self.rejected, QOS_SENSOR_DATA)
+        if "radar" in src or self.slip_source == "radar":
+            subscribe_finite(node, TwistWithCovarianceStamped, "/radar/velocity", self._on_radar, self.rejected, QOS_SENSOR_DATA)
+        if self.slip_source == "radar":
+            self.radar_slip = RadarSlipEstimator(self.params.radar_slip)
+
+    def _on_joint_states_fused(self, t: float, t_ns: int, angles: np.ndarray) -> None:
+        """Fused: a frame waiting for this reading is processed first (the filter is predicted to
+        the frame's time, the window closed), then the prediction to this reading, then /odom."""
+        assert self.fused is not None
+        if self.vision:
+            self._enc_hist.append((t_ns, angles))
+            if self._pending is not None and t_ns >= round(self._pending[0] * 1e9):
+                self._flush_pending()
+        up = self.fused.on_encoders(t, angles)
+        if up is not None:
+            self._publish_fused_slip(t, up)
+        f = self.fused.filter
+        v, vy, w, tc = f.twist()
+        self.pub_odom.publish(odometry_msg(t, f.pose, v, w, pose_cov=f.pose_covariance, twist_cov=tc, v_y=vy))
+
+    def _publish_fused_slip(self, t: float, up: FusedUpdate, v_vision: float = 0.0) -> None:
+        if self.slip_source == "vision":
+            self._publish_filtered(t, up.slip, v_vision)
 
     def _on_ground_truth(self, msg: Odometry) -> None:
         v, w = twist_of(msg)
@@ -172,6 +212,9 @@ class LocaliserNode:
             self.radar_slip.update_encoders(vr, vl, 0.0 if self._enc_t is None else t - self._enc_t)
             self._enc_t = t
         if self.params.method == "ground-truth":
+            return
+        if self.fused is not None:
+            self._on_joint_states_fused(t, t_ns, np.asarray(msg.position, dtype=float))
             return
         if self.vision:
             angles = np.asarray(msg.position, dtype=float)
@@ -202,12 +245,14 @@ class LocaliserNode:
         return self.params.slip_model.slips(vr, vl, self.robot.b)
 
     def _on_imu(self, msg: Imu) -> None:
-        assert self.tracker is not None
         var = float(msg.angular_velocity_covariance[8])
-        if var > 0:  # <= 0: the driver gives no yaw rate variance; -1: no rate at all
-            self.tracker.add_gyro(float(msg.angular_velocity.z), var)
-        else:
+        if not var > 0:  # <= 0: the driver gives no yaw rate variance; -1: no rate at all
             self.rejected.add()
+        elif self.fused is not None:
+            self.fused.filter.add_gyro(sec_from_time(msg.header.stamp), float(msg.angular_velocity.z), var)
+        else:
+            assert self.tracker is not None
+            self.tracker.add_gyro(float(msg.angular_velocity.z), var)
 
     def _publish_filtered(self, t: float, est: SlipFilterEstimate, v_vision: float = 0.0, lost: bool = False) -> None:
         """/slip from the signed slip filter's estimate (invalid on a lost frame too)."""
@@ -223,7 +268,7 @@ class LocaliserNode:
         if img is None:
             self.rejected.add()
             return
-        if self.params.method == "vo":
+        if self.params.method == "vo" or (self.fused is not None and not self.fused.uses_compass):
             self._frame(sec_from_time(msg.header.stamp), img, None)
         else:
             self._ground = (sec_from_time(msg.header.stamp), img)
@@ -274,6 +319,9 @@ class LocaliserNode:
         self._process_frame(t, ground, pan, self._encoders_at(round(t * 1e9)))
 
     def _process_frame(self, t: float, ground: np.ndarray, pan: np.ndarray | None, enc: np.ndarray | None) -> None:
+        if self.fused is not None:
+            self._process_frame_fused(t, ground, pan, enc)
+            return
         t0 = time.perf_counter()
         est = self.core.on_frame(t, ground, pan, enc)
         if est is None:
@@ -301,7 +349,37 @@ class LocaliserNode:
             ground_reject=r.ground_reject, pan_reject=r.pan_reject, reject_reasons=list(self.reject_counts),
             reject_counts=[int(n) for n in self.reject_counts.values()]))
 
+    def _process_frame_fused(self, t: float, ground: np.ndarray, pan: np.ndarray | None, enc: np.ndarray | None) -> None:
+        assert self.fused is not None
+        t0 = time.perf_counter()
+        fr = self.fused.on_frame(t, ground, pan, enc)
+        if fr is None:
+            return
+        r = fr.vo
+        self.frames += 1
+        self.lost_frames += int(r.lost)
+        self.outliers = r.outlier_count
+        self.reject_counts = self.fused.reject_counts(r)
+        self.flagged_frames += int(bool(r.ground_reject or r.pan_reject) or "vo" in fr.update.rejected)
+        now = self.node.now()
+        self._publish_fused_slip(now, fr.update, 0.0 if r.camera_forward_m is None else r.camera_forward_m / fr.dt)
+        ms = 1000.0 * (time.perf_counter() - t0)
+        self.frame_ms.append(ms)
+        self.pub_diag.publish(LocalizerDiagnostics(
+            header=header(now, "base_link"), method="fused", frame_time_ms=ms,
+            ground_score=float(r.ground_score), pan_score=float(r.pan_score), lost=bool(r.lost),
+            lost_frames=self.lost_frames, rejected_outliers=self.outliers, rejected_messages=self.rejected.count,
+            ground_reject=r.ground_reject or ("gate" if "vo" in fr.update.rejected else ""),
+            pan_reject=r.pan_reject or ("gate" if "compass" in fr.update.rejected else ""),
+            reject_reasons=list(self.reject_counts), reject_counts=[int(n) for n in self.reject_counts.values()]))
+
     def _on_radar(self, msg: TwistWithCovarianceStamped) -> None:
+        if self.fused is not None:
+            var = float(msg.twist.covariance[0])
+            if var > 0:
+                self.fused.filter.add_radar(sec_from_time(msg.header.stamp), float(msg.twist.twist.linear.x), var)
+            if self.slip_source != "radar":
+                return
         if self.tracker is not None:
             var = float(msg.twist.covariance[0])
             if var > 0:

@@ -243,7 +243,7 @@ def _simulate(cfg: Any, controller: str, seed: int, quiet: bool, mpc: MpcParams,
     ts, b = cfg.controller.period_s, cfg.robot.b
     runs: list[dict[str, Any]] = []
     w_gt_all, w_loc_all, w_ctrl_all = [], [], []
-    default_loc = RunOptions().localization  # the default run's localisation (vo-vc)
+    default_loc = RunOptions().resolved(cfg).localization  # the default run's localisation (the configuration's)
     jobs = [(sc, te, loc) for sc in SCENARIOS for te in TERRAINS for loc in ("ground-truth", default_loc)]
     for sc, te, loc in tqdm(jobs, desc="uncertainty", disable=quiet or None):
         r = run(RunOptions(scenario=sc, controller=controller, terrain=te, seed=seed, localization=loc,

@@ -237,6 +237,17 @@ class VOResult:
     ground_template: tuple[int, int] = (0, 0)  # top-left (s, v) of the ground template in the previous image
     ground_template_size: tuple[int, int] = (0, 0)  # its (width, height) [px]
     reject_counts: Mapping[str, int] = field(default_factory=dict)  # cumulative per reason, both cameras
+    # What the cameras measured this frame, before any fallback (None: not measured), for a filter
+    # that takes the measurements themselves (core/fused.py): the ground camera's centre point (l, 0)
+    # displacement (3.8) in the previous robot frame, scaled by the camera's calibration, and the
+    # compass's heading change (3.13) against its reference image (the keyframe, or the previous frame)
+    camera_forward_m: float | None = None
+    camera_lateral_m: float | None = None
+    compass_dtheta: float | None = None
+    compass_keyed: bool = False  # compass_dtheta is against the keyframe (else against the previous frame)
+    compass_key_renewed: bool = False  # this frame's pan image became the next keyframe
+    ground_curvature: float = 0.0  # the match peak's curvature (min over the axes; 0: not computed)
+    ground_second_ratio: float = 0.0  # best correlation off the peak's hill over the peak's
 
     @property
     def pose(self) -> NDArray[np.float64]:
@@ -285,6 +296,8 @@ class _PanStep:
     retried: bool = False
     dtheta: float | None = None  # (3.13) if accepted
     reject: str = ""  # one of REJECT_REASONS, "" if used
+    relative: float | None = None  # (3.13) against the reference image (keyframe or previous frame), if accepted
+    keyed: bool = False
 
 
 @dataclass(frozen=True)
@@ -302,6 +315,8 @@ class _GroundStep:
     reject: str = ""
     template: tuple[int, int] = (0, 0)
     template_size: tuple[int, int] = (0, 0)
+    curvature: float = 0.0
+    second_ratio: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -511,7 +526,7 @@ class VisualOdometry:
         step = self._fallback(ground, pan, pred, dt, predicted_forward_m, predicted_dtheta)
         fwd_pos, c, s = self._integrate(step)
         self._propagate_covariance(step, fwd_pos, c, s)
-        self._remember(ground_img, pan_img, pan.dtheta)
+        renewed = self._remember(ground_img, pan_img, pan.dtheta)
 
         lost = ground.lost or (pan.lost if vc else False)
         if not first:
@@ -535,6 +550,9 @@ class VisualOdometry:
             ground_reject=ground.reject, pan_reject=pan.reject if vc else "", ground_template=ground.template,
             ground_template_size=ground.template_size,
             reject_counts=dict(self._rejects),
+            camera_forward_m=ground.forward_m, camera_lateral_m=ground.lateral_m if ground.reject == "" else None,
+            compass_dtheta=pan.relative, compass_keyed=pan.keyed, compass_key_renewed=renewed,
+            ground_curvature=ground.curvature, ground_second_ratio=ground.second_ratio,
         )
 
     # ------------------------------------------------------------------ steps of update
@@ -588,16 +606,18 @@ class VisualOdometry:
         if not reject and self._filter(prm.pan, self._p, (m.ds, 0.0), dt, pred.hist_p_px, (enc_du, 0.0)):
             reject = "outlier"
         dth: float | None = None
+        rel: float | None = None
         if not reject:
             if keyed:  # (3.13) relative to the keyframe
-                dth = self._key_theta + math.atan2(-du_key, pg.fx) - float(self._q[2])
+                rel = math.atan2(-du_key, pg.fx)
+                dth = self._key_theta + rel - float(self._q[2])
                 self._key_du = du_key
             else:
-                dth = math.atan2(-m.ds, pg.fx)  # (3.13), sign: CCW shifts the scene right
+                dth = rel = math.atan2(-m.ds, pg.fx)  # (3.13), sign: CCW shifts the scene right
         lost, outlier = reject == "lost", reject == "outlier"
         self._account(self._p, prm.pan, (m.ds / dt, 0.0), reject != "" and not outlier, outlier)
         return _PanStep(du=m.ds, score=m.score, lost=lost, outlier=outlier, retried=retried, dtheta=dth,
-                        reject=reject)
+                        reject=reject, relative=rel, keyed=keyed)
 
     def _ground_template(self, pred_shift: tuple[float | None, float | None]) -> Rect:
         """The ground template: centred (3.15), or with ``placement: motion`` as large as the
@@ -693,7 +713,8 @@ class VisualOdometry:
                       outlier)
         return _GroundStep(ds=m.ds, dv=m.dv, score=m.score, lost=lost, outlier=outlier, retried=retried,
                            forward_m=fwd, lateral_m=lat, reject=reject, template=(tmpl.s, tmpl.v),
-                           template_size=(tmpl.w, tmpl.h))
+                           template_size=(tmpl.w, tmpl.h), curvature=min(m.curvature_s, m.curvature_v),
+                           second_ratio=m.second_score / m.score if m.score > 0 else 1.0)
 
     def _fallback(self, ground: _GroundStep, pan: _PanStep, pred: _Predictions, dt: float,
                   predicted_forward_m: float | None, predicted_dtheta: float | None) -> _Step:
@@ -773,9 +794,9 @@ class VisualOdometry:
         gm = np.array([[c, -fwd * s * jac_th], [s, fwd * c * jac_th], [0.0, 1.0]])
         self._P = f @ self._P @ f.T + gm @ np.diag([sf * sf, st * st]) @ gm.T
 
-    def _remember(self, ground_img: U8, pan_img: U8 | None, dth_pan: float | None) -> None:
+    def _remember(self, ground_img: U8, pan_img: U8 | None, dth_pan: float | None) -> bool:
         """Keep this frame's images as the next references; renew the pan keyframe when the
-        view has moved on, or when this frame was not used."""
+        view has moved on, or when this frame was not used (True: renewed)."""
         prm = self.params
         self._g.prev = np.array(ground_img, dtype=np.uint8, copy=True)
         if pan_img is not None:
@@ -783,6 +804,8 @@ class VisualOdometry:
             if prm.pan_keyframe_px > 0 and (self._key is None or dth_pan is None
                                             or abs(self._key_du) > prm.pan_keyframe_px):
                 self._key, self._key_theta, self._key_du = self._p.prev, float(self._q[2]), 0.0
+                return True
+        return False
 
     @staticmethod
     def _account(ch: _Channel, mp: MatcherParams, rate: tuple[float, float], lost: bool, outlier: bool) -> None:
