@@ -323,8 +323,8 @@ class FusedFilter:
         forward_seen = any(k in ("radar", "vo") for k, *_ in meas)
         self._window_process(dt, vr, vl, forward_seen)
         frozen = self._frozen({k for k, *_ in meas}, vr, vl)
-        for kind, z, fn, R in meas:
-            h, H = fn()
+        for kind, z, fn in meas:
+            h, H, R = fn()
             nu, S, d2 = self.kf.innovation(z, h, H, R)
             if kind == "compass":
                 nu = np.atleast_1d(_wrap(nu))
@@ -338,7 +338,7 @@ class FusedFilter:
                     self.counts[f"gate_{kind}"] = self.counts.get(f"gate_{kind}", 0) + 1
                     continue
                 self._reset_slips()  # a persistent disagreement is a change, not an outlier
-                h, H = fn()
+                h, H, R = fn()
                 nu, S, d2 = self.kf.innovation(z, h, H, R)
                 if kind == "compass":
                     nu = np.atleast_1d(_wrap(nu))
@@ -358,7 +358,7 @@ class FusedFilter:
 
     def _window_measurements(self, dt: float, vr: float, vl: float, gyro: list[tuple[float, float, float]],
                              radar: list[tuple[float, float, float]], camera: CameraMeasurement | None) -> list:  # type: ignore[type-arg]
-        """(kind, z, model, R) of the window's measurements, yaw first (gyro, compass), then the
+        """(kind, z, model -> (h, H, R)) of the window's measurements, yaw first (gyro, compass), then the
         forward speeds (radar, VO): the turn fixes the slips' difference before the speeds their mean."""
         p = self.params
         out: list = []  # type: ignore[type-arg]
@@ -366,25 +366,28 @@ class FusedFilter:
             rates = np.array([g[1] for g in gyro])
             var = np.array([g[2] for g in gyro])
             z = np.array([float(rates.mean()) * dt])
-            out.append(("gyro", z, lambda: self._h_gyro(dt), np.array([[dt * dt * float(var.mean()) / len(gyro)]])))
+            r_gyro = np.array([[dt * dt * float(var.mean()) / len(gyro)]])
+            out.append(("gyro", z, lambda: (*self._h_gyro(dt), r_gyro)))
         if camera is not None and camera.compass_dtheta is not None and "vc" in self.sources:
             ref = THK if camera.compass_keyed else THC
-            out.append(("compass", np.array([camera.compass_dtheta]), lambda: self._h_compass(ref),
-                        np.array([[camera.compass_sigma_rad ** 2]])))
+            r_compass = np.array([[camera.compass_sigma_rad ** 2]])
+            out.append(("compass", np.array([camera.compass_dtheta]), lambda: (*self._h_compass(ref), r_compass)))
         if radar and dt > 0:
             mean = float(np.mean([r[1] for r in radar]))
             if abs(mean) >= p.radar_min_speed_mps and 0.5 * abs(vr + vl) >= p.radar_min_speed_mps:
                 # the message's variance less the multipath (a state) is white: the mean divides it
                 white = float(np.mean([r[2] for r in radar])) - (p.radar_multipath_std * mean) ** 2
                 var = max(white, (0.002 * mean) ** 2) / len(radar)
-                out.append(("radar", np.array([mean]), lambda: self._h_radar(dt), np.array([[var]])))
+                r_radar = np.array([[var]])
+                out.append(("radar", np.array([mean]), lambda: (*self._h_radar(dt), r_radar)))
             else:
                 self.counts["radar_below_min_speed"] = self.counts.get("radar_below_min_speed", 0) + 1
         if camera is not None and camera.forward_m is not None and "vo" in self.sources:
             lat = camera.lateral_m is not None
             z = np.array([camera.forward_m, camera.lateral_m]) if lat else np.array([camera.forward_m])
             sig = np.array([camera.sigma_forward_m, camera.sigma_lateral_m])[:z.size]
-            out.append(("vo", z, lambda: self._h_vo(lat), np.diag(sig * sig)))
+            r_vo = np.diag(sig * sig)
+            out.append(("vo", z, lambda: (*self._h_vo(lat), r_vo)))
         return out
 
     def _window_process(self, dt: float, vr: float, vl: float, forward_seen: bool) -> None:

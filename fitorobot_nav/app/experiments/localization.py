@@ -33,20 +33,29 @@ BOOK = {  # relative error %, mean heading error deg (Section 3.3.2)
     ("s-shape", "vo-vc"): (2.46, 4.8), ("s-shape", "vo"): (19.5, 148.2), ("s-shape", "wheel-odometry"): (7.6, 10.2),
     ("loc-circle", "vo-vc"): (None, 15.02), ("loc-circle", "vo"): (None, 40.43), ("loc-circle", "wheel-odometry"): (None, 107.84),
 }
-METHODS = {  # name -> (localiser method, outlier filter on)
-    "vo-vc": ("vo-vc", True), "vo": ("vo", True), "wheel-odometry": ("wheel-odometry", True),
-    "vo-vc-nofilter": ("vo-vc", False), "vo-nofilter": ("vo", False),
+METHODS = {  # name -> (localiser method, outlier filter on, fused sources)
+    "vo-vc": ("vo-vc", True, None), "vo": ("vo", True, None), "wheel-odometry": ("wheel-odometry", True, None),
+    "vo-vc-nofilter": ("vo-vc", False, None), "vo-nofilter": ("vo", False, None),
+    # the fused filter on each combination of sources (the encoders are always its prediction)
+    "fused": ("fused", True, ("vo", "vc", "gyro", "radar")),
+    "fused-no-radar": ("fused", True, ("vo", "vc", "gyro")),
+    "fused-no-gyro": ("fused", True, ("vo", "vc", "radar")),
+    "fused-cameras": ("fused", True, ("vo", "vc")),
+    "fused-no-compass": ("fused", True, ("vo", "gyro", "radar")),
+    "fused-no-camera": ("fused", True, ("gyro", "radar")),
+    "fused-encoders": ("fused", True, ()),
 }
 GRAVEL_SLIP_CH3 = 0.06  # "slip is around 6 %" on the Chapter 3 site
 
 
 def _localisers(cfg: StackConfig) -> dict[str, LocaliserNodeParams]:
     out = {}
-    for name, (method, filt) in METHODS.items():
+    for name, (method, filt, sources) in METHODS.items():
         vo = cfg.localiser.vo
         vo = dataclasses.replace(vo, ground=dataclasses.replace(vo.ground, outlier_filter=filt),
                                  pan=dataclasses.replace(vo.pan, outlier_filter=filt))
-        out[name] = dataclasses.replace(cfg.localiser, method=method, vo=vo, odom_topic=f"/loc/{name}/odom",
+        fused = cfg.localiser.fused if sources is None else dataclasses.replace(cfg.localiser.fused, sources=sources)
+        out[name] = dataclasses.replace(cfg.localiser, method=method, vo=vo, fused=fused, odom_topic=f"/loc/{name}/odom",
                                         slip_topic=f"/loc/{name}/slip", diagnostics_topic=f"/loc/{name}/diagnostics")
     return out
 
@@ -109,7 +118,7 @@ def trajectory_run(tr: str, sh: bool, seed: int) -> dict[str, Any]:
     for name in METHODS:
         ev = evaluate(r, name)
         runs.append({"trajectory": tr, "shadows": sh, "method": name, **ev})
-        if name in ("vo-vc", "vo", "wheel-odometry"):
+        if name in ("vo-vc", "vo", "wheel-odometry", "fused", "fused-no-radar"):
             est = r.table[f"pose@/loc/{name}/odom"]
             paths[name] = est[:, :2]
             heads[name] = np.degrees(np.unwrap(est[:, 2]))
