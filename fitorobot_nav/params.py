@@ -168,6 +168,10 @@ def check_choices(obj: Any) -> None:
             raise ValueError(f"{f.name} must be one of {tuple(choices)}, got {getattr(obj, f.name)!r}")
 
 
+def _as_lists(v: Any) -> Any:
+    return [_as_lists(x) for x in v] if isinstance(v, tuple) else v
+
+
 def to_mapping(obj: Any) -> dict[str, Any]:
     """Plain-dict view of a parameter dataclass (tuples as lists), e.g. for summary.json."""
     out = {}
@@ -176,6 +180,6 @@ def to_mapping(obj: Any) -> dict[str, Any]:
         if dataclasses.is_dataclass(v):
             v = to_mapping(v)
         elif isinstance(v, tuple):
-            v = list(v)
+            v = _as_lists(v)
         out[f.name] = v
     return out

@@ -2,7 +2,7 @@
 
     fitorobot-nav run [--config PATH] [--scenario ...] [--controller ...] [--terrain ...]
                       [--localization ...] [--slip-source ...] [--transport ...] [--duration S] [--seed N] [--out DIR]
-                      [--record BAG.mcap] [--rate X]
+                      [--ground-camera-outage START:END ...] [--record BAG.mcap] [--rate X]
     fitorobot-nav replay BAG.mcap [--rate X | --fast] [--localization ...] [--controller] [--out DIR]
     fitorobot-nav launch [--config PATH] [--transport dds|rclpy|inproc] [--duration S]
                          [--record BAG.mcap] [--out DIR] [--rate X]
@@ -80,7 +80,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         localization=args.localization, transport=args.transport, duration=args.duration,
         seed=args.seed, config=args.config, profile=args.profile,
         initial_error=(args.initial_error[0], args.initial_error[1], math.radians(args.initial_error[2])),
-        slip_source=args.slip_source,
+        slip_source=args.slip_source, ground_camera_outages=_outage_spans(args.ground_camera_outage),
     )
     opts.validate()
     record = _check_record(args)
@@ -107,6 +107,22 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(_wrote(folder, ["summary.json", "trajectory.csv", *(p.name for p in plots)]))
     _print_recording(result.summary)
     return _run_status(result.summary)
+
+
+def _outage_spans(texts: Sequence[str] | None) -> tuple[tuple[float, float], ...]:
+    """--ground-camera-outage START:END (repeatable) as (start, end) pairs [s]; the ranges are
+    checked by RunOptions.validate."""
+    spans = []
+    for text in texts or ():
+        parts = text.split(":")
+        try:
+            if len(parts) != 2:
+                raise ValueError
+            spans.append((float(parts[0]), float(parts[1])))
+        except ValueError:
+            raise ConfigError(f"--ground-camera-outage {text!r} is not START:END in seconds "
+                              "(0 <= START < END, e.g. 10:15)") from None
+    return tuple(spans)
 
 
 def _check_record(args: argparse.Namespace) -> Path | None:
@@ -391,6 +407,10 @@ def _add_run(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     r.add_argument("--seed", type=int, default=0, help="random seed, in [0, 2^32)")
     r.add_argument("--initial-error", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("EX_M", "EY_M", "ETH_DEG"),
                    help="start the robot off the reference by this tracking error (2.9); |e_x|, |e_y| <= 1 m, |e_th| <= 90 deg")
+    r.add_argument("--ground-camera-outage", action="append", default=None, metavar="START:END",
+                   help="blank the ground camera from START to END s of simulation time (a covered lens; "
+                        "plant.cameras.ground_outage_kind: covered|featureless); repeatable, 0 <= START < END; "
+                        "sets plant.cameras.ground_outages")
     r.add_argument("--out", default="out/run", help="output folder (replaced as a whole when the run finishes)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--record", default=None, metavar="BAG.mcap",

@@ -33,6 +33,7 @@ from fitorobot_nav.core.control.registry import (
 )
 from fitorobot_nav.core.models import RobotParams
 from fitorobot_nav.core.planning import Scenario, Trajectory, plan, scenario_from_mapping
+from fitorobot_nav.core.sim.camera_rig import normalise_spans
 from fitorobot_nav.core.sim.terrain import TerrainParams
 from fitorobot_nav.core.slip import SLIP_SOURCES
 from fitorobot_nav.nodes.controller_node import ControllerNodeParams
@@ -227,6 +228,9 @@ class RunOptions:
     initial_error: tuple[float, float, float] = (0.0, 0.0, 0.0)  # robot start offset in the reference frame
     slip_source: str = "auto"  # vision (vo/vo-vc), radar, oracle; auto: vision with vo/vo-vc, radar otherwise
     profile: str | None = None  # config/profiles/<name>.yaml under --config (None: FITOROBOT_NAV_PROFILE)
+    # [start_s, end_s] spans blanking the ground camera (--ground-camera-outage): replace
+    # plant.cameras.ground_outages; () keeps the configuration's
+    ground_camera_outages: tuple[tuple[float, float], ...] = ()
 
     def validate(self) -> None:
         checks = [
@@ -253,6 +257,14 @@ class RunOptions:
             ex, ey, eth = self.initial_error
             raise ConfigError(f"--initial-error {ex:g} {ey:g} {math.degrees(eth):g} out of range: "
                               "|e_x|, |e_y| <= 1 m, |e_th| <= 90 deg")
+        self.outage_spans()
+
+    def outage_spans(self) -> tuple[tuple[float, float], ...]:
+        """``ground_camera_outages`` checked, sorted and merged (:func:`normalise_spans`)."""
+        try:
+            return normalise_spans(self.ground_camera_outages, key="--ground-camera-outage")
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(str(exc)) from None
 
 
 @dataclass(frozen=True)
@@ -353,10 +365,12 @@ def build_graph(
     check_duration(duration, cfg)
     start = _start_pose(trajectory, opts.initial_error)
     slip_source = resolve_slip_source(opts.slip_source, opts.localization)
-    plant_params = dataclasses.replace(cfg.plant, plant=dataclasses.replace(cfg.plant.plant, initial_pose=start),
-                                       publish_oracle_slip=slip_source == "oracle")
-    loc_params = dataclasses.replace(cfg.localiser, method=opts.localization, initial_pose=start, slip_source=slip_source)
     rig = cfg.plant.cameras
+    if opts.ground_camera_outages:
+        rig = dataclasses.replace(rig, ground_outages=opts.outage_spans())
+    plant_params = dataclasses.replace(cfg.plant, plant=dataclasses.replace(cfg.plant.plant, initial_pose=start),
+                                       publish_oracle_slip=slip_source == "oracle", cameras=rig)
+    loc_params = dataclasses.replace(cfg.localiser, method=opts.localization, initial_pose=start, slip_source=slip_source)
     cameras_on = rig.enabled == "on" or (rig.enabled == "auto" and opts.localization in VISION_METHODS)
     robot = to_mapping(cfg.robot)
     scen = scenario_parameters(scenario)
@@ -540,6 +554,15 @@ def _run_inproc(opts: RunOptions, graph: GraphPlan, progress: Callable[[float, f
     return ev.results(), ev.table(), wall, recording
 
 
+def _outages(graph: GraphPlan) -> dict[str, Any]:
+    """The ground camera's outages as the plant ran them (spans [s], kind, whether the
+    cameras were rendered at all: without a vision localiser they are not)."""
+    rig = graph.parameters["plant"]["cameras"]
+    plant = next(n for n in graph.nodes if n.kind == "plant")
+    return {"ground_camera_outages": [list(s) for s in rig["ground_outages"]],
+            "ground_outage_kind": rig["ground_outage_kind"], "cameras_rendered": bool(plant.parameters["cameras_on"])}
+
+
 def _result(opts: RunOptions, graph: GraphPlan, res: Mapping[str, Any], table: dict[str, np.ndarray],
             wall: float, sim_time: float | None = None) -> RunResult:
     if len(table["t"]) < 2:
@@ -562,7 +585,7 @@ def _result(opts: RunOptions, graph: GraphPlan, res: Mapping[str, Any], table: d
         # issue's schema names both the method and the metrics block "localization"
         "localization_method": opts.localization,
         "localization": {"method": opts.localization, **res["localization"]},
-        "plant": {"model": graph.parameters["plant"]["model"], **res["plant"]},
+        "plant": {"model": graph.parameters["plant"]["model"], **res["plant"], **_outages(graph)},
         # "oracle" marks a run whose controller was given the true slip (plus noise)
         "slip": {"source": graph.parameters["localiser"]["slip_source"], **res["slip"]},
         "compute": res["compute"],

@@ -224,6 +224,10 @@ def summary_table(s: Mapping[str, Any]) -> str:
     if pl:
         rows.append(("plant, lateral skid", f"{pl['model']}: mean |v_y| {pl['mean_abs_lateral_velocity_mps']:.3f} m/s, "
                      f"max sideslip {pl['max_abs_sideslip_deg']:.2f} deg"))
+    if pl.get("ground_camera_outages"):
+        spans = ", ".join(f"{a:g}-{b:g} s" for a, b in pl["ground_camera_outages"])
+        rows.append((f"ground camera blanked ({pl.get('ground_outage_kind', '')})",
+                     spans if pl.get("cameras_rendered", True) else f"{spans} (no effect: cameras not rendered)"))
     src = sl.get("source", "")
     label = f"slip true R / L, estimated mean ({'ORACLE: true slip + noise' if src == 'oracle' else src})"
     rows += [

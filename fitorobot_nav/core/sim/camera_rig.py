@@ -7,11 +7,19 @@ plus :class:`CalibrationErrorParams` (camera height Z, focal lengths, offset l),
 ground camera riding on the moving chassis of :mod:`fitorobot_nav.core.sim.suspension` (heave,
 pitch and roll at every frame). ``CalibrationErrorParams.none()`` and ``suspension.enabled:
 false`` give the book's idealisation: the localiser's geometry is the truth.
+
+``ground_outages`` blank the ground camera for spans of simulation time (a covered lens, a
+featureless patch filling the view): its frames are replaced by a uniform image through the
+sensor, the pan camera is unaffected, and nobody tells the localiser, whose VO must find the
+frames unusable from the images alone (score below ``min_score`` or template std below
+``min_template_std``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,6 +40,7 @@ from fitorobot_nav.core.sim.textures import (
     read_texture_image,
 )
 from fitorobot_nav.core.vision.geometry import GroundCameraGeometry, PanCameraGeometry
+from fitorobot_nav.params import check_choices
 
 
 @dataclass(frozen=True)
@@ -69,6 +78,38 @@ class CalibrationErrorParams:
         return dataclasses.replace(calibrated, fx=calibrated.fx * k, fy=calibrated.fy * k)
 
 
+OUTAGE_KINDS: tuple[str, ...] = ("covered", "featureless")
+# Grey levels of a blanked frame: a covered lens gives the sensor's black level and its noise;
+# a featureless patch (smooth sand, a puddle, a wall of fog) the mid grey a camera exposes it to.
+COVERED_LEVEL = 4.0
+FEATURELESS_LEVEL = 128.0
+MAX_OUTAGE_S = 36000.0  # the longest run (--duration)
+
+
+def normalise_spans(spans: Iterable[Sequence[float]], key: str = "ground_outages") -> tuple[tuple[float, float], ...]:
+    """Time spans [start_s, end_s] checked (finite, 0 <= start < end <= MAX_OUTAGE_S), sorted, and
+    overlapping or touching ones merged; a bad span raises ValueError naming ``key`` and the span."""
+    if isinstance(spans, (str, bytes)) or not isinstance(spans, Iterable):
+        raise ValueError(f"{key} must be a list of [start_s, end_s] spans, got {spans!r}")
+    out: list[tuple[float, float]] = []
+    for span in spans:
+        try:
+            a, b = (float(v) for v in span)
+        except (TypeError, ValueError):
+            raise ValueError(f"{key} span {span!r} must be [start_s, end_s]") from None
+        if not (math.isfinite(a) and math.isfinite(b) and 0.0 <= a < b <= MAX_OUTAGE_S):
+            raise ValueError(f"{key} span [{a:g}, {b:g}] out of range: need 0 <= start_s < end_s <= "
+                             f"{MAX_OUTAGE_S:g}, both finite [s]")
+        out.append((a, b))
+    merged: list[tuple[float, float]] = []
+    for a, b in sorted(out):
+        if merged and a <= merged[-1][1]:
+            merged[-1] = (merged[-1][0], max(merged[-1][1], b))
+        else:
+            merged.append((a, b))
+    return tuple(merged)
+
+
 @dataclass(frozen=True)
 class CameraRigParams:
     enabled: str = field(default="auto", metadata={"choices": ("auto", "on", "off"), "doc": "render the cameras: auto = when the localiser uses vision"})
@@ -90,6 +131,22 @@ class CameraRigParams:
         "doc": "true camera geometry minus the localiser's calibration"})
     suspension: SuspensionParams = field(default_factory=SuspensionParams, metadata={
         "doc": "the chassis the ground camera rides on (heave, pitch, roll)"})
+    ground_outages: tuple[tuple[float, float], ...] = field(default=(), metadata={
+        "doc": "spans [start_s, end_s] of simulation time in which the ground camera is blanked "
+               "(ground_outage_kind; the pan camera is unaffected and the localiser is not told); "
+               "0 <= start < end, sorted, overlapping spans merged; run --ground-camera-outage sets it"})
+    ground_outage_kind: str = field(default="covered", metadata={
+        "choices": OUTAGE_KINDS,
+        "doc": f"a blanked ground frame: covered (a covered lens: black level {COVERED_LEVEL:g} plus the sensor "
+               f"noise) or featureless (a uniform grey {FEATURELESS_LEVEL:g} patch through illumination and noise)"})
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "ground_outages", normalise_spans(self.ground_outages))
+        check_choices(self)
+
+    def ground_blanked(self, t: float) -> bool:
+        """Whether the ground camera is blanked at simulation time ``t`` [s] (start <= t < end)."""
+        return any(a <= t < b for a, b in self.ground_outages)
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,6 +185,12 @@ class CameraRig:
         self.suspension = Suspension(params.suspension, b) if params.suspension.enabled else None
         self.b = b
         self.last_attitude: CameraAttitude | None = None  # of the last ground frame
+        self.params = params
+        # a blanked frame's noise comes from its own Generator (spawned from the camera's at the
+        # first outage), so the camera stream, and every frame outside the outages, stays the
+        # same as in the run without them
+        self._outage_rng: np.random.Generator | None = None
+        self.blanked_frames = 0
 
     def advance(self, state: PlantState, dt: float) -> None:
         if self.suspension is not None:
@@ -138,5 +201,13 @@ class CameraRig:
         v, w = state.real_velocities(self.b)
         att = None if self.suspension is None else self.suspension.camera_attitude(self.ground.geometry.offset_m)
         self.last_attitude = att
-        return (self.ground.render(state.pose, v, w, state.t, rng, attitude=att),
-                self.pan.render(state.pose, v, w, state.t, rng))
+        ground = self.ground.render(state.pose, v, w, state.t, rng, attitude=att)
+        pan = self.pan.render(state.pose, v, w, state.t, rng)
+        if self.params.ground_blanked(state.t):
+            if self._outage_rng is None:
+                self._outage_rng = rng.spawn(1)[0]
+            covered = self.params.ground_outage_kind == "covered"
+            ground = self.ground.uniform_frame(COVERED_LEVEL if covered else FEATURELESS_LEVEL, state.t,
+                                               self._outage_rng, lit=not covered)
+            self.blanked_frames += 1
+        return ground, pan

@@ -187,7 +187,7 @@ class _Photometry:
 
     def __init__(self, effects: CameraEffects) -> None:
         self.effects = effects
-        self._lut = _normal_lut()
+        self.lut = _normal_lut()
 
     def finish(self, img: F32, t: float, rng: np.random.Generator) -> U8:
         e = self.effects
@@ -199,7 +199,7 @@ class _Photometry:
                 gain *= 1.0 + e.gain_flicker_std * float(rng.standard_normal())
             img = np.asarray(cv2.addWeighted(img, gain, img, 0.0, off), dtype=np.float32)
         if e.noise and e.noise_std > 0:
-            img = np.asarray(cv2.scaleAdd(_gaussian_noise(rng, self._lut, img.shape), e.noise_std, img),
+            img = np.asarray(cv2.scaleAdd(_gaussian_noise(rng, self.lut, img.shape), e.noise_std, img),
                              dtype=np.float32)
         return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
@@ -292,6 +292,19 @@ class GroundCamera:
         return float(pose[0] + c * xr - s * yr), float(pose[1] + s * xr + c * yr)
 
     # ------------------------------------------------------------------ render
+    def uniform_frame(self, level: float, t: float, rng: np.random.Generator, lit: bool = True) -> U8:
+        """A uniform image of grey ``level`` through the sensor: with ``lit``, a featureless
+        patch filling the view (illumination, noise, quantisation as :meth:`render`); without,
+        a covered lens (no light reaches the sensor: its noise alone)."""
+        g, e = self.geometry, self.effects
+        img = np.full((g.height, g.width), level, dtype=np.float32)
+        if lit:
+            return self._photo.finish(img, t, rng)
+        if e.noise and e.noise_std > 0:
+            img = np.asarray(cv2.scaleAdd(_gaussian_noise(rng, self._photo.lut, img.shape), e.noise_std, img),
+                             dtype=np.float32)
+        return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
     def render(self, pose: np.ndarray, v: float = 0.0, omega: float = 0.0, t: float = 0.0,
                rng: np.random.Generator | None = None, attitude: CameraAttitude | None = None) -> U8:
         """Image (H x W uint8) at ``pose = [x, y, theta]`` moving at (v, omega) at time t.
