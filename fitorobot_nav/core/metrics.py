@@ -1,13 +1,18 @@
 """Evaluation metrics: tracking errors (2.9) against the true pose, localisation
-errors of the estimate, and the book's per-leg relative error (Chapter 3)."""
+errors of the estimate, the consistency of its covariance (NEES), and the book's per-leg
+relative error (Chapter 3). Every comparison is with the true pose: the ground-truth oracle
+the evaluation reads (no estimator does)."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from statistics import NormalDist
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from fitorobot_nav.core.models import wrap_angle
 
@@ -58,6 +63,80 @@ def localization_stats(true_pose: np.ndarray, est_pose: np.ndarray) -> dict[str,
     }
 
 
+# The pose covariance columns of the evaluation table (/odom's 6x6 row-major covariance at
+# indices 0, 1, 7 and 35) and the consistency columns computed from them.
+COV_COLUMNS = ("odom_cov_xx", "odom_cov_xy", "odom_cov_yy", "odom_var_th")
+NEES_COLUMNS = ("nees_position", "nees_heading", "position_sigma_m")
+# the true position error inside the 2-sigma ellipse: NEES <= chi2.ppf(1 - exp(-2), 2) = 4
+TWO_SIGMA_NEES_POSITION = 4.0
+
+
+def chi2_ppf(p: float, dof: int) -> float:
+    """Quantile of the chi-square distribution with 1 or 2 degrees of freedom, in closed form:
+    chi2(2) is the exponential of mean 2, chi2(1) the square of a standard normal (tests check
+    both against scipy.stats.chi2.ppf; importing scipy.stats would cost every run ~0.9 s)."""
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"p must be in (0, 1), got {p}")
+    if dof == 2:
+        return -2.0 * math.log1p(-p)
+    if dof == 1:
+        return NormalDist().inv_cdf(0.5 + 0.5 * p) ** 2
+    raise ValueError(f"dof must be 1 or 2, got {dof}")
+
+
+def chi2_interval_95(dof: int) -> tuple[float, float]:
+    """The two-sided 95 % interval [chi2.ppf(0.025), chi2.ppf(0.975)] of ``dof`` degrees of freedom."""
+    return chi2_ppf(0.025, dof), chi2_ppf(0.975, dof)
+
+
+def nees(true_pose: NDArray[np.float64], est_pose: NDArray[np.float64],
+         cov: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
+    """Per sample: the position NEES ``e^T P^-1 e`` (e = true - estimated x, y; P the xy block),
+    the heading NEES ``wrap(th_true - th_est)^2 / var_th`` and ``position_sigma_m``, the square
+    root of P's largest eigenvalue (the 1-sigma bound along the worst axis). ``cov`` holds the
+    columns of :data:`COV_COLUMNS`. NaN where the estimate or its covariance is missing,
+    non-finite or not positive definite (a localiser that publishes no covariance)."""
+    t, e = np.asarray(true_pose, dtype=float), np.asarray(est_pose, dtype=float)
+    c = np.asarray(cov, dtype=float).reshape(-1, 4)
+    xx, xy, yy, vth = c[:, 0], c[:, 1], c[:, 2], c[:, 3]
+    ex, ey = t[:, 0] - e[:, 0], t[:, 1] - e[:, 1]
+    eth = wrap_angle(t[:, 2] - e[:, 2])
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        det = xx * yy - xy * xy
+        # positive definite, and not singular to rounding (|correlation| < 1 - 1e-12)
+        pos_ok = (np.isfinite(ex) & np.isfinite(ey) & np.isfinite(c[:, :3]).all(axis=1) & (xx > 0) & (yy > 0)
+                  & (det > 1e-12 * xx * yy))
+        head_ok = np.isfinite(eth) & np.isfinite(vth) & (vth > 0)
+        n_pos = (yy * ex * ex - 2.0 * xy * ex * ey + xx * ey * ey) / det
+        sigma = np.sqrt(0.5 * (xx + yy) + np.sqrt((0.5 * (xx - yy)) ** 2 + xy * xy))
+        n_head = eth * eth / vth
+    return {"nees_position": np.where(pos_ok, n_pos, np.nan), "nees_heading": np.where(head_ok, n_head, np.nan),
+            "position_sigma_m": np.where(pos_ok, sigma, np.nan)}
+
+
+def nees_stats(nees_position: NDArray[np.float64], nees_heading: NDArray[np.float64],
+               has_estimate: NDArray[np.bool_] | None = None) -> dict[str, float | int | None]:
+    """Summary of the per-sample NEES: means, the share [%] inside the two-sided 95 %
+    chi-square intervals (2 and 1 degrees of freedom) and the share whose true position error
+    is inside the 2-sigma ellipse. Counted: samples with both a position and a heading NEES
+    (``nees_samples``); ``nees_skipped``: samples with an estimate (``has_estimate``; default
+    all) but a missing, zero, singular or non-finite covariance. None without counted samples."""
+    npos, nh = np.asarray(nees_position, dtype=float), np.asarray(nees_heading, dtype=float)
+    has = np.ones(len(npos), dtype=bool) if has_estimate is None else np.asarray(has_estimate, dtype=bool)
+    ok = has & np.isfinite(npos) & np.isfinite(nh)
+    n = int(np.sum(ok))
+    out: dict[str, float | int | None] = {"nees_samples": n, "nees_skipped": int(np.sum(has & ~ok))}
+    if n == 0:
+        return {**out, "nees_position_mean": None, "nees_heading_mean": None, "nees_position_inside_95_pct": None,
+                "nees_heading_inside_95_pct": None, "position_error_within_2sigma_pct": None}
+    p, h = npos[ok], nh[ok]
+    (p_lo, p_hi), (h_lo, h_hi) = chi2_interval_95(2), chi2_interval_95(1)
+    return {**out, "nees_position_mean": float(np.mean(p)), "nees_heading_mean": float(np.mean(h)),
+            "nees_position_inside_95_pct": float(100.0 * np.mean((p >= p_lo) & (p <= p_hi))),
+            "nees_heading_inside_95_pct": float(100.0 * np.mean((h >= h_lo) & (h <= h_hi))),
+            "position_error_within_2sigma_pct": float(100.0 * np.mean(p <= TWO_SIGMA_NEES_POSITION))}
+
+
 def leg_relative_error(true_xy: np.ndarray, est_xy: np.ndarray, legs: np.ndarray) -> dict[str, object]:
     """The book's per-part method (Section 3.3.2): for each part of the trajectory the
     Euclidean distance between the estimated and the true displacement from the part's
@@ -88,10 +167,11 @@ def run_metrics(table: Mapping[str, np.ndarray], plan_duration: float, box: Stat
     true_pose = np.column_stack([table["x_true"], table["y_true"], table["th_true"]])
     est_pose = np.column_stack([table["x_est"], table["y_est"], table["th_est"]])
     ok = np.all(np.isfinite(est_pose), axis=1)
+    consistency = nees_stats(table["nees_position"], table["nees_heading"], ok) if "nees_position" in table else {}
     return {
         "distance_m": path_length(true_pose),
         "tracking": tracking_stats(errors),
-        "localization": localization_stats(true_pose[ok], est_pose[ok]) if ok.any() else {},
+        "localization": {**localization_stats(true_pose[ok], est_pose[ok]), **consistency} if ok.any() else {},
         "slip": {
             "true_mean_right_pct": float(100 * np.mean(table["slip_r_true"])),
             "true_mean_left_pct": float(100 * np.mean(table["slip_l_true"])),

@@ -31,7 +31,7 @@ from fitorobot_msgs_py import (
     Twist,
     nanoseconds_from_time,
 )
-from fitorobot_nav.core.metrics import run_metrics
+from fitorobot_nav.core.metrics import COV_COLUMNS, NEES_COLUMNS, nees, run_metrics
 from fitorobot_nav.core.models import RobotParams, track_speeds, tracking_error
 from fitorobot_nav.nodes.common import (
     DETAIL_PREFIX,
@@ -47,12 +47,17 @@ from fitorobot_nav.runtime.api import QOS_LATCHED_READER, QOS_SENSOR_DATA, NodeH
 #: the nodes whose rejected messages add up to faults.rejected_messages
 FAULT_NODES = ("plant", "localiser", "controller", "track_loops")
 
-COLUMNS = (
+# the sampled columns; then /odom's pose covariance (xy block, yaw variance) and its NEES
+# against the true pose (computed from the columns by core.metrics.nees)
+SAMPLED_COLUMNS = (
     "t", "x_ref", "y_ref", "th_ref", "x_true", "y_true", "th_true", "x_est", "y_est", "th_est",
     "e_x", "e_y", "e_th", "slip_r_true", "slip_l_true", "slip_r_est", "slip_l_est",
     "v_r_ref", "v_l_ref", "v_r_cmd", "v_l_cmd", "v_r_meas", "v_l_meas",
-    "v_x_true", "v_y_true", "omega_true",
+    "v_x_true", "v_y_true", "omega_true", *COV_COLUMNS,
 )
+COLUMNS = (*SAMPLED_COLUMNS, *NEES_COLUMNS)
+# the 6x6 row-major pose covariance of nav_msgs/Odometry: xx, xy, yy, yaw-yaw
+_COV_INDEX = (0, 1, 7, 35)
 
 
 @dataclass(frozen=True)
@@ -158,8 +163,11 @@ class EvaluationNode:
 
     @staticmethod
     def _pose_into(series: _Series) -> Callable[[Odometry], None]:
+        """Store the pose and its covariance (COV_COLUMNS) by stamp."""
         def store(m: Odometry) -> None:
-            series.add(nanoseconds_from_time(m.header.stamp), pose_of(m))
+            cov = m.pose.covariance
+            series.add(nanoseconds_from_time(m.header.stamp),
+                       np.concatenate([pose_of(m), [float(cov[k]) for k in _COV_INDEX]]))
         return store
 
     def _on_gt(self, m: Odometry) -> None:
@@ -315,27 +323,32 @@ class EvaluationNode:
         tmp.replace(path)
 
     def table(self) -> dict[str, np.ndarray]:
+        """The rows sampled at the ticks (SAMPLED_COLUMNS) and the NEES columns; per
+        side-by-side localiser on topic T: ``pose@T`` (n x 3), ``cov@T`` (n x 4, COV_COLUMNS)
+        and ``nees_position@T``, ``nees_heading@T``, ``position_sigma_m@T``."""
         rows: list[list[float]] = []
         extra: dict[str, list[np.ndarray]] = {tp: [] for tp in self._extra}
-        zero, nan3 = np.zeros(2), np.full(3, np.nan)
+        zero, nan7 = np.zeros(2), np.full(7, np.nan)
         for t_ns in self._ticks:
             r, gt = self._ref.at(t_ns), self._gt.at(t_ns)
             if r is None or gt is None:
                 continue
             ref, v_r_ref, v_l_ref = r
-            est = self._odom.at(t_ns)
-            est = est if est is not None else nan3
+            est = self._odom.at(t_ns, nan7)
             e = tracking_error(ref, gt)
-            rows.append([t_ns / 1e9, *ref, *gt, *est, *e, *self._slip_true.at(t_ns, zero), *self._slip_est.at(t_ns, zero),
-                         v_r_ref, v_l_ref, *self._cmd.at(t_ns, zero), *self._meas.at(t_ns, zero),
-                         *self._gt_twist.at(t_ns, (0.0, 0.0, 0.0))])
+            rows.append([t_ns / 1e9, *ref, *gt, *est[:3], *e, *self._slip_true.at(t_ns, zero),
+                         *self._slip_est.at(t_ns, zero), v_r_ref, v_l_ref, *self._cmd.at(t_ns, zero),
+                         *self._meas.at(t_ns, zero), *self._gt_twist.at(t_ns, (0.0, 0.0, 0.0)), *est[3:]])
             for tp, series in self._extra.items():
-                p = series.at(t_ns)
-                extra[tp].append(p if p is not None else nan3)
-        a = np.asarray(rows, dtype=float).reshape(-1, len(COLUMNS))
-        out = {c: a[:, k] for k, c in enumerate(COLUMNS)}
+                extra[tp].append(series.at(t_ns, nan7))
+        a = np.asarray(rows, dtype=float).reshape(-1, len(SAMPLED_COLUMNS))
+        out = {c: a[:, k] for k, c in enumerate(SAMPLED_COLUMNS)}
+        true = a[:, 4:7]
+        out.update(nees(true, a[:, 7:10], np.column_stack([out[c] for c in COV_COLUMNS])))
         for tp, prow in extra.items():
-            out[f"pose@{tp}"] = np.asarray(prow, dtype=float).reshape(-1, 3)
+            pc = np.asarray(prow, dtype=float).reshape(-1, 7)
+            out[f"pose@{tp}"], out[f"cov@{tp}"] = pc[:, :3], pc[:, 3:]
+            out.update({f"{k}@{tp}": v for k, v in nees(true, pc[:, :3], pc[:, 3:]).items()})
         return out
 
 

@@ -213,6 +213,13 @@ def summary_table(s: Mapping[str, Any]) -> str:
     ]
     if 'mean_position_error_m' in lo:
         rows.append(("localisation error mean / final", f"{lo['mean_position_error_m']:.3f} m / {lo['final_position_error_m']:.3f} m ({lo['relative_error_pct']:.2f} %), heading {lo['mean_abs_heading_error_deg']:.2f} deg"))
+    if lo.get("nees_samples"):
+        rows.append(("NEES position / heading (vs truth)",
+                     f"mean {lo['nees_position_mean']:.2f} / {lo['nees_heading_mean']:.2f}, inside 95 % bounds "
+                     f"{lo['nees_position_inside_95_pct']:.1f} % / {lo['nees_heading_inside_95_pct']:.1f} %, "
+                     f"inside 2 sigma {lo['position_error_within_2sigma_pct']:.1f} %"))
+    elif "nees_samples" in lo:
+        rows.append(("NEES position / heading (vs truth)", f"no covariance published ({lo['nees_skipped']} samples skipped)"))
     vi = s.get("vision") or {}
     if vi:
         rows.append(("vision frames / lost / outliers", f"{vi['frames']} / {vi['lost_frames']} / {vi['outliers']}, "
