@@ -145,8 +145,11 @@ class CameraRigParams:
         check_choices(self)
 
     def ground_blanked(self, t: float) -> bool:
-        """Whether the ground camera is blanked at simulation time ``t`` [s] (start <= t < end)."""
-        return any(a <= t < b for a, b in self.ground_outages)
+        """Whether the ground camera is blanked at simulation time ``t`` [s] (start <= t < end),
+        compared in integer nanoseconds as the frames are stamped (the plant's clock sums its
+        steps: 4.999999999 is the frame stamped 5.0)."""
+        t_ns = round(t * 1e9)
+        return any(round(a * 1e9) <= t_ns < round(b * 1e9) for a, b in self.ground_outages)
 
 
 @dataclass(frozen=True, eq=False)
