@@ -178,7 +178,12 @@ def test_outage_run_loses_the_ground_frames_in_the_span_only():
 
     span = (3.0, 5.0)
     opts = RunOptions(controller="fl", localization="vo-vc", duration=7.0, seed=1, ground_camera_outages=(span,))
-    r = run(opts, extra_nodes={"tap": tap})
+    cfg = load_config()
+    # side by side: a twin of the main localiser and wheel odometry (which publishes no covariance)
+    extras = {name: dataclasses.replace(cfg.localiser, method=m, odom_topic=f"/loc/{name}/odom",
+                                        slip_topic=f"/loc/{name}/slip", diagnostics_topic=f"/loc/{name}/diagnostics")
+              for name, m in (("twin", "vo-vc"), ("wheel", "wheel-odometry"))}
+    r = run(opts, cfg, extra_nodes={"tap": tap}, extra_localisers=extras)
     inside = [why for t, why in diags if span[0] <= t < span[1]]
     assert len(inside) == 10 and all(why == "lost" for why in inside)  # 2 s at 5 frames/s
     # after the span, the frame at its end is matched against the last blank one: lost too;
@@ -193,6 +198,17 @@ def test_outage_run_loses_the_ground_frames_in_the_span_only():
     loc = r.summary["localization"]
     assert loc["nees_samples"] > 100 and loc["nees_position_mean"] > 0
     json.dumps(r.summary, allow_nan=False)
+    tb = r.table
+    for col in ("nees_position", "nees_heading", "position_sigma_m"):
+        np.testing.assert_allclose(tb[f"{col}@/loc/twin/odom"], tb[col], rtol=1e-12, equal_nan=True)
+        assert np.isnan(tb[f"{col}@/loc/wheel/odom"]).all()
+    np.testing.assert_allclose(tb["cov@/loc/twin/odom"][:, 3], tb["odom_var_th"], rtol=1e-12, equal_nan=True)
+    def sigma(t):
+        return float(tb["position_sigma_m"][np.argmin(np.abs(tb["t"] - t))])
+
+    # the VO's covariance grows while it coasts on the encoders: 0.013 -> 0.082 m over the span,
+    # against 0.010 -> 0.013 m over the 2 s before (without the outage 0.013 -> 0.023 m)
+    assert sigma(5.0) - sigma(3.0) > 5 * (sigma(3.0) - sigma(1.0))
     # the localiser is not told: nothing of the outage reaches its parameters
     graph = build_graph(opts, load_config())
     spec = {n.name: n for n in graph.nodes}

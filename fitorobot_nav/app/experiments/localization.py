@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from fitorobot_nav.app.launch import RunOptions, StackConfig, load_config, load_terrain, run
-from fitorobot_nav.core.metrics import leg_relative_error, path_length
+from fitorobot_nav.core.metrics import leg_relative_error, nees_stats, path_length
 from fitorobot_nav.core.models import wrap_angle
 from fitorobot_nav.core.planning import Scenario, Segment
 from fitorobot_nav.nodes.localiser_node import LocaliserNodeParams
@@ -72,11 +72,13 @@ def evaluate(result: Any, name: str) -> dict[str, Any]:
     head = np.degrees(np.abs(wrap_angle(true[ok, 2] - est[ok, 2])))
     fin = float(np.hypot(*(true[ok][-1, :2] - est[ok][-1, :2])))
     loc = result.localisers[name]  # {} for a localiser without vision
+    topic = f"/loc/{name}/odom"  # the covariance's consistency against the ground-truth oracle
+    consistency = nees_stats(t[f"nees_position@{topic}"], t[f"nees_heading@{topic}"], ok)
     return {"distance_m": path_length(true), "relative_error_pct": le["relative_error_pct"],
             "final_error_pct": 100.0 * fin / path_length(true), "mean_abs_heading_error_deg": float(np.mean(head)),
             "part_errors_m": le["part_errors_m"],
             "lost_frames": loc.get("lost_frames"), "outliers": loc.get("outliers"),
-            "frames": loc.get("frames")}
+            "frames": loc.get("frames"), **consistency}
 
 
 def sweep_run(cfg: StackConfig, seed: int, name: str, v: float) -> dict[str, Any]:
