@@ -41,10 +41,13 @@ def test_run_over_dds_matches_the_in_process_run(tmp_path, monkeypatch):
     from fitorobot_nav.runtime.dds import free_domain
 
     monkeypatch.setenv("ROS_DOMAIN_ID", str(free_domain(100, 230)))  # no other run on it
-    duration = 15.0  # circle, defaults (vo-vc localisation, FL), shortened to keep the test short
-    inproc = run(RunOptions(duration=duration)).summary
-    outcome, result = run_processes(RunOptions(transport="dds", duration=duration), load_config(), tmp_path,
-                                    echo=lambda s: None)
+    # circle, defaults, shortened to keep the test short; vo-vc localisation as issue 9 measured it: the
+    # transport's latency adds about +0.015 m of mean e_x over DDS (the estimate is a little older when
+    # the controller reads it), which the fused default's 0.009 m in process would not fit 1.5x of
+    duration = 15.0
+    inproc = run(RunOptions(duration=duration, localization="vo-vc")).summary
+    outcome, result = run_processes(RunOptions(transport="dds", duration=duration, localization="vo-vc"), load_config(),
+                                    tmp_path, echo=lambda s: None)
     assert outcome.returncode == 0, outcome.message
     assert outcome.dead == []
     assert set(outcome.results["nodes_reporting"]) >= {"plant", "localiser", "planner", "controller", "track_loops", "evaluation"}

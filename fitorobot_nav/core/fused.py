@@ -207,7 +207,7 @@ class FusedFilter:
         self._gyro: list[tuple[float, float, float]] = []  # (stamp, rate, variance)
         self._radar: list[tuple[float, float, float]] = []
         self._win_enc = np.zeros(2)  # encoder angle travel over the window [rad]
-        self._kappa_turn: float | None = None
+        self._turn_ratio: float | None = None  # smoothed (V_r - V_l) / (|V_r| + |V_l|)
         self.v = self.w = 0.0  # last encoder step's EKM velocities
         self._vel_jac = np.zeros((2, N_STATE))
         self._enc_var = 0.0
@@ -265,6 +265,18 @@ class FusedFilter:
         Q[Y, Y] += 0.5 * qe
         Q[TH, TH] = p.heading_walk ** 2 * travel + 2.0 * qe / (b * b)
         Q[IR:IL + 1, IR:IL + 1] = self._q_slip * dt
+        # a change of the turn moves both slips at once (outer track forward, inner backward): the
+        # slips' noise grows with the change of the track-speed ratio, step by step, so that the
+        # window's heading and position increments carry it (smoothed over ~0.1 s: the encoders'
+        # reading noise alone must not read as turning)
+        if abs(er) + abs(el) > 1e-9:
+            k_step = (er - el) / (abs(er) + abs(el))
+            k_prev = self._turn_ratio
+            self._turn_ratio = k_step if k_prev is None else k_prev + dt / (0.1 + dt) * (k_step - k_prev)
+            if k_prev is not None:
+                q_turn = (self.slip_params.turn_change_std * (self._turn_ratio - k_prev)) ** 2
+                Q[IR, IR] += q_turn
+                Q[IL, IL] += q_turn
         Q[VY, VY] = (1.0 - a * a) * p.lateral_velocity_std_mps ** 2
         Q[EPS, EPS] = self.slip_params.scale_walk ** 2 * dt
         Q[BETA, BETA] = self.slip_params.gyro_bias_walk ** 2 * dt
@@ -391,15 +403,9 @@ class FusedFilter:
         return out
 
     def _window_process(self, dt: float, vr: float, vl: float, forward_seen: bool) -> None:
-        """Per-window slip process noise: a change of the turn moves both slips at once; with no
-        forward speed measured the slips relax to the learnt slip model (Gauss-Markov)."""
+        """With no forward speed measured in the window the slips relax to the learnt slip model
+        (a Gauss-Markov process about it)."""
         sp, kf = self.slip_params, self.kf
-        kappa = (vr - vl) / (abs(vr) + abs(vl)) if abs(vr) + abs(vl) > 1e-6 else 0.0
-        if self._kappa_turn is not None and sp.turn_change_std > 0:
-            q = (sp.turn_change_std * (kappa - self._kappa_turn)) ** 2
-            kf.P[IR, IR] += q
-            kf.P[IL, IL] += q
-        self._kappa_turn = kappa
         if self.model is not None and dt > 0 and not forward_seen and 0.5 * (abs(vr) + abs(vl)) >= sp.min_track_speed_mps:
             decay = math.exp(-dt / sp.model_tau_s)
             target = np.array(self.model.slips(vr, vl, self.b))
