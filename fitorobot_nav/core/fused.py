@@ -332,9 +332,9 @@ class FusedFilter:
         rejected: list[str] = []
         nis: list[tuple[str, float, int]] = []
         meas = self._window_measurements(dt, vr, vl, gyro, radar, camera)
-        forward_seen = any(k in ("radar", "vo") for k, *_ in meas)
-        self._window_process(dt, vr, vl, forward_seen)
-        frozen = self._frozen({k for k, *_ in meas}, vr, vl)
+        kinds = {k for k, *_ in meas}
+        relaxed = self._window_process(dt, vr, vl, bool(kinds & {"radar", "vo"}), "compass" in kinds)
+        frozen = self._frozen(kinds, vr, vl, relaxed)
         for kind, z, fn in meas:
             h, H, R = fn()
             nu, S, d2 = self.kf.innovation(z, h, H, R)
@@ -402,28 +402,40 @@ class FusedFilter:
             out.append(("vo", z, lambda: (*self._h_vo(lat), r_vo)))
         return out
 
-    def _window_process(self, dt: float, vr: float, vl: float, forward_seen: bool) -> None:
-        """With no forward speed measured in the window the slips relax to the learnt slip model
-        (a Gauss-Markov process about it)."""
+    def _window_process(self, dt: float, vr: float, vl: float, forward_seen: bool, yaw_seen: bool) -> bool:
+        """Where the window measures neither, the slips relax to the learnt slip model's for the
+        track speeds (a Gauss-Markov process about it): their common part without a forward speed
+        (camera, radar), their difference without the compass. True if the difference relaxed:
+        the model's yaw rate then makes the gyro's bias observable on the straights (without it
+        and without a compass the bias would integrate into the heading unseen)."""
         sp, kf = self.slip_params, self.kf
-        if self.model is not None and dt > 0 and not forward_seen and 0.5 * (abs(vr) + abs(vl)) >= sp.min_track_speed_mps:
-            decay = math.exp(-dt / sp.model_tau_s)
-            target = np.array(self.model.slips(vr, vl, self.b))
-            kf.x[IR:IL + 1] = target + decay * (kf.x[IR:IL + 1] - target)
-            dmat = np.eye(N_STATE)
-            dmat[IR, IR] = dmat[IL, IL] = decay
-            kf.P = dmat @ kf.P @ dmat
-            kf.P[IR, IR] += (1.0 - decay * decay) * sp.model_std ** 2
-            kf.P[IL, IL] += (1.0 - decay * decay) * sp.model_std ** 2
+        if self.model is None or not dt > 0 or 0.5 * (abs(vr) + abs(vl)) < sp.min_track_speed_mps:
+            return False
+        if forward_seen and yaw_seen:
+            return False
+        decay = math.exp(-dt / sp.model_tau_s)
+        a_c, a_d = (1.0 if forward_seen else decay), (1.0 if yaw_seen else decay)
+        # in (common, difference) = T (i_r, i_l): relax each part, then back to the slips
+        T = np.array([[0.5, 0.5], [1.0, -1.0]])
+        Ti = np.linalg.inv(T)
+        M = Ti @ np.diag([a_c, a_d]) @ T
+        target = np.array(self.model.slips(vr, vl, self.b))
+        kf.x[IR:IL + 1] = target + M @ (kf.x[IR:IL + 1] - target)
+        D = np.eye(N_STATE)
+        D[IR:IL + 1, IR:IL + 1] = M
+        kf.P = D @ kf.P @ D.T
+        q = np.diag([(1.0 - a_c * a_c) * sp.model_std ** 2, (1.0 - a_d * a_d) * (2.0 * sp.model_std) ** 2])
+        kf.P[IR:IL + 1, IR:IL + 1] += Ti @ q @ Ti.T
+        return not yaw_seen
 
-    def _frozen(self, kinds: set[str], vr: float, vl: float) -> list[int]:
+    def _frozen(self, kinds: set[str], vr: float, vl: float, yaw_model: bool = False) -> list[int]:
         """Schmidt consider states of this window: what its measurements cannot observe."""
         sp = self.slip_params
         frozen = []
         if not {"radar"} <= kinds or "vo" not in kinds:
             frozen.append(EPS)  # the camera's scale needs a second forward speed
         standing = max(abs(vr), abs(vl)) < sp.standstill_speed_mps
-        if "gyro" not in kinds or not ("compass" in kinds or standing):
+        if "gyro" not in kinds or not ("compass" in kinds or standing or yaw_model):
             frozen.append(BETA)
         if not {"gyro", "compass"} <= kinds:
             frozen.append(KAP)
