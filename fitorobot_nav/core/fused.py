@@ -389,8 +389,8 @@ class FusedFilter:
             if abs(mean) >= p.radar_min_speed_mps and 0.5 * abs(vr + vl) >= p.radar_min_speed_mps:
                 # the message's variance less the multipath (a state) is white: the mean divides it
                 white = float(np.mean([r[2] for r in radar])) - (p.radar_multipath_std * mean) ** 2
-                var = max(white, (0.002 * mean) ** 2) / len(radar)
-                r_radar = np.array([[var]])
+                var_mean = max(white, (0.002 * mean) ** 2) / len(radar)
+                r_radar = np.array([[var_mean]])
                 out.append(("radar", np.array([mean]), lambda: (*self._h_radar(dt), r_radar)))
             else:
                 self.counts["radar_below_min_speed"] = self.counts.get("radar_below_min_speed", 0) + 1
