@@ -100,9 +100,39 @@ def test_bench_quick(tmp_path):
     for k in ("controller.oc.step", "controller.fl.step", "run.circle.wall"):
         assert set(b["entries"][k]) == {"median_ms", "p99_ms", "n"} and b["entries"][k]["median_ms"] > 0
     assert b["ratios"]["run.realtime_factor"] > 0  # present; how fast is bench's business, not a test's
+    # issue 16: the fused filter's step beside the VO's frame pair, the default run with fused and vo-vc
+    for k in ("localiser.fused.predict", "localiser.fused.window", "localiser.fused.step", "vo.frame_pair",
+              "run.circle.wall.fused", "run.circle.wall.vo-vc"):
+        assert b["entries"][k]["median_ms"] > 0
+    assert b["entries"]["localiser.fused.predict"]["n"] == 10 * b["entries"]["localiser.fused.window"]["n"]
+    rat = b["ratios"]
+    assert rat["run.realtime_factor"] == rat["run.realtime_factor.fused"]  # fused is the default
+    assert rat["run.realtime_factor.fused_over_vo-vc"] == pytest.approx(
+        rat["run.realtime_factor.fused"] / rat["run.realtime_factor.vo-vc"])
+    assert rat["localiser.fused.step_over_vo.frame_pair"] == pytest.approx(
+        b["entries"]["localiser.fused.step"]["median_ms"] / b["entries"]["vo.frame_pair"]["median_ms"])
+    # the synthetic drive's measurements agree with the filter: every timed window fuses all four
+    # (a gated one would time a cheaper window)
+    assert rat["localiser.fused.windows_with_all_four"] == 1.0
     # the whole command includes its own simulation loop and more (start-up, figures)
     assert b["entries"]["cli.run.default.outside_simulation"]["median_ms"] > 0
     assert b["ratios"]["cli.run.default_over_its_simulation"] > 1.0
+
+
+def test_bench_only_runs_the_named_providers(tmp_path, capsys):
+    from fitorobot_nav.app.bench import PROVIDERS
+
+    assert main(["bench", "--out", str(tmp_path), "--quick", "--only", "linear", "fused"]) == 0
+    b = json.loads((tmp_path / "bench.json").read_text())
+    assert {k.split(".")[0] for k in b["entries"]} == {"controller", "localiser"}
+    assert "localiser.fused.step_over_vo.frame_pair" not in b["ratios"]  # vo did not run
+    assert main(["bench", "--out", str(tmp_path / "x"), "--only", "fused", "gpu"]) == 2
+    assert "--only: 'gpu' is not a provider; allowed: transport, linear" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+    with pytest.raises(SystemExit):
+        main(["bench", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert all(name in text for name in PROVIDERS)  # the help lists every provider
 
 
 def test_ekm_vs_ckm_drive_does_not_depend_on_the_physics_step():

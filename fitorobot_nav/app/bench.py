@@ -12,6 +12,7 @@ import functools
 import importlib
 import itertools
 import json
+import math
 import platform
 import time
 from collections.abc import Callable, Mapping
@@ -59,14 +60,28 @@ def bench_linear_controllers(quick: bool) -> tuple[Samples, Ratios]:
 
 
 def bench_run(quick: bool) -> tuple[Samples, Ratios]:
-    from fitorobot_nav.app.launch import RunOptions, run
+    """The default run (as `fitorobot-nav run`: circle, MPC, gravel, seed 0) with the fused
+    localiser and with the book's vo-vc, interleaved (the machine's drift hits both alike), and
+    the realtime factors' ratio fused / vo-vc (issue 16: >= 0.9). ``run.circle.wall`` and
+    ``run.realtime_factor`` are the configured default's (``localiser.method``, fused)."""
+    from fitorobot_nav.app.launch import RunOptions, load_config, run
 
-    walls, sims = [], []
+    methods = ("fused", "vo-vc")
+    walls: dict[str, list[float]] = {m: [] for m in methods}
+    sims: dict[str, float] = {}
     for _ in range(1 if quick else 3):
-        r = run(RunOptions())  # the default run, as `fitorobot-nav run` (circle, mpc, gravel, vo-vc)
-        walls.append(1000.0 * r.summary["wall_time_s"])
-        sims.append(r.summary["sim_time_s"])
-    return {"run.circle.wall": walls}, {"run.realtime_factor": float(sims[0] / (np.median(walls) / 1000.0))}
+        for m in methods:
+            r = run(RunOptions(localization=m))
+            walls[m].append(1000.0 * r.summary["wall_time_s"])
+            sims[m] = float(r.summary["sim_time_s"])
+    rtf = {m: sims[m] / (float(np.median(walls[m])) / 1000.0) for m in methods}
+    default = load_config().localiser.method
+    samples: Samples = {f"run.circle.wall.{m}": walls[m] for m in methods}
+    ratios: Ratios = {f"run.realtime_factor.{m}": rtf[m] for m in methods}
+    ratios["run.realtime_factor.fused_over_vo-vc"] = rtf["fused"] / rtf["vo-vc"]
+    if default in rtf:
+        samples["run.circle.wall"], ratios["run.realtime_factor"] = walls[default], rtf[default]
+    return samples, ratios
 
 
 def bench_cli_run(quick: bool) -> tuple[Samples, Ratios]:
@@ -307,6 +322,105 @@ def bench_slip_filter(quick: bool) -> tuple[Samples, Ratios]:
     return {"slip.estimator.step": time_calls(step, 500 if quick else 5000)}, {}
 
 
+class _FusedDrive:
+    """A frame period's inputs to the fused filter on a consistent synthetic drive (no plant, no
+    simulation truth read by the filter): tracks at constant speeds with signed slips 0.08 / 0.12,
+    turning at +-0.19 rad/s (the sign flips every 10 s: an S), encoders at 50 Hz, a gyro at 100 Hz,
+    the radar at 50 Hz and one camera frame at 5 Hz whose VO displacement (3.8) and keyed compass
+    (3.13) follow from the same motion, the camera's scale +1.65 % (the default calibration's)."""
+
+    def __init__(self, rng: np.random.Generator, camera_offset_m: float, b: float = 0.5, rho: float = 0.15) -> None:
+        self.rng, self.l, self.b, self.rho = rng, camera_offset_m, b, rho
+        self.angles, self.theta, self.theta_key, self.frame = np.zeros(2), 0.0, 0.0, 0
+
+    def period(self, t0: float) -> tuple[list[tuple[float, np.ndarray]], list[tuple[float, float]],
+                                         list[tuple[float, float]], Any]:
+        """(encoder readings, gyro samples, radar samples, camera measurement) of (t0, t0 + 0.2]."""
+        from fitorobot_nav.core.fused import CameraMeasurement
+
+        v, w, dt, n = 0.55, 0.19 * (1 if (self.frame // 50) % 2 == 0 else -1), 0.2, 10
+        i_r, i_l = 0.08, 0.12
+        tracks = np.array([(v + 0.5 * w * self.b) / (1 - i_r), (v - 0.5 * w * self.b) / (1 - i_l)])
+        enc = []
+        for k in range(1, n + 1):
+            self.angles = self.angles + tracks * dt / n / self.rho
+            enc.append((t0 + k * dt / n, self.angles + self.rng.normal(0.0, 5e-4, 2)))
+        gyro = [(t0 + k * dt / 20, w + float(self.rng.normal(0.0, 1e-3))) for k in range(1, 21)]
+        radar = [(t0 + k * dt / n, v * (1 + float(self.rng.normal(0.0, 0.03)))) for k in range(1, n + 1)]
+        dth = w * dt
+        tx, ty = v / w * math.sin(dth), v / w * (1 - math.cos(dth))  # the arc's chord in the old frame
+        ax, ay = self.l - tx, -ty
+        qx, qy = math.cos(dth) * ax + math.sin(dth) * ay, -math.sin(dth) * ax + math.cos(dth) * ay
+        self.theta += dth
+        renew = self.frame % 5 == 4
+        e = self.rng.normal(0.0, [8e-4, 5e-4, 6e-4])
+        cam = CameraMeasurement(forward_m=1.0165 * (self.l - qx) + e[0], lateral_m=-1.0165 * qy + e[1],
+                                sigma_forward_m=8e-4, sigma_lateral_m=5e-4,
+                                compass_dtheta=self.theta - self.theta_key + e[2], compass_keyed=True,
+                                compass_sigma_rad=6e-4, compass_key_renewed=renew)
+        if renew:
+            self.theta_key = self.theta
+        self.frame += 1
+        return enc, gyro, radar, cam
+
+
+def _fused_frames(f: Any, drive: _FusedDrive, frames: int, timed: bool) -> tuple[list[float], list[float], list[float], int]:
+    """Feed ``frames`` frame periods: each encoder reading (the prediction), the gyro and radar
+    samples, then the window's close with the frame's measurements. Returns the ms of each
+    prediction, of each window close and of each whole period (``timed``: the calls one by one,
+    else the period as one), and how many windows used all four measurements."""
+    pred, win, step, full = [], [], [], 0
+    for _ in range(frames):
+        t0 = 0.2 * (drive.frame + 1)
+        enc, gyro, radar, cam = drive.period(t0)
+        tp = time.perf_counter_ns()
+        for i, (t, a) in enumerate(enc):
+            f.add_gyro(*gyro[2 * i], 1e-6)
+            f.add_gyro(*gyro[2 * i + 1], 1e-6)
+            f.add_radar(*radar[i], (0.03 * 0.55) ** 2 + 1e-4)
+            if timed:
+                t1 = time.perf_counter_ns()
+                f.on_encoders(t, a, 5e-4)
+                pred.append((time.perf_counter_ns() - t1) / 1e6)
+            else:
+                f.on_encoders(t, a, 5e-4)
+        t1 = time.perf_counter_ns()
+        up = f.close_window(enc[-1][0], cam)
+        win.append((time.perf_counter_ns() - t1) / 1e6)
+        step.append((time.perf_counter_ns() - tp) / 1e6)
+        full += len(up.used) == 4
+    return pred, win, step, full
+
+
+def bench_fused(quick: bool) -> tuple[Samples, Ratios]:
+    """The fused localiser's filter (core/fused.py): one encoder prediction (50 Hz), one window
+    close with a frame's gyro, compass, radar and VO measurements (5 Hz), and the whole frame
+    period (10 predictions, 30 gyro and radar samples, one window), measured on its own pass
+    (no per-call timers inside). The frame pair's VO matching is not in it (`vo.frame_pair`:
+    vo-vc and fused share it)."""
+    from fitorobot_nav.app.launch import load_config
+    from fitorobot_nav.core.fused import FusedFilter
+    from fitorobot_nav.core.vision import VOParams
+
+    cfg = load_config().localiser
+    offset = VOParams().ground_camera.offset_m
+    frames = 100 if quick else 1000
+    out: dict[str, list[float]] = {}
+    shares = []
+    for timed in (True, False):
+        f = FusedFilter(cfg.fused, cfg.slip_filter, 0.5, 0.15, offset)
+        drive = _FusedDrive(np.random.Generator(np.random.PCG64(5)), offset)
+        f.on_encoders(0.0, np.zeros(2))  # the drive's start: the first window holds all its steps
+        _fused_frames(f, drive, 20, timed)  # warm-up: the slips and the scale settle
+        pred, win, step, full = _fused_frames(f, drive, frames, timed)
+        shares.append(full / frames)
+        if timed:
+            out["localiser.fused.predict"], out["localiser.fused.window"] = pred, win
+        else:
+            out["localiser.fused.step"] = step
+    return out, {"localiser.fused.windows_with_all_four": float(min(shares))}
+
+
 def bench_replay(quick: bool) -> tuple[Samples, Ratios]:
     """`replay --fast` of the shipped 6 s vo-vc bag (both cameras, 320x240): every message read
     and decoded, the localiser's inputs played on the simulated clock."""
@@ -356,6 +470,7 @@ PROVIDERS: Mapping[str, str] = {
     "mpc": "fitorobot_nav.app.bench:bench_mpc",
     "slip": "fitorobot_nav.app.bench:bench_slip_filter",
     "vo": "fitorobot_nav.app.bench:bench_vo",
+    "fused": "fitorobot_nav.app.bench:bench_fused",
     "run": "fitorobot_nav.app.bench:bench_run",
     "cli": "fitorobot_nav.app.bench:bench_cli_run",
     "experiment": "fitorobot_nav.app.bench:bench_experiment_parallel",
@@ -365,28 +480,45 @@ PROVIDERS: Mapping[str, str] = {
 }
 
 
-def collect(quick: bool = False) -> dict:
+# ratios of entries from different providers: name -> (numerator, denominator), medians
+CROSS_RATIOS: Mapping[str, tuple[str, str]] = {
+    "localiser.fused.step_over_vo.frame_pair": ("localiser.fused.step", "vo.frame_pair"),
+}
+
+
+def collect(quick: bool = False, only: tuple[str, ...] = ()) -> dict:
+    """Every provider's entries and ratios (``only``: those providers, by PROVIDERS name)."""
     entries: dict[str, dict[str, float]] = {}
     ratios: dict[str, float] = {}
-    for target in PROVIDERS.values():
+    for name, target in PROVIDERS.items():
+        if only and name not in only:
+            continue
         mod, attr = target.split(":")
         samples, rat = getattr(importlib.import_module(mod), attr)(quick)
-        for name, vals in samples.items():
+        for key, vals in samples.items():
             a = np.asarray(vals)
-            entries[name] = {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)), "n": int(a.size)}
+            entries[key] = {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)), "n": int(a.size)}
         ratios.update(rat)
+    for key, (num, den) in CROSS_RATIOS.items():
+        if num in entries and den in entries:
+            ratios[key] = entries[num]["median_ms"] / entries[den]["median_ms"]
     return {"entries": entries, "ratios": ratios,
             "machine": {"python": platform.python_version(), "processor": platform.machine()}}
 
 
-def main(out_dir: Path, quick: bool = False) -> int:
-    res = collect(quick)
+def _ratio_text(v: float) -> str:
+    """Three significant figures (a 0.93 against a 10 % target), whole numbers from 1000."""
+    return f"{v:.0f}" if abs(v) >= 1000 else f"{v:.3g}"
+
+
+def main(out_dir: Path, quick: bool = False, only: tuple[str, ...] = ()) -> int:
+    res = collect(quick, only)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "bench.json").write_text(json.dumps(res, indent=2) + "\n")
-    w = max(len(k) for k in res["entries"])
+    w = max((len(k) for k in (*res["entries"], *res["ratios"])), default=0)
     for k, e in res["entries"].items():
         print(f"  {k:<{w}}  median {e['median_ms']:10.4f} ms   p99 {e['p99_ms']:10.4f} ms   n {e['n']}")
     for k, v in res["ratios"].items():
-        print(f"  {k:<{w}}  {v:.1f}")
+        print(f"  {k:<{w}}  {_ratio_text(v)}")
     print(f"  wrote {out_dir / 'bench.json'}")
     return 0

@@ -9,7 +9,7 @@
     fitorobot-nav node KIND [--name NAME] [--params-file FILE] [--transport dds|rclpy]
     fitorobot-nav experiment NAME [--out DIR] [--seed N] [--slip-source ...] [--config PATH]
     fitorobot-nav sweep SPEC.yaml [--out DIR] [--jobs N | --scheduler ADDRESS] [--resume] [--store DIR]
-    fitorobot-nav bench [--out DIR]
+    fitorobot-nav bench [--out DIR] [--quick] [--only PROVIDER ...]
     fitorobot-nav design lmi|tube-mpc [--config PATH] [--out DIR] [--no-cache]
 """
 
@@ -321,9 +321,14 @@ def _add_sweep(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    from fitorobot_nav.app.bench import PROVIDERS
     from fitorobot_nav.app.bench import main as bench_main
 
-    return int(bench_main(out_dir=Path(args.out), quick=args.quick) or 0)
+    only = tuple(args.only or ())
+    bad = [n for n in only if n not in PROVIDERS]
+    if bad:
+        raise ConfigError(f"--only: {bad[0]!r} is not a provider; allowed: {', '.join(PROVIDERS)}")
+    return int(bench_main(out_dir=Path(args.out), quick=args.quick, only=only) or 0)
 
 
 def cmd_design(args: argparse.Namespace) -> int:
@@ -503,6 +508,9 @@ def _add_bench(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     b = sub.add_parser("bench", help="time the per-step work and whole runs; writes bench.json", formatter_class=fmt)
     b.add_argument("--out", default="out/bench", help="output folder")
     b.add_argument("--quick", action="store_true", help="fewer repetitions (smoke test)")
+    b.add_argument("--only", nargs="+", metavar="PROVIDER", default=None,
+                   help="run only these providers (transport linear lmi mpc slip vo fused run cli experiment "
+                        "sweep plant replay); default: all")
     b.set_defaults(func=cmd_bench)
 
 
