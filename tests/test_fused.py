@@ -191,7 +191,7 @@ def _drive(f: FusedFilter, eps_true: float, radar: bool, seconds: float, rng: np
     x_true = 0.0
     for _ in range(int(seconds / 0.2)):
         x0 = x_true
-        for i in range(10):
+        for _ in range(10):
             t += 0.02
             ang = ang + wr * 0.02
             x_true += v * 0.02
