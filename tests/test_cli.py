@@ -107,6 +107,7 @@ def test_bench_quick(tmp_path):
     assert b["entries"]["localiser.fused.predict"]["n"] == 10 * b["entries"]["localiser.fused.window"]["n"]
     rat = b["ratios"]
     assert rat["run.realtime_factor"] == rat["run.realtime_factor.fused"]  # fused is the default
+    # --quick: one pair of runs, so the pairs' median ratio is the two factors' ratio
     assert rat["run.realtime_factor.fused_over_vo-vc"] == pytest.approx(
         rat["run.realtime_factor.fused"] / rat["run.realtime_factor.vo-vc"])
     assert rat["localiser.fused.step_over_vo.frame_pair"] == pytest.approx(

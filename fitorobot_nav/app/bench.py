@@ -61,24 +61,29 @@ def bench_linear_controllers(quick: bool) -> tuple[Samples, Ratios]:
 
 def bench_run(quick: bool) -> tuple[Samples, Ratios]:
     """The default run (as `fitorobot-nav run`: circle, MPC, gravel, seed 0) with the fused
-    localiser and with the book's vo-vc, interleaved (the machine's drift hits both alike), and
-    the realtime factors' ratio fused / vo-vc (issue 16: >= 0.9). ``run.circle.wall`` and
-    ``run.realtime_factor`` are the configured default's (``localiser.method``, fused)."""
+    localiser and with the book's vo-vc, in pairs of adjacent runs whose order alternates, after
+    a short warm-up run (a process's first run pays one-off costs: lazy imports, caches, 0.3 s).
+    ``run.realtime_factor.fused_over_vo-vc`` is the median over the pairs of the two runs'
+    realtime-factor ratio (both simulate the same time): the machine's drift over the pairs
+    cancels in it (issue 16: >= 0.9). ``run.circle.wall`` and ``run.realtime_factor`` are the
+    configured default's (``localiser.method``, fused)."""
     from fitorobot_nav.app.launch import RunOptions, load_config, run
 
     methods = ("fused", "vo-vc")
     walls: dict[str, list[float]] = {m: [] for m in methods}
     sims: dict[str, float] = {}
-    for _ in range(1 if quick else 3):
-        for m in methods:
+    run(RunOptions(duration=3.0))
+    for k in range(1 if quick else 4):
+        for m in methods[::1 if k % 2 == 0 else -1]:
             r = run(RunOptions(localization=m))
             walls[m].append(1000.0 * r.summary["wall_time_s"])
             sims[m] = float(r.summary["sim_time_s"])
     rtf = {m: sims[m] / (float(np.median(walls[m])) / 1000.0) for m in methods}
+    pairs = [(sims["fused"] / f) / (sims["vo-vc"] / v) for f, v in zip(walls["fused"], walls["vo-vc"])]
     default = load_config().localiser.method
     samples: Samples = {f"run.circle.wall.{m}": walls[m] for m in methods}
     ratios: Ratios = {f"run.realtime_factor.{m}": rtf[m] for m in methods}
-    ratios["run.realtime_factor.fused_over_vo-vc"] = rtf["fused"] / rtf["vo-vc"]
+    ratios["run.realtime_factor.fused_over_vo-vc"] = float(np.median(pairs))
     if default in rtf:
         samples["run.circle.wall"], ratios["run.realtime_factor"] = walls[default], rtf[default]
     return samples, ratios
