@@ -84,6 +84,9 @@ def bench_run(quick: bool) -> tuple[Samples, Ratios]:
     samples: Samples = {f"run.circle.wall.{m}": walls[m] for m in methods}
     ratios: Ratios = {f"run.realtime_factor.{m}": rtf[m] for m in methods}
     ratios["run.realtime_factor.fused_over_vo-vc"] = float(np.median(pairs))
+    # the pairs' spread: on a loaded 2-core machine a single pair moves by +-15 % (docs/results.md)
+    ratios["run.realtime_factor.fused_over_vo-vc.pair_min"] = float(min(pairs))
+    ratios["run.realtime_factor.fused_over_vo-vc.pair_max"] = float(max(pairs))
     if default in rtf:
         samples["run.circle.wall"], ratios["run.realtime_factor"] = walls[default], rtf[default]
     return samples, ratios
