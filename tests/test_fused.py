@@ -159,6 +159,8 @@ def test_measurement_jacobians_match_finite_differences(seed: int) -> None:
 
 
 def test_prediction_jacobian_matches_finite_differences() -> None:
+    from fitorobot_nav.core.fused import _F_ROWS
+
     rng = np.random.default_rng(5)
     f = _filter()
     x = rng.normal(0.0, 0.3, N_STATE)
@@ -166,10 +168,12 @@ def test_prediction_jacobian_matches_finite_differences() -> None:
     dphi, dt = np.array([0.09, 0.05]), 0.02
     captured: dict[str, np.ndarray] = {}
 
-    def predict(F, Q, xn):
+    def predict_rows(xn, rows, F_rows, Q):
+        F = np.eye(N_STATE)
+        F[list(rows)] = F_rows
         captured["F"], captured["x"] = F, xn
 
-    f.kf.predict = lambda xn, F, Q: predict(F, Q, xn)  # type: ignore[method-assign]
+    f.kf.predict_rows = predict_rows  # type: ignore[method-assign]
 
     def step(xx: np.ndarray) -> np.ndarray:
         f.kf.x = xx.copy()
@@ -179,6 +183,11 @@ def test_prediction_jacobian_matches_finite_differences() -> None:
     step(x)
     F = captured["F"]
     np.testing.assert_allclose(F, _numeric_jacobian(step, x), atol=1e-6)
+    # the row-wise covariance product is the full one
+    kf = LinearGaussian(x, np.cov(rng.normal(size=(N_STATE, 40))))
+    P_full = F @ kf.P @ F.T
+    kf.predict_rows(x, _F_ROWS, F[list(_F_ROWS)], np.zeros((N_STATE, N_STATE)))
+    np.testing.assert_allclose(kf.P, P_full, atol=1e-12)
 
 
 def _drive(f: FusedFilter, eps_true: float, radar: bool, seconds: float, rng: np.random.Generator,

@@ -61,6 +61,7 @@ STATE_NAMES: tuple[str, ...] = ("x", "y", "theta", "i_r", "i_l", "v_y", "eps", "
 FUSED_SOURCES: tuple[str, ...] = ("vo", "vc", "gyro", "radar")
 MEASUREMENTS: tuple[str, ...] = ("gyro", "compass", "radar", "vo")
 POSE, CLONE = (X, Y, TH), (XC, YC, THC)
+_F_ROWS = (X, Y, TH, VY, MP)  # the prediction's Jacobian is the identity elsewhere
 
 
 @dataclass(frozen=True)
@@ -137,6 +138,17 @@ class LinearGaussian:
         self.x = x_new
         self.P = F @ self.P @ F.T + Q
 
+    def predict_rows(self, x_new: FloatArray, rows: Sequence[int], F_rows: FloatArray, Q: FloatArray) -> None:
+        """:meth:`predict` for an F that is the identity but for ``rows`` (given as F_rows): the
+        same P, in two (rows x n x n) products instead of two n^3 ones (the 50 Hz step)."""
+        r = list(rows)
+        A = self.P.copy()
+        A[r, :] = F_rows @ self.P
+        P = A.copy()
+        P[:, r] = A @ F_rows.T
+        self.x = x_new
+        self.P = P + Q
+
     def innovation(self, z: FloatArray, h: FloatArray, H: FloatArray, R: FloatArray) -> tuple[FloatArray, FloatArray, float]:
         """Innovation, its covariance and its squared Mahalanobis distance."""
         nu = np.atleast_1d(z - h)
@@ -195,6 +207,9 @@ class FusedFilter:
             P0[c, :] = P0[s, :]
             P0[:, c] = P0[:, s]
         self.kf = LinearGaussian(x0, P0)
+        self._F_rows0 = np.eye(N_STATE)[list(_F_ROWS)]
+        self._F_rows = self._F_rows0.copy()
+        self._Q = np.zeros((N_STATE, N_STATE))
         qc, qd = slip.slip_walk ** 2, 0.25 * slip.slip_difference_walk ** 2
         self._q_slip = np.array([[qc + qd, qc - qd], [qc - qd, qc + qd]])
         self._gate = {k: _chi2_quantile(params.gate_probability, k) for k in (1, 2)}
@@ -246,17 +261,20 @@ class FusedFilter:
         xn[VY] = a * x[VY]
         am = math.exp(-dt / p.radar_multipath_tau_s)
         xn[MP] = am * x[MP]
-        F = np.eye(N_STATE)
+        # the Jacobian's rows that are not the identity's: x, y, theta, v_y, m_radar (_F_ROWS)
+        F = self._F_rows
+        F[:] = self._F_rows0
         dx_dth, dy_dth = -ds * s - dy * c, ds * c - dy * s
-        F[X, TH], F[Y, TH] = dx_dth, dy_dth
+        F[0, TH], F[1, TH] = dx_dth, dy_dth
         # d(ds)/d(i_r), d(ds)/d(i_l); d(dth)/d(i_r), d(dth)/d(i_l)
         for j, dds, ddth in ((IR, -0.5 * er, -er / b), (IL, -0.5 * el, el / b)):
-            F[X, j] = c * dds + 0.5 * dx_dth * ddth
-            F[Y, j] = s * dds + 0.5 * dy_dth * ddth
-            F[TH, j] = ddth
-        F[X, VY], F[Y, VY], F[VY, VY] = -dt * s, dt * c, a
-        F[MP, MP] = am
-        Q = np.zeros((N_STATE, N_STATE))
+            F[0, j] = c * dds + 0.5 * dx_dth * ddth
+            F[1, j] = s * dds + 0.5 * dy_dth * ddth
+            F[2, j] = ddth
+        F[0, VY], F[1, VY], F[3, VY] = -dt * s, dt * c, a
+        F[4, MP] = am
+        Q = self._Q
+        Q[:] = 0.0
         travel = 0.5 * (abs(er) + abs(el))
         Q[X, X] = Q[Y, Y] = p.position_walk ** 2 * abs(ds)
         # the encoder angles' reading noise enters each step's increments
@@ -282,7 +300,7 @@ class FusedFilter:
         Q[BETA, BETA] = self.slip_params.gyro_bias_walk ** 2 * dt
         Q[KAP, KAP] = p.compass_scale_walk ** 2 * dt
         Q[MP, MP] = (1.0 - am * am) * p.radar_multipath_std ** 2
-        self.kf.predict(xn, F, Q)
+        self.kf.predict_rows(xn, _F_ROWS, F, Q)
         self.v, self.w = ds / dt, dth / dt
         self._vel_jac = np.zeros((2, N_STATE))
         self._vel_jac[0, IR], self._vel_jac[0, IL] = -0.5 * er / dt, -0.5 * el / dt
