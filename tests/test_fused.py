@@ -257,3 +257,11 @@ def test_default_run_is_fused_and_meets_the_issue_targets() -> None:
     # measured (seed 0): localisation mean error 0.011 m (VO+VC 0.085), MPC mean |e_x| 0.013 m
     assert s["localization"]["mean_position_error_m"] < 0.03
     assert s["tracking"]["mean_abs_ex_m"] < 0.04
+
+
+def test_the_book_profile_keeps_vo_vc_and_the_cli_default_follows_the_configuration() -> None:
+    from fitorobot_nav.app.launch import RunOptions, load_config
+
+    assert RunOptions().resolved(load_config()).localization == "fused"
+    assert RunOptions().resolved(load_config(profile="book")).localization == "vo-vc"
+    assert RunOptions(localization="vo").resolved(load_config()).localization == "vo"

@@ -161,26 +161,7 @@ def main(out_dir: Path, seed: int = 0, quiet: bool = False,
                                                       "calibration_error": dataclasses.asdict(cams.calibration_error),
                                                       "suspension": dataclasses.asdict(cams.suspension),
                                                       "terrain_median_slip": GRAVEL_SLIP_CH3}, indent=2) + "\n")
-    ce = cams.calibration_error
-    lines = ["# Localisation (Chapter 3) in simulation", "",
-             f"Profile: {base.profile or 'default (the stack)'}. Cameras: true minus calibrated Z "
-             f"{1000 * ce.ground_height_m:+.0f} mm, ground focal {100 * ce.ground_focal_rel:+.1f} %, l "
-             f"{1000 * ce.ground_offset_m:+.0f} mm, pan focal {100 * ce.pan_focal_rel:+.1f} %; chassis motion "
-             f"{'on' if cams.suspension.enabled else 'off'} (roughness {1000 * cams.suspension.roughness_std_m:.0f} mm). "
-             f"Gravel with {100 * GRAVEL_SLIP_CH3:.0f} % median slip, 0.45 m/s, Ts = 0.2 s, seed {seed}. "
-             "Relative error: the book's per-part method (displacement error of each part, summed, over the distance).", "",
-             "| trajectory | shadows | method | distance m | relative error % | final error % | mean abs heading error deg | lost / outlier frames | book rel. % / heading deg |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    for r_ in runs:
-        book = BOOK.get((r_["trajectory"], r_["method"]))
-        bs = "" if book is None else f"{'' if book[0] is None else book[0]} / {book[1]}"
-        lf = "" if r_["lost_frames"] is None else f"{r_['lost_frames']} / {r_['outliers']}"
-        lines.append(f"| {r_['trajectory']} | {r_['shadows']} | {r_['method']} | {r_['distance_m']:.1f} | "
-                     f"{r_['relative_error_pct']:.2f} | {r_['final_error_pct']:.2f} | {r_['mean_abs_heading_error_deg']:.2f} | {lf} | {bs} |")
-    lines += ["", "## Speed sweep (straight line, no shadows, VO+VC, terrain slip as configured)", "",
-              "| terrain | speed m/s | frames | lost frames | lost fraction | final error % |", "|---|---|---|---|---|---|"]
-    for s in sweep:
-        lines.append(f"| {s['terrain']} | {s['speed_mps']:.2f} | {s['frames']} | {s['lost_frames']} | {s['lost_fraction']:.2f} | {s['relative_error_pct']:.2f} |")
+    lines = _report(runs, sweep, base, seed)
     (out_dir / "results.md").write_text("\n".join(lines) + "\n")
     for tr in trajectories:
         sel = [r_ for r_ in runs if r_["trajectory"] == tr and r_["method"] in ("vo-vc", "vo", "wheel-odometry")]
@@ -190,3 +171,35 @@ def main(out_dir: Path, seed: int = 0, quiet: bool = False,
                   "", f"Localisation errors, {tr}", out_dir / f"errors_{tr}.png")
     print("\n".join(lines))
     return 0
+
+
+def _report(runs: list[dict[str, Any]], sweep: list[dict[str, Any]], base: StackConfig, seed: int) -> list[str]:
+    """The experiment's results.md lines: the trajectories' table and the speed sweep's."""
+    cams = base.plant.cameras
+    ce = cams.calibration_error
+    lines = ["# Localisation (Chapter 3) in simulation", "",
+             f"Profile: {base.profile or 'default (the stack)'}. Cameras: true minus calibrated Z "
+             f"{1000 * ce.ground_height_m:+.0f} mm, ground focal {100 * ce.ground_focal_rel:+.1f} %, l "
+             f"{1000 * ce.ground_offset_m:+.0f} mm, pan focal {100 * ce.pan_focal_rel:+.1f} %; chassis motion "
+             f"{'on' if cams.suspension.enabled else 'off'} (roughness {1000 * cams.suspension.roughness_std_m:.0f} mm). "
+             f"Gravel with {100 * GRAVEL_SLIP_CH3:.0f} % median slip, 0.45 m/s, Ts = 0.2 s, seed {seed}. "
+             "Relative error: the book's per-part method (displacement error of each part, summed, over the distance).", "",
+             "NEES: the share of samples inside the two-sided 95 % chi-square bounds, position / heading "
+             "(against the ground-truth oracle; - : the localiser gives no covariance). fused-*: the fused filter "
+             "(docs/localisation.md) on the sources named: fused = vo, vc, gyro, radar; -no-X without X; "
+             "-cameras = vo, vc; -no-camera = gyro, radar; -encoders = none (the slip model).", "",
+             "| trajectory | shadows | method | distance m | relative error % | final error % | mean abs heading error deg | NEES inside 95 % (pos / head) | lost / outlier frames | book rel. % / heading deg |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r_ in runs:
+        book = BOOK.get((r_["trajectory"], r_["method"]))
+        bs = "" if book is None else f"{'' if book[0] is None else book[0]} / {book[1]}"
+        lf = "" if r_["lost_frames"] is None else f"{r_['lost_frames']} / {r_['outliers']}"
+        ne = ("-" if r_.get("nees_position_inside_95_pct") is None else
+              f"{r_['nees_position_inside_95_pct']:.0f} / {r_['nees_heading_inside_95_pct']:.0f}")
+        lines.append(f"| {r_['trajectory']} | {r_['shadows']} | {r_['method']} | {r_['distance_m']:.1f} | "
+                     f"{r_['relative_error_pct']:.2f} | {r_['final_error_pct']:.2f} | {r_['mean_abs_heading_error_deg']:.2f} | {ne} | {lf} | {bs} |")
+    lines += ["", "## Speed sweep (straight line, no shadows, VO+VC, terrain slip as configured)", "",
+              "| terrain | speed m/s | frames | lost frames | lost fraction | final error % |", "|---|---|---|---|---|---|"]
+    for s in sweep:
+        lines.append(f"| {s['terrain']} | {s['speed_mps']:.2f} | {s['frames']} | {s['lost_frames']} | {s['lost_fraction']:.2f} | {s['relative_error_pct']:.2f} |")
+    return lines
