@@ -265,3 +265,24 @@ def test_the_book_profile_keeps_vo_vc_and_the_cli_default_follows_the_configurat
     assert RunOptions().resolved(load_config()).localization == "fused"
     assert RunOptions().resolved(load_config(profile="book")).localization == "vo-vc"
     assert RunOptions(localization="vo").resolved(load_config()).localization == "vo"
+
+
+def test_twist_covariance_is_the_slips_through_the_ekm() -> None:
+    """/odom's twist covariance: the EKM's velocity Jacobian on the full state covariance, plus the
+    encoders' reading noise (a finite-difference Jacobian of (v, v_y, w) against the state)."""
+    f = _filter()
+    _drive(f, 0.0, True, 3.0, np.random.default_rng(4))
+    f.on_encoders(f.t + 0.02, f._angles + np.array([0.08, 0.06]), 0.0005)
+    v, vy, w, C = f.twist()
+    er, el, dt = RHO * 0.08, RHO * 0.06, 0.02
+    from fitorobot_nav.core.fused import VY as fu_VY
+
+    def vel(xx: np.ndarray) -> np.ndarray:
+        dr, dl = er * (1 - xx[IR]), el * (1 - xx[IL])
+        return np.array([0.5 * (dr + dl) / dt, xx[fu_VY], (dr - dl) / (B * dt)])
+
+    x = f.kf.x.copy()
+    np.testing.assert_allclose([v, vy, w], vel(x), rtol=1e-12)
+    J = _numeric_jacobian(vel, x)
+    enc = 2.0 * (RHO * 0.0005) ** 2 / dt ** 2
+    np.testing.assert_allclose(C, J @ f.kf.P @ J.T + np.diag([0.5 * enc, 0.0, 2.0 * enc / B ** 2]), rtol=1e-6, atol=1e-15)

@@ -548,10 +548,11 @@ class FusedFilter:
         """Body velocities (v_x, v_y, w) from the last encoder step and the state, and their 3x3
         covariance: the slips' through the EKM's Jacobian, the encoder noise, and v_y's."""
         x, P = self.kf.x, self.kf.P
-        J = np.zeros((3, N_STATE))
-        J[0], J[2] = self._vel_jac[0], self._vel_jac[1]
-        J[1, VY] = 1.0
-        C = J @ P @ J.T
+        idx = [IR, IL, VY]  # the velocities depend on these states only
+        J = np.zeros((3, 3))
+        J[0, :2], J[2, :2] = self._vel_jac[0, [IR, IL]], self._vel_jac[1, [IR, IL]]
+        J[1, 2] = 1.0
+        C = J @ P[np.ix_(idx, idx)] @ J.T
         C[0, 0] += 0.5 * self._enc_var
         C[2, 2] += 2.0 * self._enc_var / (self.b * self.b)
         return self.v, float(x[VY]), self.w, C
