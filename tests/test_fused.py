@@ -286,3 +286,32 @@ def test_twist_covariance_is_the_slips_through_the_ekm() -> None:
     J = _numeric_jacobian(vel, x)
     enc = 2.0 * (RHO * 0.0005) ** 2 / dt ** 2
     np.testing.assert_allclose(C, J @ f.kf.P @ J.T + np.diag([0.5 * enc, 0.0, 2.0 * enc / B ** 2]), rtol=1e-6, atol=1e-15)
+
+
+def _window(f: FusedFilter, t: float, gyro_rate: float, compass: float | None, v: float = 0.6) -> tuple:
+    wr = v / RHO
+    for i in range(10):
+        tt = t + (i + 1) * 0.02
+        for k in (1, 2):
+            f.add_gyro(tt - 0.01 * (2 - k), gyro_rate, 0.0014 ** 2)
+        f.on_encoders(tt, f._angles + wr * 0.02)
+    cam = CameraMeasurement(compass_dtheta=compass, compass_keyed=False, compass_sigma_rad=0.0007)
+    return f.close_window(t + 0.2, cam)
+
+
+def test_a_turn_both_yaw_sensors_see_is_taken_at_once_one_sensor_alone_is_gated() -> None:
+    """Straight on the encoders, the gyro and the compass (against the previous frame) both
+    reading 0.1 rad/s: the prediction is wrong, not the sensors, so both are used in the same
+    window; the gyro alone reading it is an outlier the first time."""
+    both = _filter(sources=("vo", "vc", "gyro"))
+    alone = _filter(sources=("gyro",))
+    for f in (both, alone):
+        f.on_encoders(0.0, np.zeros(2))
+        for k in range(20):
+            _window(f, 0.2 * k, 0.0, 0.0 if f is both else None)
+    up = _window(both, 4.0, 0.1, 0.02)
+    assert set(up.used) == {"gyro", "compass"} and both.counts.get("turn_change_accepted") == 1  # the gyro; the compass then agrees
+    assert both.kf.x[TH] - both.kf.x[THC] == 0.0  # cloned; the heading took the turn:
+    assert both.kf.x[TH] == pytest.approx(0.02, abs=0.002)
+    up = _window(alone, 4.0, 0.1, None)
+    assert up.rejected == ("gyro",) and alone.counts == {"gate_gyro": 1}

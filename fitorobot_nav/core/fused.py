@@ -353,6 +353,7 @@ class FusedFilter:
         kinds = {k for k, *_ in meas}
         relaxed = self._window_process(dt, vr, vl, bool(kinds & {"radar", "vo"}), "compass" in kinds)
         frozen = self._frozen(kinds, vr, vl, relaxed)
+        corroborated = self._yaw_corroborated(meas)
         for kind, z, fn in meas:
             h, H, R = fn()
             nu, S, d2 = self.kf.innovation(z, h, H, R)
@@ -363,15 +364,26 @@ class FusedFilter:
             if d2 > self._gate[dof]:
                 run = self._run.get(kind, 0) + 1
                 self._run[kind] = run
-                if run < p.gate_recover:
+                if kind in corroborated:
+                    # the gyro and the compass agree with each other and not with the prediction:
+                    # the turn changed faster than the slips' model says (a corner's entry), the
+                    # prediction is wrong, not the two sensors
+                    self.counts["turn_change_accepted"] = self.counts.get("turn_change_accepted", 0) + 1
+                    self._reset_slips()
+                    h, H, R = fn()
+                    nu, S, d2 = self.kf.innovation(z, h, H, R)
+                    if kind == "compass":
+                        nu = np.atleast_1d(_wrap(nu))
+                elif run < p.gate_recover:
                     rejected.append(kind)
                     self.counts[f"gate_{kind}"] = self.counts.get(f"gate_{kind}", 0) + 1
                     continue
-                self._reset_slips()  # a persistent disagreement is a change, not an outlier
-                h, H, R = fn()
-                nu, S, d2 = self.kf.innovation(z, h, H, R)
-                if kind == "compass":
-                    nu = np.atleast_1d(_wrap(nu))
+                else:
+                    self._reset_slips()  # a persistent disagreement is a change, not an outlier
+                    h, H, R = fn()
+                    nu, S, d2 = self.kf.innovation(z, h, H, R)
+                    if kind == "compass":
+                        nu = np.atleast_1d(_wrap(nu))
             self._run[kind] = 0
             nis.append((kind, d2, dof))
             self.kf.update(nu, S, H, R, frozen)
@@ -419,6 +431,26 @@ class FusedFilter:
             r_vo = np.diag(sig * sig)
             out.append(("vo", z, lambda: (*self._h_vo(lat), r_vo)))
         return out
+
+    def _yaw_corroborated(self, meas: list) -> set[str]:  # type: ignore[type-arg]
+        """{"gyro", "compass"} when both are in the window and their innovations (each the error of
+        the predicted heading, against the window's and the keyframe's clone) agree within their
+        own noise (the gate's quantile), else empty."""
+        got = {k: (z, fn) for k, z, fn in meas if k in ("gyro", "compass")}
+        if len(got) < 2:
+            return set()
+        nus, rs = [], []
+        for k in ("gyro", "compass"):
+            z, fn = got[k]
+            h, _, R = fn()
+            nu = float(_wrap(z - h)[0]) if k == "compass" else float((z - h)[0])
+            nus.append(nu)
+            rs.append(float(R[0, 0]))
+        # the clones' own uncertainty relative to each other (both are past headings)
+        P = self.kf.P
+        rel = P[THC, THC] + P[THK, THK] - 2.0 * P[THC, THK]
+        agree = (nus[0] - nus[1]) ** 2 <= self._gate[1] * (rs[0] + rs[1] + max(rel, 0.0))
+        return {"gyro", "compass"} if agree else set()
 
     def _window_process(self, dt: float, vr: float, vl: float, forward_seen: bool, yaw_seen: bool) -> bool:
         """Where the window measures neither, the slips relax to the learnt slip model's for the
