@@ -224,7 +224,7 @@ class FusedFilter:
         self._win_enc = np.zeros(2)  # encoder angle travel over the window [rad]
         self._turn_ratio: float | None = None  # smoothed (V_r - V_l) / (|V_r| + |V_l|)
         self.v = self.w = 0.0  # last encoder step's EKM velocities
-        self._vel_jac = np.zeros((2, N_STATE))
+        self._vel_jac = np.zeros((3, 3))
         self._enc_var = 0.0
         self.last = self._slip_estimate(False, ())
 
@@ -273,8 +273,7 @@ class FusedFilter:
             F[2, j] = ddth
         F[0, VY], F[1, VY], F[3, VY] = -dt * s, dt * c, a
         F[4, MP] = am
-        Q = self._Q
-        Q[:] = 0.0
+        Q = self._Q  # every entry it holds is set below, each step
         travel = 0.5 * (abs(er) + abs(el))
         Q[X, X] = Q[Y, Y] = p.position_walk ** 2 * abs(ds)
         # the encoder angles' reading noise enters each step's increments
@@ -302,9 +301,9 @@ class FusedFilter:
         Q[MP, MP] = (1.0 - am * am) * p.radar_multipath_std ** 2
         self.kf.predict_rows(xn, _F_ROWS, F, Q)
         self.v, self.w = ds / dt, dth / dt
-        self._vel_jac = np.zeros((2, N_STATE))
-        self._vel_jac[0, IR], self._vel_jac[0, IL] = -0.5 * er / dt, -0.5 * el / dt
-        self._vel_jac[1, IR], self._vel_jac[1, IL] = -er / (b * dt), el / (b * dt)
+        # d(v, v_y, w)/d(i_r, i_l, v_y): the twist's covariance (:meth:`twist`)
+        self._vel_jac = np.array([[-0.5 * er / dt, -0.5 * el / dt, 0.0], [0.0, 0.0, 1.0],
+                                  [-er / (b * dt), el / (b * dt), 0.0]])
         self._enc_var = qe / (dt * dt)
 
     # ------------------------------------------------------------------ window measurements
@@ -574,17 +573,14 @@ class FusedFilter:
 
     @property
     def pose_covariance(self) -> FloatArray:
-        return self.kf.P[np.ix_(POSE, POSE)].copy()
+        return self.kf.P[X:TH + 1, X:TH + 1].copy()  # x, y, theta: the first three states
 
     def twist(self) -> tuple[float, float, float, FloatArray]:
         """Body velocities (v_x, v_y, w) from the last encoder step and the state, and their 3x3
         covariance: the slips' through the EKM's Jacobian, the encoder noise, and v_y's."""
         x, P = self.kf.x, self.kf.P
-        idx = [IR, IL, VY]  # the velocities depend on these states only
-        J = np.zeros((3, 3))
-        J[0, :2], J[2, :2] = self._vel_jac[0, [IR, IL]], self._vel_jac[1, [IR, IL]]
-        J[1, 2] = 1.0
-        C = J @ P[np.ix_(idx, idx)] @ J.T
+        J = self._vel_jac  # the velocities depend on i_r, i_l, v_y only (contiguous in the state)
+        C = J @ P[IR:VY + 1, IR:VY + 1] @ J.T
         C[0, 0] += 0.5 * self._enc_var
         C[2, 2] += 2.0 * self._enc_var / (self.b * self.b)
         return self.v, float(x[VY]), self.w, C
