@@ -59,7 +59,7 @@ N_STATE = 14
 STATE_NAMES: tuple[str, ...] = ("x", "y", "theta", "i_r", "i_l", "v_y", "eps", "beta", "kappa", "m_radar",
                                 "x_c", "y_c", "theta_c", "theta_k")
 FUSED_SOURCES: tuple[str, ...] = ("vo", "vc", "gyro", "radar")
-MEASUREMENTS: tuple[str, ...] = ("gyro", "compass", "radar", "vo")
+MEASUREMENTS: tuple[str, ...] = ("gyro", "compass", "straight", "radar", "vo")
 POSE, CLONE = (X, Y, TH), (XC, YC, THC)
 _F_ROWS = (X, Y, TH, VY, MP)  # the prediction's Jacobian is the identity elsewhere
 
@@ -90,6 +90,8 @@ class FusedParams:
     radar_multipath_tau_s: float = field(default=0.5, metadata={"range": (0.001, 100.0), "doc": "correlation time of the radar's multipath error [s]"})
     gate_probability: float = field(default=0.9999, metadata={"range": (0.5, 1.0 - 1e-12), "doc": "Mahalanobis gate: a measurement is rejected when its squared distance exceeds the chi-square quantile of this probability for its dof (0.9999: 3.9 sigma in 1 dof)"})
     gate_recover: int = field(default=3, metadata={"range": (1, 1000), "doc": "after this many consecutive rejections of one measurement the filter takes it as a change: the slips' covariance is reset to the initial one and the measurement used"})
+    straight_turn_ratio: float = field(default=0.02, metadata={"range": (0.0, 1.0), "doc": "a window is straight when the tracks' speed ratio |V_r - V_l| / (|V_r| + |V_l|) is at most this"})
+    straight_yaw_std_rps: float = field(default=0.005, metadata={"range": (0.0, 1.0), "doc": "with a gyro and without a compass, a straight window is a measurement of the slip model's turn (V_r - V_l) / (chi b) with this std [rad/s] (the slip asymmetry's yaw on a straight); it makes the gyro's bias observable; 0: off"})
     window_s: float = field(default=0.2, metadata={"range": (0.01, 10.0), "doc": "without a camera: the measurement window (gyro integral, radar mean) [s]"})
 
     def __post_init__(self) -> None:
@@ -413,6 +415,16 @@ class FusedFilter:
             ref = THK if camera.compass_keyed else THC
             r_compass = np.array([[camera.compass_sigma_rad ** 2]])
             out.append(("compass", np.array([camera.compass_dtheta]), lambda: (*self._h_compass(ref), r_compass)))
+        elif p.straight_yaw_std_rps > 0 and dt > 0 and "gyro" in self.sources and self._straight(vr, vl):
+            # no compass: with the tracks running (nearly) equal a skid-steered robot turns as the
+            # slip model says, (V_r - V_l) / (chi b), to the slip asymmetry's few mrad/s (wheel
+            # odometry's own assumption; the model's gauge error times a small speed difference is
+            # small); without this the heading is the gyro's integral and its bias, unobservable,
+            # integrates into it
+            chi = self.model.chi if self.model is not None else 1.0
+            z_straight = np.array([(vr - vl) / (chi * self.b) * dt])
+            r_straight = np.array([[(p.straight_yaw_std_rps * dt) ** 2]])
+            out.append(("straight", z_straight, lambda: (*self._h_straight(), r_straight)))
         if radar and dt > 0:
             mean = float(np.mean([r[1] for r in radar]))
             if abs(mean) >= p.radar_min_speed_mps and 0.5 * abs(vr + vl) >= p.radar_min_speed_mps:
@@ -484,7 +496,7 @@ class FusedFilter:
         if not {"radar"} <= kinds or "vo" not in kinds:
             frozen.append(EPS)  # the camera's scale needs a second forward speed
         standing = max(abs(vr), abs(vl)) < sp.standstill_speed_mps
-        if "gyro" not in kinds or not ("compass" in kinds or standing or yaw_model):
+        if "gyro" not in kinds or not ({"compass", "straight"} & kinds or standing or yaw_model):
             frozen.append(BETA)
         if not {"gyro", "compass"} <= kinds:
             frozen.append(KAP)
@@ -511,6 +523,17 @@ class FusedFilter:
         H = np.zeros((1, N_STATE))
         H[0, TH], H[0, THC], H[0, BETA] = 1.0, -1.0, dt
         return np.array([x[TH] - x[THC] + x[BETA] * dt]), H
+
+    def _straight(self, vr: float, vl: float) -> bool:
+        p, sp = self.params, self.slip_params
+        return (0.5 * (abs(vr) + abs(vl)) >= sp.min_track_speed_mps
+                and abs(vr - vl) <= p.straight_turn_ratio * (abs(vr) + abs(vl)))
+
+    def _h_straight(self) -> tuple[FloatArray, FloatArray]:
+        x = self.kf.x
+        H = np.zeros((1, N_STATE))
+        H[0, TH], H[0, THC] = 1.0, -1.0
+        return np.array([x[TH] - x[THC]]), H
 
     def _h_compass(self, ref: int) -> tuple[FloatArray, FloatArray]:
         x = self.kf.x
