@@ -50,6 +50,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from fitorobot_nav.core.metrics import chi2_ppf
 from fitorobot_nav.core.slip_filter import SlipFilterEstimate, SlipFilterParams, SlipModel
 
 FloatArray = NDArray[np.float64]
@@ -59,7 +60,6 @@ N_STATE = 14
 STATE_NAMES: tuple[str, ...] = ("x", "y", "theta", "i_r", "i_l", "v_y", "eps", "beta", "kappa", "m_radar",
                                 "x_c", "y_c", "theta_c", "theta_k")
 FUSED_SOURCES: tuple[str, ...] = ("vo", "vc", "gyro", "radar")
-MEASUREMENTS: tuple[str, ...] = ("gyro", "compass", "straight", "radar", "vo")
 POSE, CLONE = (X, Y, TH), (XC, YC, THC)
 _F_ROWS = (X, Y, TH, VY, MP)  # the prediction's Jacobian is the identity elsewhere
 
@@ -170,12 +170,6 @@ class LinearGaussian:
         self.P = 0.5 * (self.P + self.P.T)
 
 
-def _chi2_quantile(p: float, dof: int) -> float:
-    from scipy.stats import chi2  # construction only, not on the per-step path
-
-    return float(chi2.ppf(p, dof))
-
-
 class FusedFilter:
     """The 13-state EKF. Feed it encoder readings (:meth:`on_encoders`), gyro and radar samples,
     and close a window at each camera frame (:meth:`close_window`) or every ``window_s``."""
@@ -214,7 +208,7 @@ class FusedFilter:
         self._Q = np.zeros((N_STATE, N_STATE))
         qc, qd = slip.slip_walk ** 2, 0.25 * slip.slip_difference_walk ** 2
         self._q_slip = np.array([[qc + qd, qc - qd], [qc - qd, qc + qd]])
-        self._gate = {k: _chi2_quantile(params.gate_probability, k) for k in (1, 2)}
+        self._gate = {k: chi2_ppf(params.gate_probability, k) for k in (1, 2)}
         self.counts: dict[str, int] = {}  # rejections by reason, cumulative
         self._run: dict[str, int] = {}
         self.resets = 0
@@ -619,4 +613,6 @@ class FusedFilter:
 
 
 def _wrap(a: FloatArray) -> FloatArray:
+    # (a + pi) mod 2 pi - pi rather than core.models.wrap_angle's arctan2 form: they differ in the
+    # last bit, which a closed-loop run amplifies to a millimetre of the figures quoted in docs
     return np.asarray((np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi, dtype=float)

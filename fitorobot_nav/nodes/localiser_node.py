@@ -53,6 +53,7 @@ from fitorobot_nav.core.slip_filter import (
 )
 from fitorobot_nav.core.vision import SlipParams, VOParams
 from fitorobot_nav.core.vision.localizer import VisionLocalizer
+from fitorobot_nav.core.vision.odometry import VOResult
 from fitorobot_nav.nodes.common import (
     RejectCounter,
     StatusReporter,
@@ -327,11 +328,7 @@ class LocaliserNode:
         if est is None:
             return
         r = est.vo
-        self.frames += 1
-        self.lost_frames += int(r.lost)
-        self.outliers = r.outlier_count
-        self.reject_counts = dict(r.reject_counts)
-        self.flagged_frames += int(bool(r.ground_reject or r.pan_reject))
+        self._count_frame(r, dict(r.reject_counts), bool(r.ground_reject or r.pan_reject))
         now = self.node.now()
         ir, il = est.slip
         if self.slip_source == "vision" and est.filtered is not None:
@@ -340,13 +337,24 @@ class LocaliserNode:
             self.pub_slip.publish(SlipEstimate(
                 header=header(now, "base_link"), slip_right=float(ir), slip_left=float(il),
                 slip_mean=float(0.5 * (ir + il)), v_vision=float(est.v_vision), valid=not r.lost))
+        self._publish_diagnostics(now, t0, r, r.ground_reject, r.pan_reject)
+
+    def _count_frame(self, r: VOResult, reject_counts: dict[str, int], flagged: bool) -> None:
+        self.frames += 1
+        self.lost_frames += int(r.lost)
+        self.outliers = r.outlier_count
+        self.reject_counts = reject_counts
+        self.flagged_frames += int(flagged)
+
+    def _publish_diagnostics(self, now: float, t0: float, r: VOResult, ground_reject: str, pan_reject: str) -> None:
+        """The frame's /localiser/diagnostics, its time measured from t0 (perf_counter)."""
         ms = 1000.0 * (time.perf_counter() - t0)
         self.frame_ms.append(ms)
         self.pub_diag.publish(LocalizerDiagnostics(
             header=header(now, "base_link"), method=self.params.method, frame_time_ms=ms,
             ground_score=float(r.ground_score), pan_score=float(r.pan_score), lost=bool(r.lost),
             lost_frames=self.lost_frames, rejected_outliers=self.outliers, rejected_messages=self.rejected.count,
-            ground_reject=r.ground_reject, pan_reject=r.pan_reject, reject_reasons=list(self.reject_counts),
+            ground_reject=ground_reject, pan_reject=pan_reject, reject_reasons=list(self.reject_counts),
             reject_counts=[int(n) for n in self.reject_counts.values()]))
 
     def _process_frame_fused(self, t: float, ground: np.ndarray, pan: np.ndarray | None, enc: np.ndarray | None) -> None:
@@ -355,23 +363,12 @@ class LocaliserNode:
         fr = self.fused.on_frame(t, ground, pan, enc)
         if fr is None:
             return
-        r = fr.vo
-        self.frames += 1
-        self.lost_frames += int(r.lost)
-        self.outliers = r.outlier_count
-        self.reject_counts = self.fused.reject_counts(r)
-        self.flagged_frames += int(bool(r.ground_reject or r.pan_reject) or "vo" in fr.update.rejected)
+        r, rejected = fr.vo, fr.update.rejected
+        self._count_frame(r, self.fused.reject_counts(r), bool(r.ground_reject or r.pan_reject) or "vo" in rejected)
         now = self.node.now()
         self._publish_fused_slip(now, fr.update, 0.0 if r.camera_forward_m is None else r.camera_forward_m / fr.dt)
-        ms = 1000.0 * (time.perf_counter() - t0)
-        self.frame_ms.append(ms)
-        self.pub_diag.publish(LocalizerDiagnostics(
-            header=header(now, "base_link"), method="fused", frame_time_ms=ms,
-            ground_score=float(r.ground_score), pan_score=float(r.pan_score), lost=bool(r.lost),
-            lost_frames=self.lost_frames, rejected_outliers=self.outliers, rejected_messages=self.rejected.count,
-            ground_reject=r.ground_reject or ("gate" if "vo" in fr.update.rejected else ""),
-            pan_reject=r.pan_reject or ("gate" if "compass" in fr.update.rejected else ""),
-            reject_reasons=list(self.reject_counts), reject_counts=[int(n) for n in self.reject_counts.values()]))
+        self._publish_diagnostics(now, t0, r, r.ground_reject or ("gate" if "vo" in rejected else ""),
+                                  r.pan_reject or ("gate" if "compass" in rejected else ""))
 
     def _on_radar(self, msg: TwistWithCovarianceStamped) -> None:
         if self.fused is not None:
