@@ -37,7 +37,7 @@ def _keys(d, prefix=""):
 
 
 def test_run_over_dds_matches_the_in_process_run(tmp_path, monkeypatch):
-    from fitorobot_nav.app.launch import RunOptions, load_config, run, run_processes
+    from fitorobot_nav.app.launch import RunOptions, make_plan, run, run_processes
     from fitorobot_nav.runtime.dds import free_domain
 
     monkeypatch.setenv("ROS_DOMAIN_ID", str(free_domain(100, 230)))  # no other run on it
@@ -46,8 +46,8 @@ def test_run_over_dds_matches_the_in_process_run(tmp_path, monkeypatch):
     # the controller reads it), which the fused default's 0.009 m in process would not fit 1.5x of
     duration = 15.0
     inproc = run(RunOptions(duration=duration, localization="vo-vc")).summary
-    outcome, result = run_processes(RunOptions(transport="dds", duration=duration, localization="vo-vc"), load_config(),
-                                    tmp_path, echo=lambda s: None)
+    outcome, result = run_processes(make_plan(RunOptions(transport="dds", duration=duration, localization="vo-vc"),
+                                              out_dir=tmp_path), echo=lambda s: None)
     assert outcome.returncode == 0, outcome.message
     assert outcome.dead == []
     assert set(outcome.results["nodes_reporting"]) >= {"plant", "localiser", "planner", "controller", "track_loops", "evaluation"}

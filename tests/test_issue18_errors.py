@@ -120,9 +120,9 @@ def test_a_failed_run_never_replaces_a_complete_earlier_output(tmp_path: Path,
     from fitorobot_nav.app import launch
     from fitorobot_nav.app.launcher import Outcome
 
-    def failed(opts: Any, cfg: Any, out_dir: Any, **kw: Any) -> tuple[Outcome, None]:
-        (Path(out_dir) / "nodes").mkdir(parents=True)
-        (Path(out_dir) / "nodes" / "controller.log").write_text("the controller's last words\n")
+    def failed(plan: Any, **kw: Any) -> tuple[Outcome, None]:
+        plan.work_dir.mkdir(parents=True)
+        (plan.work_dir / "controller.log").write_text("the controller's last words\n")
         return Outcome(status="failed", reasons=["node 'controller' died (exit code -9) at t = 3.70 s"],
                        sim_time_s=5.2), None
 

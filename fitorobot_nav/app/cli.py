@@ -72,7 +72,8 @@ def _foxglove_arg(p: argparse.ArgumentParser, what: str = "serve every topic liv
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from fitorobot_nav.app.launch import RunFailed, RunOptions, run
+    from fitorobot_nav.app import launch
+    from fitorobot_nav.app.plan import LaunchSettings, RunOptions, make_plan
     from fitorobot_nav.reporting.output import OutputFolder, summary_table, write_json, write_trajectory_csv
 
     opts = RunOptions(
@@ -82,19 +83,18 @@ def cmd_run(args: argparse.Namespace) -> int:
         initial_error=(args.initial_error[0], args.initial_error[1], math.radians(args.initial_error[2])),
         slip_source=args.slip_source, ground_camera_outages=_outage_spans(args.ground_camera_outage),
     )
-    opts.validate()
-    record = _check_record(args)
+    record = _check_record(args)  # the options are validated once, by make_plan
     from fitorobot_nav.reporting.figure_worker import BackgroundFigures
 
     # checked before simulating; moved into place at the end. The figure helper imports
     # matplotlib on the other core while the run simulates.
     with OutputFolder(args.out) as out, BackgroundFigures() as figures:
+        plan = make_plan(opts, record=record, launch=LaunchSettings(rate=args.rate), out_dir=out.path)
         progress = None if args.quiet else _progress_bar(f"{opts.scenario}/{opts.controller}/{opts.terrain}")
         view = _foxglove(args)
         try:
-            result = run(opts, progress=progress, out_dir=out.path, record=record, rate=args.rate,
-                         bus_hooks=[view.attach] if view is not None else ())
-        except RunFailed as exc:
+            result = launch.execute(plan, progress, bus_hooks=[view.attach] if view is not None else ())
+        except launch.RunFailed as exc:
             return _keep_incomplete(out, exc.summary(), None if exc.result is None else exc.result.table, "run")
         finally:
             if view is not None:
@@ -228,29 +228,29 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def cmd_launch(args: argparse.Namespace) -> int:
     """Every configured node as a process (dds, rclpy) or in this process (inproc); the same
     output folder rules and exit codes as ``run``."""
-    from fitorobot_nav.app.launch import RunFailed, RunOptions, RunResult, load_config, run, run_processes
+    from fitorobot_nav.app import launch
+    from fitorobot_nav.app.plan import LaunchSettings, RunOptions, make_plan
     from fitorobot_nav.reporting.output import OutputFolder, summary_table, write_json, write_trajectory_csv
 
     opts = RunOptions(transport=args.transport, duration=args.duration, config=args.config, seed=args.seed)
-    opts.validate()
     record = _check_record(args)
-    cfg = load_config(opts.config)
-    result: RunResult | None
+    result: launch.RunResult | None
     with OutputFolder(args.out) as out:
+        plan = make_plan(opts, launch.load_config(opts.config), record=record,
+                         launch=LaunchSettings(args.rate, args.lease, args.on_hang), out_dir=out.path)
         view = _foxglove(args)
         hooks = [view.attach] if view is not None else []
         try:
             if args.transport == "inproc":
-                result = run(opts, cfg, record=record, bus_hooks=hooks)
+                result = launch.execute(plan, bus_hooks=hooks)
             else:
-                outcome, result = run_processes(opts, cfg, out.path, record=record, rate=args.rate,
-                                                lease_s=args.lease, on_hang=args.on_hang, bus_hooks=hooks)
+                outcome, result = launch.run_processes(plan, bus_hooks=hooks)
         finally:
             if view is not None:
                 view.close()
         if args.transport != "inproc":
             if outcome.status != "ok":
-                failed = RunFailed(opts, outcome, result)
+                failed = launch.RunFailed(opts, outcome, result)
                 return _keep_incomplete(out, failed.summary(), None if result is None else result.table, "launch")
         assert result is not None
         write_json(out.path / "summary.json", result.summary)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -19,7 +20,7 @@ from fitorobot_msgs_py import (
     time_from_sec,
     yaw_from_quaternion,
 )
-from fitorobot_nav.params import ConfigError, from_mapping
+from fitorobot_nav.params import ConfigError, from_mapping, to_mapping
 from fitorobot_nav.runtime.api import QOS_DEFAULT, QOS_LATCHED, NodeHandle, QoS
 
 JOINT_NAMES = ["right_sprocket_joint", "left_sprocket_joint"]
@@ -84,6 +85,30 @@ def node_parameters(node: NodeHandle, cls: type[T], extras: Mapping[str, Any]) -
         else:
             got[key] = from_mapping(tp, raw if raw is not None else {}, where=f"{node.name}.{key}")
     return from_mapping(cls, params, where=node.name), got
+
+
+P = TypeVar("P")
+
+
+def node_inputs(node: NodeHandle, cls: type[T], inputs: type[P]) -> tuple[T, P]:
+    """A node's ros__parameters read as its own section (``cls``) and its run-level
+    ``Inputs`` (``inputs``, a frozen dataclass the run plan filled in: the same class the
+    graph builder writes with :func:`parameter_file`); both validated, each key once."""
+    params = dict(node.parameters)
+    params.pop("use_sim_time", None)  # read by the backend
+    names = {f.name for f in dataclasses.fields(inputs)}  # type: ignore[arg-type]
+    got = {k: params.pop(k) for k in list(params) if k in names}
+    return from_mapping(cls, params, where=node.name), from_mapping(inputs, got, where=node.name)
+
+
+def parameter_file(params: Any, inputs: Any, use_sim_time: bool = False) -> dict[str, Any]:
+    """The ros__parameters of one node: its own section and its ``Inputs``, side by side
+    (a name in both is a programming error), and ``use_sim_time`` for the backend."""
+    own, run = to_mapping(params), to_mapping(inputs)
+    clash = sorted(set(own) & set(run))
+    if clash:
+        raise ValueError(f"{type(inputs).__name__} repeats parameters of {type(params).__name__}: {clash}")
+    return {"use_sim_time": bool(use_sim_time), **own, **run}
 
 
 def require(value: Any, what: str) -> Any:

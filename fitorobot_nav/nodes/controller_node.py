@@ -13,6 +13,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -21,19 +22,19 @@ from fitorobot_nav.core.control import registry
 from fitorobot_nav.core.control.base import Controller, ReferenceState
 from fitorobot_nav.core.control.base import SlipEstimate as CoreSlip
 from fitorobot_nav.core.control.linear import LinearGains
-from fitorobot_nav.core.control.registry import ControllerSection
+from fitorobot_nav.core.control.registry import ControllerConfig
 from fitorobot_nav.core.models import RobotParams, tracking_error
 from fitorobot_nav.nodes.common import (
     DETAIL_PREFIX,
     RejectCounter,
     StatusReporter,
     header,
-    node_parameters,
+    node_inputs,
     pose_of,
     subscribe_finite,
     twist_of,
 )
-from fitorobot_nav.nodes.planner_node import trajectory_from_parameters
+from fitorobot_nav.nodes.planner_node import TrajectoryInputs
 from fitorobot_nav.params import from_mapping
 from fitorobot_nav.runtime.api import NodeHandle
 
@@ -43,6 +44,18 @@ class ControllerNodeParams:
     period_s: float = field(default=0.35, metadata={"range": (0.005, 5.0), "doc": "motion-control period Ts [s]"})
     gains: LinearGains = field(default_factory=LinearGains)
     input_timeout_s: float = field(default=1.0, metadata={"range": (0.01, 60.0), "doc": "stop commanding (zero twist) if /odom or /reference is older than this [s]; a /slip older than this is passed on as invalid. Ages count from the start of the run"})
+
+
+@dataclass(frozen=True)
+class ControllerInputs:
+    """The controller node's run-level inputs (beside its own section), filled in by the run plan."""
+
+    robot: RobotParams = field(default_factory=RobotParams)
+    controller: str = field(default=registry.DEFAULT_CONTROLLER, metadata={"choices": registry.controller_names()})
+    # the controller's registry section as the run plan resolved it (its period field synchronised)
+    controller_params: Mapping[str, Any] = field(default_factory=dict)
+    reference: TrajectoryInputs = field(default_factory=TrajectoryInputs)  # for the preview and offline designs
+    cache_dir: str = ""  # where offline designs are cached ("": not cached)
 
 
 #: the inputs whose age the controller checks every tick (diagnostics keys age_<name>_s, stale_<name>)
@@ -147,23 +160,14 @@ class ControllerNode:
 
 
 def make_node(node: NodeHandle) -> ControllerNode:
-    """Factory: the node's own section plus ``robot``, ``controller`` (registry name),
-    ``controller_params`` (its registry section, validated and period-synchronised by the
-    launcher), ``scenario`` (for the preview and offline designs), ``grid_dt`` and
-    ``cache_dir`` (where offline designs are cached). The controller instance, and its
-    offline prepare step (cached), are built here."""
-    params, x = node_parameters(node, ControllerNodeParams, {
-        "robot": RobotParams, "controller": None, "controller_params": None, "scenario": None, "grid_dt": None,
-        "cache_dir": None})
-    robot = x["robot"]
-    name = str(x["controller"] or "fl")
-    trajectory = trajectory_from_parameters(x["scenario"], robot.b, float(x["grid_dt"] or 0.01))
-    spec = registry.spec(name)
+    """Factory: the node's own section and its :class:`ControllerInputs`. The controller
+    instance, and its offline prepare step (cached), are built here from the configuration
+    the run plan resolved (no second resolution: the period field is already synchronised)."""
+    params, x = node_inputs(node, ControllerNodeParams, ControllerInputs)
+    spec = registry.spec(x.controller)
     cls = spec.params_class()
-    section = None
-    if cls is not None:
-        section = ControllerSection(from_mapping(cls, x["controller_params"] or {}, where=spec.section or name),
-                                    frozenset((x["controller_params"] or {}).keys()))
-    config = registry.resolve_config(name, robot, params.period_s, section, dataclasses.asdict(params.gains))
-    cache = Path(x["cache_dir"]) if x["cache_dir"] else None
-    return ControllerNode(node, params, robot, registry.build_controller(name, config, trajectory, cache))
+    section = None if cls is None else from_mapping(cls, x.controller_params, where=spec.section or x.controller)
+    config = ControllerConfig(robot=x.robot, ts=params.period_s, params=section, gains=dataclasses.asdict(params.gains))
+    cache = Path(x.cache_dir) if x.cache_dir else None
+    return ControllerNode(node, params, x.robot, registry.build_controller(x.controller, config,
+                                                                           x.reference.trajectory(), cache))

@@ -38,7 +38,7 @@ from fitorobot_nav.nodes.common import (
     STATUS_TOPIC,
     RejectCounter,
     StatusReporter,
-    node_parameters,
+    node_inputs,
     pose_of,
     subscribe_finite,
 )
@@ -352,23 +352,30 @@ class EvaluationNode:
         return out
 
 
-def make_node(node: NodeHandle) -> EvaluationNode:
-    """Factory: the node's own section plus ``robot``, ``plan_duration_s``,
-    ``localiser_vision``, ``diagnostics_topic`` (of the main localiser),
-    ``extra_localisers`` / ``extra_odom_topics`` / ``extra_diagnostics_topics``
-    (parallel lists, side-by-side localisers) and ``output_path``."""
-    params, x = node_parameters(node, EvaluationParams, {
-        "robot": RobotParams, "plan_duration_s": None, "localiser_vision": None, "diagnostics_topic": None,
-        "extra_localisers": None, "extra_odom_topics": None, "extra_diagnostics_topics": None, "output_path": None})
-    names = list(x["extra_localisers"] or [])
-    odom = list(x["extra_odom_topics"] or [])
-    diag = list(x["extra_diagnostics_topics"] or [])
-    if not len(names) == len(odom) == len(diag):
-        from fitorobot_nav.params import ConfigError
+@dataclass(frozen=True)
+class EvaluationInputs:
+    """The evaluation's run-level inputs (beside its own section), filled in by the run plan:
+    what it listens to (the main localiser's diagnostics, the side-by-side localisers'
+    topics as parallel lists) and where it writes its results."""
 
-        raise ConfigError(f"{node.name}: extra_localisers, extra_odom_topics and extra_diagnostics_topics differ in length")
-    return EvaluationNode(
-        node, params, x["robot"], tuple(odom),
-        plan_duration_s=float(x["plan_duration_s"]) if x["plan_duration_s"] is not None else math.inf,
-        localiser_vision=bool(x["localiser_vision"]), diagnostics_topic=str(x["diagnostics_topic"] or "/localiser/diagnostics"),
-        extra_localisers=dict(zip(names, diag)), output_path=str(x["output_path"] or ""))
+    robot: RobotParams = field(default_factory=RobotParams)
+    plan_duration_s: float = math.inf
+    localiser_vision: bool = False  # the main localiser is a vision one (its frame counts are reported)
+    diagnostics_topic: str = "/localiser/diagnostics"
+    extra_localisers: tuple[str, ...] = ()
+    extra_odom_topics: tuple[str, ...] = ()
+    extra_diagnostics_topics: tuple[str, ...] = ()
+    output_path: str = ""
+
+    def __post_init__(self) -> None:
+        if not len(self.extra_localisers) == len(self.extra_odom_topics) == len(self.extra_diagnostics_topics):
+            raise ValueError("extra_localisers, extra_odom_topics and extra_diagnostics_topics differ in length")
+
+
+def make_node(node: NodeHandle) -> EvaluationNode:
+    """Factory: the node's own section and its :class:`EvaluationInputs`."""
+    params, x = node_inputs(node, EvaluationParams, EvaluationInputs)
+    return EvaluationNode(node, params, x.robot, x.extra_odom_topics, plan_duration_s=x.plan_duration_s,
+                          localiser_vision=x.localiser_vision, diagnostics_topic=x.diagnostics_topic,
+                          extra_localisers=dict(zip(x.extra_localisers, x.extra_diagnostics_topics)),
+                          output_path=x.output_path)

@@ -58,7 +58,7 @@ from fitorobot_nav.nodes.common import (
     RejectCounter,
     StatusReporter,
     header,
-    node_parameters,
+    node_inputs,
     odometry_msg,
     pose_of,
     subscribe_finite,
@@ -409,7 +409,14 @@ def _image_array(msg: Image) -> np.ndarray | None:
     return np.frombuffer(msg.data, dtype=np.uint8).reshape(msg.height, msg.width)
 
 
+@dataclass(frozen=True)
+class LocaliserInputs:
+    """The localiser's run-level inputs (beside its own section), filled in by the run plan."""
+
+    robot: RobotParams = field(default_factory=RobotParams)
+
+
 def make_node(node: NodeHandle) -> LocaliserNode:
-    """Factory: the node's own section plus ``robot``."""
-    params, extra = node_parameters(node, LocaliserNodeParams, {"robot": RobotParams})
-    return LocaliserNode(node, params, extra["robot"])
+    """Factory: the node's own section and its :class:`LocaliserInputs`."""
+    params, x = node_inputs(node, LocaliserNodeParams, LocaliserInputs)
+    return LocaliserNode(node, params, x.robot)

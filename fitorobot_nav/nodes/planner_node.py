@@ -7,21 +7,15 @@ controllers that need the future reference get the planner core's preview.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from fitorobot_msgs_py import Odometry
 from fitorobot_nav.core.models import RobotParams
-from fitorobot_nav.core.planning import Scenario, Segment, Trajectory, plan
-from fitorobot_nav.nodes.common import (
-    RejectCounter,
-    StatusReporter,
-    node_parameters,
-    odometry_msg,
-    require,
-)
-from fitorobot_nav.params import ConfigError
+from fitorobot_nav.core.planning import Segment, Trajectory
+from fitorobot_nav.nodes.common import RejectCounter, StatusReporter, node_inputs, odometry_msg
 from fitorobot_nav.runtime.api import NodeHandle
 
 
@@ -46,34 +40,57 @@ class PlannerNode:
                                       child_frame_id="reference"))
 
 
-def scenario_parameters(scenario: Scenario) -> dict[str, Any]:
-    """A scenario as ROS 2 parameters (parallel arrays: every value a valid parameter type)."""
-    seg = scenario.segments
-    return {"name": scenario.name, "accel": float(scenario.accel), "start_pose": [float(v) for v in scenario.start_pose],
-            "v_r": [s.v_r for s in seg], "v_l": [s.v_l for s in seg],
-            "length_m": [s.length_m for s in seg], "angle_deg": [s.angle_deg for s in seg]}
+@dataclass(frozen=True)
+class TrajectoryInputs:
+    """The planned reference (:class:`~fitorobot_nav.core.planning.Trajectory`) as parameters:
+    the run plan plans it once and hands the same samples to the planner and the controller
+    (parallel arrays: every value a valid ROS 2 parameter type)."""
+
+    name: str = ""
+    dt: float = field(default=0.01, metadata={"range": (1e-4, 0.1)})
+    b: float = 0.5  # the robot's track gauge the reference was planned with [m]
+    t: tuple[float, ...] = (0.0,)
+    x: tuple[float, ...] = (0.0,)
+    y: tuple[float, ...] = (0.0,)
+    theta: tuple[float, ...] = (0.0,)
+    v_r: tuple[float, ...] = (0.0,)
+    v_l: tuple[float, ...] = (0.0,)
+    segment_index: tuple[int, ...] = ()
+    # (v_r, v_l, length_m, angle_deg) of each scenario segment
+    segments: tuple[tuple[float, float, float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        n = len(self.t)
+        if not n or any(len(a) != n for a in (self.x, self.y, self.theta, self.v_r, self.v_l)):
+            raise ValueError("t, x, y, theta, v_r and v_l must be non-empty and of the same length")
+
+    @classmethod
+    def of(cls, tr: Trajectory) -> TrajectoryInputs:
+        def floats(a: Any) -> tuple[float, ...]:
+            return tuple(float(v) for v in a)
+
+        return cls(name=tr.name, dt=float(tr.dt), b=float(tr.b), t=floats(tr.t), x=floats(tr.pose[:, 0]),
+                   y=floats(tr.pose[:, 1]), theta=floats(tr.pose[:, 2]), v_r=floats(tr.tracks[:, 0]),
+                   v_l=floats(tr.tracks[:, 1]), segment_index=tuple(int(k) for k in tr.segment_index),
+                   segments=tuple((s.v_r, s.v_l, s.length_m, s.angle_deg) for s in tr.segments))
+
+    def trajectory(self) -> Trajectory:
+        return Trajectory(dt=self.dt, t=np.asarray(self.t, dtype=float),
+                          pose=np.column_stack([self.x, self.y, self.theta]).astype(float),
+                          tracks=np.column_stack([self.v_r, self.v_l]).astype(float), b=self.b, name=self.name,
+                          segment_index=np.asarray(self.segment_index, dtype=int),
+                          segments=tuple(Segment(*s) for s in self.segments))
 
 
-def scenario_from_parameters(p: Mapping[str, Any]) -> Scenario:
-    try:
-        cols = [list(p[k]) for k in ("v_r", "v_l", "length_m", "angle_deg")]
-        if len({len(c) for c in cols}) != 1:
-            raise ValueError("v_r, v_l, length_m and angle_deg must have the same length")
-        segs = tuple(Segment(float(a), float(b), float(c), float(d)) for a, b, c, d in zip(*cols))
-        start = tuple(float(v) for v in p.get("start_pose", (0.0, 0.0, 0.0)))
-        return Scenario(name=str(p.get("name", "scenario")), segments=segs, accel=float(p.get("accel", 0.5)),
-                        start_pose=start)  # type: ignore[arg-type]
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ConfigError(f"parameter 'scenario' is not a valid scenario: {exc}") from None
+@dataclass(frozen=True)
+class PlannerInputs:
+    """The planner's run-level inputs (beside its own section), filled in by the run plan."""
 
-
-def trajectory_from_parameters(p: Mapping[str, Any] | None, b: float, grid_dt: float) -> Trajectory:
-    """The planned reference from the ``scenario`` parameter (planned in each node that
-    needs it: deterministic, so the planner and the controller's preview agree)."""
-    return plan(scenario_from_parameters(require(p, "scenario")), b, grid_dt)
+    robot: RobotParams = field(default_factory=RobotParams)
+    reference: TrajectoryInputs = field(default_factory=TrajectoryInputs)
 
 
 def make_node(node: NodeHandle) -> PlannerNode:
-    """Factory: the node's own section plus ``robot`` and ``scenario``."""
-    params, x = node_parameters(node, PlannerNodeParams, {"robot": RobotParams, "scenario": None})
-    return PlannerNode(node, params, trajectory_from_parameters(x["scenario"], x["robot"].b, params.grid_dt))
+    """Factory: the node's own section and its :class:`PlannerInputs`."""
+    params, inputs = node_inputs(node, PlannerNodeParams, PlannerInputs)
+    return PlannerNode(node, params, inputs.reference.trajectory())

@@ -39,7 +39,7 @@ from fitorobot_nav.nodes.common import (
     StatusReporter,
     header,
     joint_state_msg,
-    node_parameters,
+    node_inputs,
     odometry_msg,
     subscribe_finite,
 )
@@ -58,6 +58,21 @@ class PlantNodeParams:
     radar: RadarParams = field(default_factory=RadarParams)
     gyro: GyroParams = field(default_factory=GyroParams)
     publish_oracle_slip: bool = field(default=False, metadata={"doc": "publish /slip_sensor, the true slip plus noise (an oracle no robot has); a run sets it for --slip-source oracle"})
+
+
+@dataclass(frozen=True)
+class PlantInputs:
+    """The plant's run-level inputs (beside its own section), filled in by the run plan."""
+
+    robot: RobotParams = field(default_factory=RobotParams)
+    terrain: TerrainParams = field(default_factory=TerrainParams)  # the resolved soil and texture
+    seed: int = 0  # the run seed: the plant spawns its Generators from it
+    cameras_on: bool = False  # render the cameras (the plan resolves cameras.enabled: auto)
+    # the camera mounts as calibrated (the rig derives the true ones with its calibration error)
+    ground_camera: GroundCameraGeometry = field(default_factory=GroundCameraGeometry)
+    pan_camera: PanCameraGeometry = field(default_factory=PanCameraGeometry)
+    texture_cache_dir: str = ""
+    effort_timeout_s: float | None = None  # the motor drivers' watchdog (the track loops' command timeout)
 
 
 class PlantNode:
@@ -213,29 +228,20 @@ def plant_generators(seed: int) -> tuple[np.random.Generator, ...]:
 
 
 def make_node(node: NodeHandle) -> PlantNode:
-    """Factory: the node's own section plus ``robot``, ``terrain`` (the resolved terrain
-    parameters), ``seed`` (the run seed), ``cameras_on`` (render the cameras: the
-    launcher resolves ``cameras.enabled: auto``), ``ground_camera`` and ``pan_camera``
-    (the calibrated geometry the localiser uses) and ``effort_timeout_s`` (the motor drivers'
-    watchdog: track_loops.timeout_s). The camera scene is built here from the
-    terrain's texture and the rig's seeds."""
-    params, x = node_parameters(node, PlantNodeParams, {
-        "robot": RobotParams, "terrain": TerrainParams, "seed": None, "cameras_on": None,
-        "ground_camera": GroundCameraGeometry, "pan_camera": PanCameraGeometry, "texture_cache_dir": None,
-        "effort_timeout_s": None})
-    seed = int(x["seed"] or 0)
-    rng, cam_rng, radar_rng, gyro_rng = plant_generators(seed)
+    """Factory: the node's own section and its :class:`PlantInputs`. The camera scene is
+    built here from the terrain's texture and the rig's seeds."""
+    params, x = node_inputs(node, PlantNodeParams, PlantInputs)
+    rng, cam_rng, radar_rng, gyro_rng = plant_generators(x.seed)
     cameras = None
-    if x["cameras_on"]:
+    if x.cameras_on:
         try:
-            scene = make_scene(x["terrain"].texture, params.cameras, x["texture_cache_dir"] or None)
+            scene = make_scene(x.terrain.texture, params.cameras, x.texture_cache_dir or None)
         except ValueError as exc:
             raise ConfigError(f"parameter 'plant.cameras.ground_texture_image': {exc}") from None
         try:
-            cameras = CameraRig(params.cameras, x["ground_camera"], x["pan_camera"], scene, x["robot"].b)
+            cameras = CameraRig(params.cameras, x.ground_camera, x.pan_camera, scene, x.robot.b)
         except ValueError as exc:
             raise ConfigError(f"parameters 'plant.cameras' / 'localiser.vo.ground_camera' / 'localiser.vo.pan_camera': {exc}") from None
-    g = x["ground_camera"]
-    timeout = x["effort_timeout_s"]
-    return PlantNode(node, params, x["robot"], x["terrain"], rng, cameras, cam_rng, radar_rng,
-                     sensor_mounts(g.offset_m, g.height_m), None if timeout is None else float(timeout), gyro_rng)
+    g = x.ground_camera
+    return PlantNode(node, params, x.robot, x.terrain, rng, cameras, cam_rng, radar_rng,
+                     sensor_mounts(g.offset_m, g.height_m), x.effort_timeout_s, gyro_rng)

@@ -12,7 +12,7 @@ import time
 from dataclasses import dataclass, field
 
 from fitorobot_msgs_py import Clock, time_from_nanoseconds
-from fitorobot_nav.nodes.common import RejectCounter, StatusReporter, node_parameters
+from fitorobot_nav.nodes.common import RejectCounter, StatusReporter, node_inputs
 from fitorobot_nav.runtime.api import NodeHandle, QoS
 
 
@@ -21,6 +21,11 @@ class SimClockParams:
     rate: float = field(default=1.0, metadata={"range": (0.01, 100.0), "doc": "sim seconds per wall second"})
     step_s: float = field(default=0.01, metadata={"range": (1e-4, 1.0), "doc": "sim time step of /clock [s]"})
     duration_s: float = field(default=0.0, metadata={"range": (0.0, 1e6), "doc": "stop advancing at this sim time (0: never)"})
+
+
+@dataclass(frozen=True)
+class SimClockInputs:
+    """The clock needs nothing beyond its own section."""
 
 
 class SimClockNode:
@@ -42,5 +47,5 @@ class SimClockNode:
 
 
 def make_node(node: NodeHandle) -> SimClockNode:
-    params, _ = node_parameters(node, SimClockParams, {})
+    params, _ = node_inputs(node, SimClockParams, SimClockInputs)
     return SimClockNode(node, params)

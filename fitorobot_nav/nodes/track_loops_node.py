@@ -22,7 +22,7 @@ from fitorobot_nav.nodes.common import (
     StatusReporter,
     header,
     joint_state_msg,
-    node_parameters,
+    node_inputs,
     subscribe_finite,
 )
 from fitorobot_nav.runtime.api import QOS_SENSOR_DATA, NodeHandle
@@ -88,7 +88,14 @@ class TrackLoopsNode:
             command_timeouts=self.timeouts, rejected_messages=self.rejected.count))
 
 
+@dataclass(frozen=True)
+class TrackLoopsInputs:
+    """The track loops' run-level inputs (beside their own section), filled in by the run plan."""
+
+    robot: RobotParams = field(default_factory=RobotParams)
+
+
 def make_node(node: NodeHandle) -> TrackLoopsNode:
-    """Factory: the node's own section plus ``robot``."""
-    params, extra = node_parameters(node, TrackLoopsNodeParams, {"robot": RobotParams})
-    return TrackLoopsNode(node, params, extra["robot"])
+    """Factory: the node's own section and its :class:`TrackLoopsInputs`."""
+    params, x = node_inputs(node, TrackLoopsNodeParams, TrackLoopsInputs)
+    return TrackLoopsNode(node, params, x.robot)

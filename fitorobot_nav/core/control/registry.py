@@ -54,6 +54,10 @@ class ControllerSpec:
         return None if self.params is None else _load(self.params)
 
 
+#: the controller a run uses unless told otherwise: the book's best (Chapter 5); the command
+#: line, RunOptions and the controller node all take this one
+DEFAULT_CONTROLLER = "mpc"
+
 CONTROLLERS: Mapping[str, ControllerSpec] = {
     "oc": ControllerSpec("oc", "fitorobot_nav.core.control.linear:make_oc", doc="linear feedback of [21, 64]"),
     "fl": ControllerSpec("fl", "fitorobot_nav.core.control.linear:make_fl", doc="slip-compensating FL (4.1)-(4.7)"),
@@ -225,6 +229,7 @@ def replace_params(config: ControllerConfig, **changes: Any) -> ControllerConfig
 
 __all__ = [
     "CONTROLLERS",
+    "DEFAULT_CONTROLLER",
     "ControllerConfig",
     "ControllerSection",
     "ControllerSpec",

@@ -4,7 +4,7 @@
         terrain:=gravel localization:=vo-vc seed:=0 config:=/path/overlay.yaml rate:=1.0
 
 The node parameters are those `fitorobot-nav launch` gives its processes (built by
-fitorobot_nav.app.launch.build_graph, written as ROS 2 parameter files); a sim_clock node
+fitorobot_nav.app.plan.make_plan, written as ROS 2 parameter files); a sim_clock node
 publishes /clock. Not verified on the project's machines (no ROS 2 there).
 """
 
@@ -21,16 +21,15 @@ ARGS = {"scenario": "circle", "controller": "fl", "terrain": "gravel", "localiza
 
 
 def _nodes(context, *args, **kwargs):
-    from fitorobot_nav.app.launch import RunOptions, build_graph, load_config
     from fitorobot_nav.app.launcher import write_parameter_file
+    from fitorobot_nav.app.plan import RunOptions, make_plan
 
     a = {k: LaunchConfiguration(k).perform(context) for k in ARGS}
     opts = RunOptions(scenario=a["scenario"], controller=a["controller"], terrain=a["terrain"],
                       localization=a["localization"], seed=int(a["seed"]), config=a["config"] or None,
                       duration=float(a["duration"]) if a["duration"] else None, transport="rclpy")
-    opts.validate()
     work = Path(tempfile.mkdtemp(prefix="fitorobot_nav_params_"))
-    graph = build_graph(opts, load_config(opts.config), use_sim_time=True, output_path=str(work / "evaluation.json"))
+    graph = make_plan(opts, out_dir=work).graph  # rclpy: use_sim_time, the evaluation's file in work/nodes/
     actions = []
     clock = write_parameter_file(work / "sim_clock.yaml", "sim_clock",
                                  {"use_sim_time": False, "rate": float(a["rate"]), "duration_s": graph.duration}, ros=True)
