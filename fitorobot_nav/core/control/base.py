@@ -15,28 +15,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from fitorobot_nav.core.models import RobotParams
-
-
-@dataclass(frozen=True)
-class ReferenceState:
-    """The reference robot at one instant (2.7)-(2.8)."""
-
-    t: float
-    x: float
-    y: float
-    theta: float
-    v_r: float  # right track reference speed v_r^rf [m/s]
-    v_l: float  # left track reference speed v_l^rf [m/s]
-
-    def v(self) -> float:
-        return 0.5 * (self.v_r + self.v_l)
-
-    def omega(self, b: float) -> float:
-        return (self.v_r - self.v_l) / b
-
-    @property
-    def pose(self) -> np.ndarray:
-        return np.array([self.x, self.y, self.theta])
+from fitorobot_nav.core.planning import ReferenceState as ReferenceState  # re-exported: its old home
 
 
 @dataclass(frozen=True)

@@ -18,45 +18,22 @@ plug in the same way.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from fitorobot_nav.core.models import RobotParams, body_velocities, unicycle_step
+from fitorobot_nav.core.sim.params import ActuatorParams as ActuatorParams  # re-exported: their old home
+from fitorobot_nav.core.sim.params import EncoderParams as EncoderParams
+from fitorobot_nav.core.sim.params import PlantParams as PlantParams
+from fitorobot_nav.core.sim.params import SlipSensorParams as SlipSensorParams
+from fitorobot_nav.core.sim.params import TerrainParams, VehicleParams
 from fitorobot_nav.core.sim.state import PlantState as PlantState  # re-exported: its old home
-from fitorobot_nav.core.sim.terrain import SlipProcess, TerrainParams
+from fitorobot_nav.core.sim.terrain import SlipProcess
 
 if TYPE_CHECKING:
-    from fitorobot_nav.core.sim.terramechanics import TerramechanicsPlant, VehicleParams
-
-
-@dataclass(frozen=True)
-class ActuatorParams:
-    tau_s: float = field(default=0.25, metadata={"range": (0.001, 10.0), "doc": "track speed lag time constant [s]"})
-
-
-@dataclass(frozen=True)
-class EncoderParams:
-    counts_per_rev: int = field(default=4096, metadata={"range": (16, 1 << 20), "doc": "encoder counts per sprocket revolution"})
-    angle_noise_rad: float = field(default=0.0005, metadata={"range": (0.0, 0.1), "doc": "std of the angle reading noise [rad]"})
-
-
-@dataclass(frozen=True)
-class SlipSensorParams:
-    """Noisy slip measurement (stand-in for the book's radar / vision slip sensing
-    when the localiser runs on ground truth or wheel odometry)."""
-
-    noise_std: float = field(default=0.01, metadata={"range": (0.0, 0.5), "doc": "std of the per-sample slip measurement noise"})
-
-
-@dataclass(frozen=True)
-class PlantParams:
-    dt: float = field(default=0.01, metadata={"range": (1e-4, 0.1), "doc": "physics step [s]"})
-    actuator: ActuatorParams = field(default_factory=ActuatorParams)
-    encoder: EncoderParams = field(default_factory=EncoderParams)
-    slip_sensor: SlipSensorParams = field(default_factory=SlipSensorParams)
-    initial_pose: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata={"doc": "initial [x, y, theta] (m, m, rad); a run sets it from the scenario start and --initial-error"})
+    from fitorobot_nav.core.sim.terramechanics import TerramechanicsPlant
 
 
 class Sensor(Protocol):
@@ -158,7 +135,7 @@ def make_plant(model: str, robot: RobotParams, terrain: TerrainParams, params: P
     if model == "kinematic":
         return Plant(robot, terrain, params, rng)
     if model == "terramechanics":
-        from fitorobot_nav.core.sim.terramechanics import TerramechanicsPlant, VehicleParams
+        from fitorobot_nav.core.sim.terramechanics import TerramechanicsPlant
 
         return TerramechanicsPlant(robot, terrain, params, vehicle or VehicleParams(), rng)
     raise ValueError(f"unknown plant model {model!r} (allowed: {', '.join(PLANT_MODELS)})")

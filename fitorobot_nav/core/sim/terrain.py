@@ -23,28 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fitorobot_nav.core.sim.terramechanics import SoilParams
-
-
-@dataclass(frozen=True)
-class TerrainParams:
-    name: str = field(default="gravel", metadata={"doc": "terrain name"})
-    median_slip: float = field(default=0.045, metadata={"range": (0.0, 0.6), "doc": "median slip m of both tracks"})
-    sigma_common: float = field(default=0.01, metadata={"range": (0.0, 0.2), "doc": "std of the common OU component"})
-    sigma_track: float = field(default=0.008, metadata={"range": (0.0, 0.2), "doc": "std of each track's own OU component"})
-    tau_s: float = field(default=3.0, metadata={"range": (0.01, 1000.0), "doc": "OU correlation time [s]"})
-    slip_min: float = field(default=0.0, metadata={"range": (0.0, 0.9), "doc": "lower bound of slip"})
-    slip_max: float = field(default=0.3, metadata={"range": (0.0, 0.95), "doc": "upper bound of slip"})
-    turn_gain: float = field(default=0.0, metadata={"range": (0.0, 1.0), "doc": "extra outer-track slip per rad/s of turn rate"})
-    texture: str = field(default="gravel", metadata={"choices": ("sand", "gravel", "grass", "pavement"), "doc": "ground texture the ground camera sees"})
-    soil: SoilParams = field(default_factory=SoilParams, metadata={"doc": "soil of the dynamic plant (plant.model: terramechanics)"})
-
-    def __post_init__(self) -> None:
-        if not self.slip_min <= self.median_slip <= self.slip_max:
-            raise ValueError(
-                f"terrain {self.name}: median_slip {self.median_slip} outside [slip_min, slip_max] = "
-                f"[{self.slip_min}, {self.slip_max}]"
-            )
+from fitorobot_nav.core.sim.params import SoilParams as SoilParams  # re-exported: its old home
+from fitorobot_nav.core.sim.params import TerrainParams as TerrainParams
 
 
 @dataclass
