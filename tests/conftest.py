@@ -22,3 +22,17 @@ def count_colour(png, rgb, tol=0.15):
 
     img = matplotlib.image.imread(str(png))[..., :3]
     return int(np.sum(np.all(np.abs(img - np.asarray(rgb, dtype=float)) < tol, axis=-1)))
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def default_run():
+    """The default `fitorobot-nav run` (circle, MPC, gravel, seed 0) in process, once per session,
+    with the tube certificate's steps by time (fitorobot_nav.app.doc_figures.measure): the
+    docs' default-run figures are checked against it, and the issue targets too."""
+    from fitorobot_nav.app.doc_figures import measure
+    from fitorobot_nav.app.launch import RunOptions
+
+    return measure(RunOptions())

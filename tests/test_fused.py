@@ -248,11 +248,9 @@ def test_sources_are_validated() -> None:
     assert dataclasses.replace(FusedParams(), sources=()).sources == ()
 
 
-def test_default_run_is_fused_and_meets_the_issue_targets() -> None:
+def test_default_run_is_fused_and_meets_the_issue_targets(default_run) -> None:
     """The default `fitorobot-nav run` (circle, MPC, gravel, the mis-calibrated cameras)."""
-    from fitorobot_nav.app.launch import RunOptions, run
-
-    s = run(RunOptions()).summary
+    s = default_run.summary  # run once per session (tests/conftest.py), shared with tests/test_doc_figures.py
     assert s["localization"]["method"] == "fused"
     # measured (seed 0): localisation mean error 0.011 m (VO+VC 0.085), MPC mean |e_x| 0.013 m
     assert s["localization"]["mean_position_error_m"] < 0.03
