@@ -2,6 +2,7 @@
 command that printed it and the commit it ran on, and is regenerated here.
 
     python3 -m fitorobot_nav.app.doc_figures               # regenerate every block in docs/
+    python3 -m fitorobot_nav.app.doc_figures --only KEY    # regenerate one block
     python3 -m fitorobot_nav.app.doc_figures --show KEY    # print one block's text
 
 A block is
@@ -117,8 +118,8 @@ def certificate_sentence(m: Measured) -> str:
 
 def _results_default(runs: Mapping[str, Measured]) -> str:
     m = runs["default"]
-    return (f"- The default run (`fitorobot-nav run`): slip error against the truth {_pp(m.summary)} (right / "
-            f"left) after the first 5 s; {certificate_sentence(m)}.\n")
+    return (f"- The default run (`fitorobot-nav run`): slip error against the truth after the first 5 s, right / "
+            f"left, {_pp(m.summary)}; {certificate_sentence(m)}.\n")
 
 
 def _slip_runs(runs: Mapping[str, Measured]) -> str:
@@ -202,9 +203,10 @@ def commit_of(root: Path) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python3 -m fitorobot_nav.app.doc_figures", description=__doc__.split("\n\n")[0])
     p.add_argument("--show", metavar="KEY", choices=tuple(BLOCKS), help="print this block's text, write nothing")
+    p.add_argument("--only", nargs="+", metavar="KEY", choices=tuple(BLOCKS), help="regenerate these blocks only")
     p.add_argument("--docs", default=str(DOCS), help="the docs folder")
     args = p.parse_args(argv)
-    keys = (args.show,) if args.show else tuple(BLOCKS)
+    keys = (args.show,) if args.show else tuple(args.only or BLOCKS)
     runs = measure_runs(tuple(dict.fromkeys(r for k in keys for r in BLOCKS[k].runs)))
     if args.show:
         print(BLOCKS[args.show].render(runs), end="")
