@@ -38,7 +38,8 @@ def test_every_block_names_its_command_and_a_commit_of_this_history() -> None:
             ok = subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", f"{commit}^{{commit}}"], capture_output=True)
             assert ok.returncode == 0, f"{path.name}: block {key} names commit {commit}, not in this history"
     text = "".join(p.read_text(encoding="utf-8") for p in DOCS)
-    assert text.count("<!-- figures ") == text.count(df.END) == len(blocks)  # no marker broken or left open
+    begins = text.count("<!-- figures ") - text.count(df.END)
+    assert begins == text.count(df.END) == len(blocks)  # no marker broken or left open
 
 
 def test_the_experiments_generated_part_names_its_command_and_commits() -> None:
