@@ -20,4 +20,5 @@ EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
 
 #: a run's status (summary.json "status") -> its exit code
-STATUS_EXIT = {"ok": EXIT_OK, "degraded": EXIT_DEGRADED, "failed": EXIT_FAILED, "interrupted": EXIT_INTERRUPTED}
+STATUS_EXIT = {"ok": EXIT_OK, "degraded": EXIT_DEGRADED, "failed": EXIT_FAILED, "interrupted": EXIT_INTERRUPTED,
+               "terminated": EXIT_TERMINATED}

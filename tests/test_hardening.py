@@ -18,7 +18,7 @@ import pytest
 
 from fitorobot_nav.app import cli
 from fitorobot_nav.app.launch import RunOptions, config_dir, load_config, run
-from fitorobot_nav.reporting.output import OutputFolder, json_safe, write_json
+from fitorobot_nav.reporting.output import MARKER, OutputFolder, json_safe, mark_as_ours, write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -200,7 +200,7 @@ def test_output_folder_replaces_whole_runs_and_discards_failed_ones(tmp_path: Pa
     with pytest.raises(RuntimeError), OutputFolder(target) as out:
         (out.path / "half.txt").write_text("2")
         raise RuntimeError("failed half-way")
-    assert sorted(p.name for p in target.iterdir()) == ["old.txt"]  # untouched by the failed run
+    assert sorted(p.name for p in target.iterdir() if p.name != MARKER) == ["old.txt"]  # untouched by the failed run
     a, b = OutputFolder(target), OutputFolder(target)  # two concurrent runs into one folder
     (a.path / "a1").write_text("a")
     (b.path / "b1").write_text("b")
@@ -208,14 +208,15 @@ def test_output_folder_replaces_whole_runs_and_discards_failed_ones(tmp_path: Pa
     a.commit()
     (b.path / "b2").write_text("b")
     b.commit()
-    assert sorted(p.name for p in target.iterdir()) == ["b1", "b2"]  # one complete run, never mixed
+    assert sorted(p.name for p in target.iterdir() if p.name != MARKER) == ["b1", "b2"]  # one complete run, never mixed
     assert [p.name for p in tmp_path.iterdir()] == ["run"]  # no temporary or set-aside folders left
 
 
 def test_ctrl_c_exits_130_with_one_line_and_writes_nothing(tmp_path: Path) -> None:
     out = tmp_path / "run"
     out.mkdir()
-    (out / "summary.json").write_text("{}")  # the previous run
+    (out / "summary.json").write_text("{}")  # the previous run (ours: the marker)
+    mark_as_ours(out)
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
     p = subprocess.Popen([sys.executable, "-m", "fitorobot_nav", "run", "--quiet", "--localization", "ground-truth",
                           "--duration", "600", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -228,7 +229,7 @@ def test_ctrl_c_exits_130_with_one_line_and_writes_nothing(tmp_path: Path) -> No
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
     assert err.strip().splitlines() == [f"fitorobot-nav: interrupted: nothing written; {out} left as it was"], err
-    assert [f.name for f in out.iterdir()] == ["summary.json"] and (out / "summary.json").read_text() == "{}"
+    assert sorted(f.name for f in out.iterdir()) == [MARKER, "summary.json"] and (out / "summary.json").read_text() == "{}"
     assert [f.name for f in tmp_path.iterdir()] == ["run"]
 
 
@@ -298,13 +299,14 @@ def test_design_lmi_infeasible_prints_the_diagnosis_and_leaves_no_stale_figure(
     out = tmp_path / "design"
     out.mkdir()
     (out / "lmi_ellipsoid.png").write_bytes(b"old figure")
+    mark_as_ours(out)  # an earlier design of ours
     # the book's common-S form: its diagnosis is quick (the default's 256-pair problem takes ~4 s a solve)
     cfg = _cfg(tmp_path, "lmi_controller:\n  ros__parameters:\n    e_max: [0.01, 0.01]\n    lyapunov: common\n"
                          "    slip_range: [0.0, 0.25]\n")
     rc, err = _cli(["design", "lmi", "--config", cfg, "--no-cache", "--out", str(out)], capsys)
     assert rc == 2, err
     assert "not solved" in err and "diagnosis" in err and "psi_scale_max" in err, err
-    assert sorted(p.name for p in out.iterdir()) == ["design.json"]
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "design.json"]
     assert json.loads((out / "design.json").read_text())["status"] != "optimal"
 
 

@@ -130,6 +130,9 @@ def test_a_failed_run_never_replaces_a_complete_earlier_output(tmp_path: Path,
     out = tmp_path / "out"
     out.mkdir()
     (out / "summary.json").write_text(json.dumps({"status": "ok", "sim_time_s": 10.0}))
+    from fitorobot_nav.reporting.output import mark_as_ours
+
+    mark_as_ours(out)  # an earlier run of ours
     for command in (["run", "--quiet"], ["launch"]):
         rc, stdout, err = _cli([*command, "--transport", "dds", "--duration", "10", "--out", str(out)], capsys)
         assert rc == 1 and "Traceback" not in err, err

@@ -24,6 +24,7 @@ import pytest
 import yaml
 
 from fitorobot_msgs_py import JointState, Odometry
+from fitorobot_nav.reporting.output import MARKER, mark_as_ours
 from fitorobot_nav.runtime.supervision import Liveness, WriterWatch, describe_duplicates
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -249,6 +250,7 @@ def test_ctrl_c_on_launch_keeps_a_complete_earlier_output_and_the_part_bag(tmp_p
     out.mkdir()
     earlier = json.dumps({"status": "ok", "sim_time_s": 30.0})
     (out / "summary.json").write_text(earlier)
+    mark_as_ours(out)  # an earlier run of ours
     bag = tmp_path / "run.mcap"
     launch = _Launch(tmp_path, 30.0, "--record", str(bag))
     launch.wait_for(r"all 6 nodes up")
@@ -257,7 +259,7 @@ def test_ctrl_c_on_launch_keeps_a_complete_earlier_output_and_the_part_bag(tmp_p
     rc = launch.finish()
     text = launch.text()
     assert rc == 130 and "Traceback" not in text, text[-3000:]
-    assert (out / "summary.json").read_text() == earlier and sorted(p.name for p in out.iterdir()) == ["summary.json"]
+    assert (out / "summary.json").read_text() == earlier and sorted(p.name for p in out.iterdir()) == [MARKER, "summary.json"]
     kept = tmp_path / "out.incomplete"
     s = json.loads((kept / "summary.json").read_text())
     assert s["status"] == "interrupted" and s["sim_time_s"] < 10.0

@@ -519,7 +519,9 @@ def _ratio_text(v: float) -> str:
     return f"{v:.0f}" if abs(v) >= 1000 else f"{v:.3g}"
 
 
-def main(out_dir: Path, quick: bool = False, only: tuple[str, ...] = ()) -> int:
+def main(out_dir: Path, quick: bool = False, only: tuple[str, ...] = (), shown_dir: Path | None = None) -> int:
+    """``shown_dir``: the folder named on the console (the final one, when ``out_dir`` is the
+    output folder's temporary copy)."""
     res = collect(quick, only)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "bench.json").write_text(json.dumps(res, indent=2) + "\n")
@@ -528,5 +530,5 @@ def main(out_dir: Path, quick: bool = False, only: tuple[str, ...] = ()) -> int:
         print(f"  {k:<{w}}  median {e['median_ms']:10.4f} ms   p99 {e['p99_ms']:10.4f} ms   n {e['n']}")
     for k, v in res["ratios"].items():
         print(f"  {k:<{w}}  {_ratio_text(v)}")
-    print(f"  wrote {out_dir / 'bench.json'}")
+    print(f"  wrote {(shown_dir or out_dir) / 'bench.json'}")
     return 0

@@ -99,14 +99,17 @@ def cmd_run(args: argparse.Namespace) -> int:
         finally:
             if view is not None:
                 view.close()
-        write_json(out.path / "summary.json", result.summary)
-        write_trajectory_csv(out.path / "trajectory.csv", result.table)
-        print(summary_table(result.summary), flush=True)  # the summary first, then the figures
-        plots = figures.draw(result.table, out.path, f"{opts.scenario}, {opts.controller}, {opts.terrain}")
+        print(summary_table(result.summary), flush=True)  # the summary first, then the files, then the figures
+        with out.writing("summary.json") as path:
+            write_json(path, result.summary)
+        with out.writing("trajectory.csv") as path:
+            write_trajectory_csv(path, result.table)
+        with out.writing("figures (trajectory.png, errors.png, track_speeds.png)"):
+            plots = figures.draw(result.table, out.path, f"{opts.scenario}, {opts.controller}, {opts.terrain}")
         folder = out.commit()
     print(_wrote(folder, ["summary.json", "trajectory.csv", *(p.name for p in plots)]))
     _print_recording(result.summary)
-    return _run_status(result.summary)
+    return _recording_status(result.summary, _run_status(result.summary))
 
 
 def _outage_spans(texts: Sequence[str] | None) -> tuple[tuple[float, float], ...]:
@@ -151,10 +154,12 @@ def _keep_incomplete(out, summary: dict, table, command: str) -> int:  # type: i
     from fitorobot_nav.exitcodes import STATUS_EXIT
     from fitorobot_nav.reporting.output import write_json, write_trajectory_csv
 
-    write_json(out.path / "summary.json", summary)
+    with out.writing("summary.json") as path:
+        write_json(path, summary)
     names = ["summary.json"]
     if table is not None:
-        write_trajectory_csv(out.path / "trajectory.csv", table)
+        with out.writing("trajectory.csv") as path:
+            write_trajectory_csv(path, table)
         names.append("trajectory.csv")
     folder = out.commit_incomplete()
     if folder != out.target:
@@ -183,6 +188,15 @@ def _print_recording(summary: dict) -> None:  # type: ignore[type-arg]
 
         rec = summary["recording"]
         print(f"  recorded {rec['messages']} messages on {rec['topics']} topics to {rec['path']} ({human_bytes(rec['bytes'])})")
+        if rec.get("error"):
+            print(f"fitorobot-nav: error: the recording stopped early: {rec['error']}", file=sys.stderr)
+
+
+def _recording_status(summary: dict, rc: int) -> int:  # type: ignore[type-arg]
+    """A bag that stopped early (a full disk) makes a finished run's exit status 3 (its outputs are kept)."""
+    from fitorobot_nav.exitcodes import EXIT_DEGRADED
+
+    return EXIT_DEGRADED if rc == 0 and (summary.get("recording") or {}).get("error") else rc
 
 
 def _experiment_arguments(name: str, extra: Sequence[str]) -> dict[str, object]:
@@ -253,13 +267,15 @@ def cmd_launch(args: argparse.Namespace) -> int:
                 failed = RunFailed(opts, outcome, result)
                 return _keep_incomplete(out, failed.summary(), None if result is None else result.table, "launch")
         assert result is not None
-        write_json(out.path / "summary.json", result.summary)
-        write_trajectory_csv(out.path / "trajectory.csv", result.table)
-        print(summary_table(result.summary))
+        print(summary_table(result.summary), flush=True)
+        with out.writing("summary.json") as path:
+            write_json(path, result.summary)
+        with out.writing("trajectory.csv") as path:
+            write_trajectory_csv(path, result.table)
         folder = out.commit()
     print(_wrote(folder, ["summary.json", "trajectory.csv"] + (["nodes/"] if args.transport != "inproc" else [])))
     _print_recording(result.summary)
-    return _run_status(result.summary)
+    return _recording_status(result.summary, _run_status(result.summary))
 
 
 def cmd_node(args: argparse.Namespace) -> int:
@@ -300,9 +316,11 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             raise ConfigError(f"experiment {args.name} has no --config")
         kwargs["config"] = args.config
     with OutputFolder(args.out) as out:
-        rc = int(fn(out_dir=out.path, seed=args.seed, quiet=args.quiet, **kwargs) or 0)
+        with out.writing("the experiment's files"):
+            rc = int(fn(out_dir=out.path, seed=args.seed, quiet=args.quiet, **kwargs) or 0)
+        names = out.written()
         folder = out.commit()
-    print(_wrote(folder, sorted(p.name for p in folder.iterdir())))
+    print(_wrote(folder, names))
     return rc
 
 
@@ -328,7 +346,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
     bad = [n for n in only if n not in PROVIDERS]
     if bad:
         raise ConfigError(f"--only: {bad[0]!r} is not a provider; allowed: {', '.join(PROVIDERS)}")
-    return int(bench_main(out_dir=Path(args.out), quick=args.quick, only=only) or 0)
+    from fitorobot_nav.reporting.output import OutputFolder
+
+    with OutputFolder(args.out) as out:  # checked before the (long) bench starts
+        with out.writing("bench.json"):
+            rc = int(bench_main(out_dir=out.path, quick=args.quick, only=only, shown_dir=out.target) or 0)
+        out.commit()
+    return rc
 
 
 def cmd_design(args: argparse.Namespace) -> int:
@@ -343,12 +367,14 @@ def cmd_design(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)  # validates every section, lmi_controller included
     params = cfg.controller_config("lmi").params  # lmi_controller.ts follows controller.period_s
     with OutputFolder(args.out) as out:  # a new design never sits beside an old figure
-        report = run_design({"lmi_controller": to_mapping(params)}, out_dir=out.path,
-                            cache_dir=None if args.no_cache else cache_dir() / "lmi")
+        with out.writing("design.json and the figures"):
+            report = run_design({"lmi_controller": to_mapping(params)}, out_dir=out.path,
+                                cache_dir=None if args.no_cache else cache_dir() / "lmi")
+        names = out.written()
         folder = out.commit()
     keys = ("status", "mu", "solve_time_s", "psi_inside", "state_constraints_ok", "min_eigenvalues")
     print(json.dumps({k: report.get(k) for k in keys}, indent=2))
-    print(_wrote(folder, sorted(p.name for p in folder.iterdir())))
+    print(_wrote(folder, names))
     if report.get("status") == "optimal":
         return 0
     print(f"fitorobot-nav: error: LMI design (4.40) not solved: status '{report.get('status')}'", file=sys.stderr)
@@ -376,12 +402,22 @@ def cmd_design_tube_mpc(args: argparse.Namespace) -> int:
 
     from fitorobot_nav.app.experiments.design_mpc import run_design
     from fitorobot_nav.app.launch import cache_dir, load_config
+    from fitorobot_nav.core.control.errors import TubeDesignError
+    from fitorobot_nav.reporting.output import OutputFolder
 
     cfg = load_config(args.config)
-    report = run_design(cfg.controller_config("mpc"), Path(args.out), None if args.no_cache else cache_dir())
+    with OutputFolder(args.out) as out:  # the same folder rules as every command
+        try:
+            with out.writing("design.json and the figures"):
+                report = run_design(cfg.controller_config("mpc"), out.path, None if args.no_cache else cache_dir())
+        except TubeDesignError:
+            out.commit()  # the failed design's report (design.json) is kept
+            raise
+        names = out.written()
+        folder = out.commit()
     keys = ("status", "N", "W_half_widths", "spectral_radius", "terminal_set", "assumption_4", "timings", "cached")
     print(json.dumps({k: report.get(k) for k in keys}, indent=2))
-    print(f"  wrote {Path(args.out) / 'design.json'}, " + ", ".join(report["figures"]))
+    print(_wrote(folder, names))
     return 0
 
 

@@ -515,6 +515,8 @@ def run_processes(opts: RunOptions, cfg: StackConfig, out_dir: Path | str | None
         s["status"], s["status_reasons"] = outcome.status, [*outcome.reasons, *s["status_reasons"]]
     if outcome.recording is not None:
         result.summary["recording"] = outcome.recording
+    if outcome.hangs:  # --on-hang wait: the hangs the run went on through
+        result.summary["hangs"] = outcome.hangs
     return outcome, result
 
 
@@ -560,8 +562,7 @@ def _run_inproc(opts: RunOptions, graph: GraphPlan, progress: Callable[[float, f
     recording = None
     if recorder is not None:
         bag = recorder.close()
-        recording = {"path": str(bag), "messages": recorder.messages, "bytes": bag.stat().st_size,
-                     "topics": len(recorder.topics)}
+        recording = recorder.entry(bag)
     return ev.results(), ev.table(), wall, recording
 
 

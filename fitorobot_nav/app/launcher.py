@@ -214,6 +214,8 @@ class Outcome:
     braking_at: float | None = None
     recording: dict[str, Any] | None = None
     max_heartbeat_gap_s: dict[str, float] = field(default_factory=dict)  # per node, on the launcher's clock
+    #: nodes found hung and left running (--on-hang wait): node, when, and how long it stayed silent
+    hangs: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def returncode(self) -> int:
@@ -343,6 +345,8 @@ class Launch:
         self.braking: list[float] = []
         self.foreign: list[str] = []
         self.interrupted = threading.Event()
+        self.signals: list[int] = []  # SIGINT / SIGTERM received, in order
+        self.stopping: list[str] = []  # nodes stopped ahead of the rest (the brake window of a stop)
         self.liveness = Liveness(tuple(self.names), settings.lease_s)
         self.writers = WriterWatch()
         self.t_ns = 0
@@ -364,6 +368,7 @@ class Launch:
         if out_file is not None and out_file.exists():
             out_file.unlink()
         old = signal.signal(signal.SIGINT, self._on_sigint)
+        old_term = signal.signal(signal.SIGTERM, self._on_sigint)  # SIGTERM as Ctrl-C: the outputs are kept
         try:
             self._connect()
             if self.start():
@@ -371,6 +376,7 @@ class Launch:
             self.drain()
         finally:
             signal.signal(signal.SIGINT, old)
+            signal.signal(signal.SIGTERM, old_term)
             self._close()
         return self.report()
 
@@ -383,6 +389,8 @@ class Launch:
             reason = self._startup_failure(limit)
             if reason is not None:
                 self._fail(reason, interrupted=self.interrupted.is_set())
+                if self.interrupted.is_set():
+                    self._stop_status()
                 return False
         settle = time.monotonic() + 2.0  # let every pair of endpoints discover each other
         while time.monotonic() < settle:
@@ -405,8 +413,10 @@ class Launch:
         self.liveness.start(0.0)
         k = 0
         while self.t_ns < self.stop_at_ns:
-            if self.interrupted.is_set():
-                self._fail("interrupted (Ctrl-C): all nodes stopped", interrupted=True)
+            if self.interrupted.is_set() and not self.stopping:
+                self._brake_for_stop()
+            elif len(self.signals) > 1:  # a second Ctrl-C or SIGTERM during the brake window: stop now
+                self.say("[launcher] second signal: stopping without waiting for the brake")
                 break
             self.t_ns += step_ns
             self._pace(wall0 + self.t_ns / 1e9 / self.settings.rate)
@@ -440,8 +450,7 @@ class Launch:
         if self.recorder is not None:
             clean = not self.outcome.reasons
             bag = self.recorder.close() if clean else self.recorder.abort(self.outcome.message)
-            self.outcome.recording = {"path": str(bag), "messages": self.recorder.messages, "bytes": bag.stat().st_size,
-                                      "topics": len(self.recorder.topics), "complete": clean}
+            self.outcome.recording = self.recorder.entry(bag, complete=clean and self.recorder.error is None)
             self.recorder = None
 
     def report(self) -> Outcome:
@@ -459,8 +468,9 @@ class Launch:
             o.table = {k: np.asarray(v, dtype=float) for k, v in data["table"].items()}
         elif not o.reasons:
             o.reasons.append("the evaluation node wrote no results")
-        if o.status != "interrupted":
+        if o.status not in ("interrupted", "terminated"):
             o.status = "failed" if o.reasons else "ok"
+        self._record_hangs()
         if o.status == "ok":
             gap = max(o.max_heartbeat_gap_s.values(), default=0.0)
             self.say(f"[launcher] all {len(self.names)} nodes ran to t = {o.sim_time_s:.2f} s and stopped cleanly "
@@ -497,9 +507,45 @@ class Launch:
                      if s.kind == "evaluation" and s.parameters.get("output_path")), None)
 
     def _on_sigint(self, signum: int, frame: Any) -> None:
+        self.signals.append(signum)
         self.interrupted.set()
         if self.bus is not None:
             self.bus.wake()
+
+    def _stop_status(self) -> None:
+        """interrupted (SIGINT, exit 130) or terminated (SIGTERM, exit 143): the first signal decides."""
+        if self.signals and self.signals[0] == signal.SIGTERM:
+            self.outcome.status = "terminated"
+            self.outcome.reasons = [r.replace("interrupted (Ctrl-C)", "terminated (SIGTERM)")
+                                    for r in self.outcome.reasons]
+
+    def _brake_for_stop(self) -> None:
+        """Ctrl-C or SIGTERM: the controller is stopped first and the clock kept for the track
+        loops' command timeout and the brake (as after a failure), so that the robot is at rest
+        before the other nodes stop; their outputs (summary, trajectory, logs) are then kept."""
+        what = "terminated (SIGTERM)" if self.signals and self.signals[0] == signal.SIGTERM else "interrupted (Ctrl-C)"
+        self.stopping = [n for n in self.names if n in self.sup.children
+                         and self.sup.children[n].kind == "controller"] or ["-"]
+        for n in self.stopping:
+            if n in self.sup.children:
+                self.sup.children[n].reported = True  # stopped on purpose: not a death
+        self.sup.stop([n for n in self.stopping if n in self.sup.children], self.ready)
+        self._fail(f"{what} at t = {self.t_ns / 1e9:.2f} s: the controller stopped, the tracks braked, "
+                   "then all nodes stopped", interrupted=True)
+        self._stop_status()
+        timeout = _track_timeout(self.graph)
+        self.stop_at_ns = self.t_ns + round((timeout + DRAIN_AFTER_TIMEOUT_S) * 1e9)
+        self.say(f"[launcher] keeping the clock for the command timeout ({timeout:.2f} s) and the brake, "
+                 "then stopping the rest (a second signal stops at once)")
+
+    def _record_hangs(self) -> None:
+        """--on-hang wait: each hang with how long the node stayed silent (into summary.json)."""
+        for h in self.outcome.hangs:
+            gap = self.liveness.max_silence.get(h["node"])
+            last = self.liveness.last.get(h["node"])
+            h["resumed"] = bool(last is not None and last > h["detected_at_s"])
+            h["longest_silence_s"] = round(gap if h["resumed"] and gap is not None
+                                           else self.outcome.sim_time_s - (last or 0.0), 3)
 
     def _on_status(self, m: Any) -> None:
         pid = dict(zip(m.keys, m.values)).get("pid")
@@ -553,12 +599,14 @@ class Launch:
             self.outcome.dead.append(c.name)
             self._fail(f"node '{c.name}' died (exit code {c.proc.returncode}) at t = {now:.2f} s; "
                        f"log: {self.sup.log_name(c)}")
-        for name, silent in self.liveness.check(now, exclude=self.outcome.dead):
+        for name, silent in self.liveness.check(now, exclude=[*self.outcome.dead, *self.stopping]):
             self.outcome.hung.append(name)
             what = (f"node '{name}' hung: no heartbeat for {silent:.2f} s (lease {self.settings.lease_s:g} s) "
                     f"at t = {now:.2f} s")
             if self.settings.on_hang == "wait":
                 self.say(f"[launcher] {what} (--on-hang wait: the run goes on)")
+                self.outcome.hangs.append({"node": name, "detected_at_s": round(now, 3),
+                                           "silent_at_detection_s": round(silent, 3)})
                 continue
             self.sup.kill(name)
             self._fail(what + "; killed")
@@ -575,7 +623,8 @@ class Launch:
         self.outcome.reasons.append(reason)
         if interrupted:
             self.outcome.status = "interrupted"
-            self.stop_at_ns = self.t_ns
+            if not self.stopping:
+                self.stop_at_ns = self.t_ns
             return
         if self.failed_at is None:
             self.failed_at = self.t_ns / 1e9

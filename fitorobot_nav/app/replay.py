@@ -398,17 +398,19 @@ def _summary(opts: ReplayOptions, rec: _Recorded, pl: _Player, rep: ReadReport, 
 
 def replay_main(opts: ReplayOptions, bus_hooks: Sequence[Callable[[Any], Any]] = ()) -> int:
     """The CLI command: replay, write summary.json, print the result; exit status 3 if the bag is damaged."""
-    from fitorobot_nav.reporting.output import write_json
+    from fitorobot_nav.reporting.output import OutputFolder, write_json
 
     progress = None
-    if not opts.quiet:
-        from fitorobot_nav.reporting.progress import progress_bar
+    with OutputFolder(opts.out or Path("out/replay")) as folder:  # the same folder rules as run
+        if not opts.quiet:
+            from fitorobot_nav.reporting.progress import progress_bar
 
-        progress = progress_bar(f"replay {opts.bag.name}")
-    res = replay(opts, progress, bus_hooks)
-    s = res.summary
-    out = opts.out or Path("out/replay")
-    write_json(out / "summary.json", s)
+            progress = progress_bar(f"replay {opts.bag.name}")
+        res = replay(opts, progress, bus_hooks)
+        s = res.summary
+        with folder.writing("summary.json") as path:
+            write_json(path, s)
+        out = folder.commit()
     r, loc = s["replay"], s["localization"]
     print(f"  bag                                  {res.report.describe()}")
     print(f"  replayed                             {r['messages_played']} messages on {len(r['played_topics'])} topics, "

@@ -47,6 +47,8 @@ class Recorder:
         self._counts: dict[int, int] = {}
         self._t0: int | None = None
         self._t1: int | None = None
+        #: why the recording stopped early (a full disk: the message names the file), or None
+        self.error: str | None = None
         now_ns: Callable[[], int] | None = getattr(node, "now_ns", None)
         self._node_now: Callable[[], int] = now_ns if callable(now_ns) else (lambda: round(node.now() * 1e9))
         self._now_ns: Callable[[], int] = (clock_ns if clock_ns is not None else now_ns if callable(now_ns)
@@ -72,7 +74,11 @@ class Recorder:
         info = getattr(msg, "sample_info", None)  # DDS samples carry the writer's source timestamp
         source = getattr(info, "source_timestamp", None)
         pub_ns = int(source) if isinstance(source, int) and source >= 0 else self._node_now()
-        self.writer.write(channel_id, log_ns, pub_ns, ros2.encode(msg))
+        try:
+            self.writer.write(channel_id, log_ns, pub_ns, ros2.encode(msg))
+        except OSError as exc:  # a full disk: the bag stops here, the run and its --out go on
+            self._fail(exc)
+            return
         self._counts[channel_id] += 1
         self._t0 = log_ns if self._t0 is None else min(self._t0, log_ns)
         self._t1 = log_ns if self._t1 is None else max(self._t1, log_ns)
@@ -103,10 +109,30 @@ class Recorder:
         w = self.writer
         return f"bag {w.messages} msgs, {human_bytes(w.payload_bytes)} data, {human_bytes(w.file_bytes())} on disk"
 
+    def _fail(self, exc: OSError) -> None:
+        self.error = f"writing {self.writer.tmp_path} failed ({exc.strerror or exc})"
+        tmp = self.writer.abort()
+        print(f"fitorobot-nav: recording stopped: {self.error}; {self.writer.messages} messages up to "
+              f"t = {(self.writer.last_log_time_ns or 0) / 1e9:.3f} s kept in {tmp}; the run goes on", file=sys.stderr)
+
     def close(self) -> Path:
-        self._write_bag_metadata()
-        path = self.writer.close()
-        return path
+        """The finished bag; after a write error (:attr:`error`) the ``.part`` file it left."""
+        if self.error is None:
+            try:
+                self._write_bag_metadata()
+                return self.writer.close()
+            except OSError as exc:
+                self._fail(exc)
+        return self.writer.tmp_path
+
+    def entry(self, bag: Path, **extra: Any) -> dict[str, Any]:
+        """The run summary's ``recording`` entry (``error`` when the bag stopped early)."""
+        try:
+            size = bag.stat().st_size
+        except OSError:
+            size = 0
+        return {"path": str(bag), "messages": self.messages, "bytes": size, "topics": len(self.topics), **extra,
+                **({"error": self.error} if self.error is not None else {})}
 
     def abort(self, reason: str) -> Path:
         """Finish the file under its temporary name and say so on stderr."""

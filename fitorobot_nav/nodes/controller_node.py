@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,6 +48,10 @@ class ControllerNodeParams:
 
 #: the inputs whose age the controller checks every tick (diagnostics keys age_<name>_s, stale_<name>)
 INPUTS = ("reference", "estimate", "slip")
+#: an input is aging (it stopped arriving, not yet stale) when older than this many of its
+#: typical arrival intervals (the median of the last ones), and at least AGING_MIN_S
+AGING_INTERVALS = 3.0
+AGING_MIN_S = 0.1
 
 
 class ControllerNode:
@@ -60,6 +65,10 @@ class ControllerNode:
         # ages count from the node's start (sim time 0 in a run; the wall clock for a node on its own)
         self._ref_t = self._odom_t = self._slip_t = node.now()
         self._stale: dict[str, bool] = dict.fromkeys(INPUTS, False)
+        self._arrival: dict[str, float] = {}
+        self._gaps: dict[str, deque[float]] = {n: deque(maxlen=16) for n in INPUTS}
+        self._last_fresh = (0.0, 0.0)  # the last command computed on inputs that were all arriving
+        self.held_ticks = 0
         self.compute_ms: list[float] = []
         self.saturations = 0
         self.statuses: dict[str, int] = {}
@@ -77,14 +86,17 @@ class ControllerNode:
         b = self.robot.b
         self.ref = ReferenceState(self.node.now(), float(p[0]), float(p[1]), float(p[2]), v + 0.5 * b * w, v - 0.5 * b * w)
         self._ref_t = self.node.now()
+        self._arrived("reference", self._ref_t)
 
     def _on_odom(self, msg: Odometry) -> None:
         self.odom = msg
         self._odom_t = self.node.now()
+        self._arrived("estimate", self._odom_t)
 
     def _on_slip(self, msg: SlipEstimate) -> None:
         self.slip = CoreSlip(msg.slip_right, msg.slip_left, bool(msg.valid))
         self._slip_t = self.node.now()
+        self._arrived("slip", self._slip_t)
 
     def _input_ages(self, t: float) -> dict[str, float]:
         """Age of each input [s] and whether it is stale (older than input_timeout_s); warns
@@ -127,10 +139,60 @@ class ControllerNode:
         for k, val in out.diagnostics.items():  # ControlOutput.detail is published, not summarised
             self.diag_max[k] = max(self.diag_max.get(k, -float("inf")), float(val))
         v, w = out.twist(self.robot.b)
+        v, w, held = self._hold_on_aging_inputs(ages, float(v), float(w))
+        if held:
+            ages = {**ages, "held_for_aging_input": 1.0}
         cmd = Twist()
         cmd.linear.x, cmd.angular.z = float(v), float(w)
         self.pub_cmd.publish(cmd)
         self._diag(t, e, ms, out.status, out.v_r, out.v_l, out.saturated, {**out.diagnostics, **ages}, out.detail)
+
+    # ------------------------------------------------------------------ inputs that stop arriving
+
+    def _arrived(self, name: str, t: float) -> None:
+        """An input's arrival: its intervals give the age past which it counts as aging."""
+        last = self._arrival.get(name)
+        if last is not None and t > last:
+            self._gaps[name].append(t - last)
+        self._arrival[name] = t
+
+    def _aging_after_s(self, name: str) -> float | None:
+        gaps = self._gaps[name]
+        if len(gaps) < 3:  # not known yet (the first messages): not judged
+            return None
+        return max(AGING_INTERVALS * float(np.median(gaps)), AGING_MIN_S)
+
+    def _hold_on_aging_inputs(self, ages: Mapping[str, float], v: float, w: float) -> tuple[float, float, bool]:
+        """A command never extrapolated up on an input that stopped arriving (issue 27: a killed
+        localiser's last /odom, held for the 1 s input timeout, let the tracking error (2.9) grow
+        with the moving reference and the command rose 0.65 -> 1.09 m/s). While the estimate or
+        the reference is aging (older than AGING_INTERVALS of its intervals, not yet stale), the
+        last command computed on fresh inputs is held and ramped down linearly to zero at
+        input_timeout_s, where the stale-input stop takes over (never above the speed of the last
+        estimate); while only the slip is aging the command is capped at the held one (a stale
+        slip is then passed on as invalid). Returns (v, w, held)."""
+        timeout = self.params.input_timeout_s
+        scale, aging = 1.0, []
+        for name in INPUTS:
+            after = self._aging_after_s(name)
+            age = float(ages[f"age_{name}_s"])
+            if after is None or age <= after or (name == "slip" and age > timeout):
+                continue
+            aging.append(name)
+            if name != "slip":
+                scale = min(scale, max(0.0, 1.0 - (age - after) / max(timeout - after, 1e-9)))
+        if not aging:
+            self._last_fresh = (v, w)
+            return v, w, False
+        self.held_ticks += 1
+        lv, lw = self._last_fresh
+        if aging == ["slip"]:  # the pose is fresh: the controller's own command, never above the held one
+            cap = min(1.0, abs(lv) / abs(v)) if abs(v) > 1e-12 else 1.0
+            return v * cap, w * cap, True
+        if self.odom is not None:  # from the speed the robot had when last seen, not above it
+            seen = abs(twist_of(self.odom)[0])
+            scale *= min(1.0, seen / abs(lv)) if abs(lv) > 1e-12 else 1.0
+        return lv * scale, lw * scale, True
 
     def _diag(self, t: float, e: np.ndarray | None, ms: float, status: str, vr: float, vl: float, sat: bool,
               extras: Mapping[str, float], detail: Mapping[str, float] | None = None) -> None:

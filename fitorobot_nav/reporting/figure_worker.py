@@ -43,6 +43,8 @@ def _answer(conn: Connection) -> None:
         return
     try:
         conn.send((True, [str(p) for p in plot_run(table, Path(out_dir), title, names)]))
+    except OSError as exc:  # a full disk: raised as an OSError in the parent (the output folder names the file)
+        conn.send((False, ("OSError", exc.errno, exc.strerror, exc.filename)))
     except Exception as exc:  # reported to the parent, which raises it
         conn.send((False, f"{type(exc).__name__}: {exc}"))
 
@@ -117,6 +119,8 @@ class BackgroundFigures:
                 local += names
                 continue
             if not ok:
+                if isinstance(res, tuple) and res[0] == "OSError":
+                    raise OSError(*res[1:])
                 raise RuntimeError(f"drawing the figures failed: {res}")
             done += [Path(p) for p in res]
         if local:

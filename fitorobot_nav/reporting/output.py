@@ -1,5 +1,12 @@
 """Writing run outputs: summary.json, trajectory.csv, the terminal summary table, and
-the output folder that only ever holds one complete run (:class:`OutputFolder`)."""
+the output folder that only ever holds one complete run (:class:`OutputFolder`).
+
+An output folder is ours or untouched (:func:`check_out`): ``--out`` may replace only a folder
+that an earlier run of ours wrote (it holds :data:`MARKER`, written into the temporary folder
+before the files and moved into place with them by one rename), an empty folder or a missing
+one. Anything else (``.``, ``""``, ``/``, the home folder, a mount point, a git checkout, a
+folder with other files) is refused (ConfigError, exit 2) before any work is done.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +18,8 @@ import os
 import shutil
 import tempfile
 import uuid
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -53,6 +61,114 @@ INCOMPLETE_SUFFIX = ".incomplete"
 STALE_PARTIAL_AGE_S = 24 * 3600.0
 
 
+#: the file that marks an output folder as written by fitorobot-nav (only such a folder is replaced)
+MARKER = ".fitorobot-nav-output"
+MARKER_TEXT = "written by fitorobot-nav: this folder is replaced as a whole by the next run with --out here\n"
+#: --out needs this much free space on its file system before anything runs [bytes]; a run
+#: writes about 1 MB (summary, trajectory, three figures), an experiment or sweep some MB
+MIN_FREE_BYTES = 64 * 1024 * 1024
+
+
+class OutputWriteError(ConfigError):
+    """Writing a file of the output folder failed (a full disk, a removed folder): names the file."""
+
+
+def mark_as_ours(folder: Path) -> None:
+    """Write the marker, listing the folder's entries (so a file added later by someone else is seen)."""
+    names = sorted(e.name for e in folder.iterdir() if e.name != MARKER)
+    (folder / MARKER).write_text(MARKER_TEXT + json.dumps({"entries": names}) + "\n", encoding="utf-8")
+
+
+def is_ours(folder: Path) -> bool:
+    """The folder holds our marker (an earlier run of ours wrote it) and nothing the marker does
+    not list (a file someone put there since makes it theirs again)."""
+    m = folder / MARKER
+    try:
+        if not m.is_file() or m.is_symlink():
+            return False
+        head, _, listing = m.read_text(encoding="utf-8").partition("\n")
+        if head + "\n" != MARKER_TEXT:
+            return False
+        listed = set(json.loads(listing)["entries"])
+        return all(e.name in listed or e.name == MARKER for e in folder.iterdir())
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
+        return False
+
+
+def _refusal(p: Path) -> str | None:
+    """Why ``p`` (absolute, normalised) may not be replaced by an output folder; None if it may."""
+    if p.is_symlink():
+        return "is a symbolic link (give the folder it points to, or a new folder)"
+    if not p.exists():
+        return None
+    if not p.is_dir():
+        return "exists and is not a directory"
+    r = p.resolve()
+    if r == Path(r.anchor) or os.path.ismount(r):
+        return "is a mount point (the root of a file system) and cannot be replaced"
+    for what, where in (("the working directory", Path.cwd), ("the home folder", Path.home)):
+        try:
+            w = where().resolve()
+        except (OSError, RuntimeError):
+            continue
+        if r == w or r in w.parents:
+            return f"is {what}" + ("" if r == w else f" or holds it ({w})")
+    if (r / ".git").exists():
+        return "is a git checkout"
+    if is_ours(r):
+        return None
+    try:
+        others = sorted(e.name for e in r.iterdir())
+    except OSError as exc:
+        return f"cannot be read ({exc.strerror or exc})"
+    if others:
+        shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
+        return (f"holds files that fitorobot-nav did not write ({shown}; no {MARKER} marker); "
+                "give a new or empty folder, or move those files away")
+    return None
+
+
+def _free_bytes(p: Path) -> int | None:
+    for d in (p, *p.parents):
+        if d.exists():
+            try:
+                return shutil.disk_usage(d).free
+            except OSError:
+                return None
+    return None
+
+
+def check_out(target: Path | str, option: str = "--out") -> Path:
+    """The absolute output folder, or ConfigError (exit 2) naming it and why it cannot be used:
+    the one check of every command that writes a folder (run, launch, replay, experiment,
+    sweep, bench, design). Also checks the free space; :class:`OutputFolder` checks that the
+    parent can be written (a real probe: a temporary folder there)."""
+    text = str(target)
+    if not text.strip():
+        raise ConfigError(f"{option} {text!r}: an empty path (it would be the working directory); give a folder name")
+    p = Path(os.path.abspath(text))
+    why = _refusal(p)
+    if why is not None:
+        raise ConfigError(f"{option} {text}: {why}; nothing was run")
+    free = _free_bytes(p)
+    if free is not None and free < MIN_FREE_BYTES:
+        raise ConfigError(f"{option} {text}: only {free / 1e6:.1f} MB free on its file system "
+                          f"(at least {MIN_FREE_BYTES / 1e6:.0f} MB needed); nothing was run")
+    return p
+
+
+def _free_name(target: Path) -> Path:
+    """``target``, or the first ``TARGET.N`` that may take an output, when ``target`` became
+    unusable during the work (someone put files there)."""
+    if _refusal(target) is None:
+        return target
+    for k in range(2, 10000):
+        alt = target.with_name(f"{target.name}.{k}")
+        if _refusal(alt) is None:
+            return alt
+    raise OSError(f"no free name beside {target}")  # pragma: no cover
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -90,7 +206,7 @@ def clean_stale_partials(target: Path) -> list[Path]:
 
 def holds_complete_output(folder: Path) -> bool:
     """A non-empty folder whose summary.json (if any) does not say failed or interrupted."""
-    if not folder.is_dir() or not any(folder.iterdir()):
+    if not folder.is_dir() or not any(e.name != MARKER for e in folder.iterdir()):
         return False
     summary = folder / "summary.json"
     if not summary.is_file():
@@ -99,7 +215,7 @@ def holds_complete_output(folder: Path) -> bool:
         status = json.loads(summary.read_text(encoding="utf-8")).get("status", "ok")
     except (OSError, ValueError, AttributeError):
         return False
-    return status not in ("failed", "interrupted")
+    return status not in ("failed", "interrupted", "terminated")
 
 
 class OutputFolder:
@@ -109,14 +225,15 @@ class OutputFolder:
     :meth:`commit` moves it into place, replacing what was there. So ``target`` only ever
     holds one complete run: an interrupted or failed run leaves it as it was (the previous
     complete run, or nothing), and two concurrent runs into one ``target`` never mix
-    (the last to finish wins). Creating it checks ``target`` before any work is done.
-    Use as a context manager: leaving the block without :meth:`commit` discards the files.
+    (the last to finish wins). Creating it checks ``target`` before any work is done
+    (:func:`check_out`: only a folder of ours, an empty or a missing one is replaced).
+    Use as a context manager: leaving the block without :meth:`commit` discards the files,
+    except after an :class:`OutputWriteError` (:meth:`writing`), which keeps what was written.
     """
 
     def __init__(self, target: Path | str, option: str = "--out") -> None:
-        self.target = Path(target).absolute()
-        if self.target.exists() and not self.target.is_dir():
-            raise ConfigError(f"{option} {target}: exists and is not a directory")
+        self.option = option
+        self.target = check_out(target, option)
         parent = self.target.parent
         try:
             parent.mkdir(parents=True, exist_ok=True)
@@ -124,13 +241,43 @@ class OutputFolder:
             # the pid in the name lets the next run tell a killed run's leftovers from a live one's
             self.path = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.partial-{os.getpid()}-", dir=parent))
             os.chmod(self.path, 0o777 & ~_umask())  # mkdtemp makes it 0700; the folder is the user's output
+            # first (so that no temporary folder is ever without it), listed again at commit()
+            (self.path / MARKER).write_text(MARKER_TEXT, encoding="utf-8")
         except OSError as exc:
+            if getattr(self, "path", None) is not None:
+                shutil.rmtree(self.path, ignore_errors=True)
             raise ConfigError(f"{option} {target}: cannot write there ({exc.strerror or exc})") from None
         self.committed = False
+        self.kept: Path | None = None
+
+    @contextmanager
+    def writing(self, name: str) -> Iterator[Path]:
+        """``with out.writing("summary.json") as path:`` an OSError while writing becomes an
+        :class:`OutputWriteError` naming the file in the final folder (leaving the block then
+        keeps what was written before it: see :meth:`__exit__`)."""
+        try:
+            yield self.path / name
+        except OSError as exc:
+            shown: Path | str = self.target / name
+            if exc.filename:  # the file itself, named where it would have been moved to
+                f = Path(os.fsdecode(exc.filename))
+                shown = self.target / f.relative_to(self.path) if f.is_relative_to(self.path) else f
+            raise OutputWriteError(f"{self.option} {self.target}: writing {shown} failed "
+                                   f"({exc.strerror or exc})") from exc
+
+    def written(self) -> list[str]:
+        """The names written so far (the marker left out)."""
+        try:
+            return sorted(e.name for e in self.path.iterdir() if e.name != MARKER)
+        except OSError:
+            return []
 
     def commit(self, target: Path | None = None) -> Path:
-        """Move the files into place (atomic rename); returns the final folder."""
-        target = self.target if target is None else target
+        """Move the files into place (atomic rename); returns the final folder. The target is
+        checked again (someone may have put files there during the work): if it is no longer
+        ours, empty or missing, the files go beside it (``TARGET.2``, ...), never over it."""
+        mark_as_ours(self.path)  # in the temporary folder: the one rename below moves it in with the files
+        target = _free_name(self.target if target is None else target)
         old: list[Path] = []
         for _ in range(1000):
             try:
@@ -139,6 +286,9 @@ class OutputFolder:
             except OSError as exc:
                 if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST):
                     raise
+            if _refusal(target) is not None:  # filled by someone else meanwhile: never replaced
+                target = _free_name(target)
+                continue
             aside = target.parent / f".{target.name}.old-{uuid.uuid4().hex[:8]}"
             try:
                 os.rename(target, aside)
@@ -168,6 +318,14 @@ class OutputFolder:
         return self
 
     def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> None:
+        if isinstance(ev, OutputWriteError) and not self.committed and self.written():
+            # the disk filled up (or similar) while writing: what was computed and written is kept
+            names = self.written()
+            try:
+                self.kept = self.commit_incomplete()
+                ev.args = (f"{ev.args[0]}; kept what was written in {self.kept}: {', '.join(names)}",)
+            except OSError:
+                pass
         self.discard()
 
 

@@ -58,6 +58,6 @@ def run_design(config: ControllerConfig, out_dir: Path, cache_dir: Path | None) 
                            "terminal_cost_P": np.asarray(design.p_terminal).tolist(),
                            "gains": {k: np.asarray(v).tolist() for k, v in design.gains.items()},
                            "report": design.report}
-    res["figures"] = [str(p) for p in plot_tube_design(design, out_dir)]
+    res["figures"] = [p.name for p in plot_tube_design(design, out_dir)]  # beside design.json
     (out_dir / DESIGN_JSON).write_text(json.dumps(res, indent=1, default=float) + "\n")
     return res

@@ -1,0 +1,308 @@
+"""Issue 27's reproductions: nothing of the user's is ever deleted (an output folder is ours or
+untouched), every way of stopping keeps the outputs, a controller that loses its estimate
+stops the robot, bags and inputs are checked for what they claim."""
+from __future__ import annotations
+
+import errno
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from fitorobot_nav.app import cli
+from fitorobot_nav.reporting import output
+from fitorobot_nav.reporting.output import MARKER, OutputFolder
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    rc = cli.main(argv)
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    """Every file under root with its content (a folder's full state)."""
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def _no_work(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Any simulation, replay, sweep run, bench or design started is a failure: --out is checked first."""
+    import fitorobot_nav.app.bench as bench
+    import fitorobot_nav.app.launch as launch
+    import fitorobot_nav.app.replay as replay
+
+    def no(*a: object, **k: object) -> None:
+        raise AssertionError("work started although --out is refused")
+
+    import fitorobot_nav.app.experiments.design_mpc as design_mpc
+    import fitorobot_nav.app.sweep.command as sweep
+
+    for mod, name in ((launch, "run"), (launch, "run_processes"), (replay, "replay"), (bench, "collect"),
+                      (sweep, "_run_sweep"), (design_mpc, "run_design")):
+        monkeypatch.setattr(mod, name, no)
+    monkeypatch.setattr(cli, "_load", lambda target: no)  # the experiments and design lmi
+
+
+# every command that takes --out (ahead of it, what the command needs to get that far)
+COMMANDS = [
+    ["run", "--quiet", "--duration", "3"],
+    ["launch", "--transport", "inproc", "--duration", "3"],
+    ["replay", "bags/square_wheel-odometry_grass_20s.mcap", "--quiet"],
+    ["experiment", "ekm-vs-ckm", "--quiet"],
+    ["sweep", "config/sweeps/example-2x2x20.yaml", "--quiet"],
+    ["bench", "--quick"],
+    ["design", "lmi"],
+    ["design", "tube-mpc"],
+]
+
+
+@pytest.mark.parametrize("argv", COMMANDS, ids=lambda a: " ".join(a[:2]))
+def test_row2_out_with_other_files_is_refused_by_every_command(argv: list[str], tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture[str],
+                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """Row 2: `--out DIR` where DIR holds other files deleted them (run, experiment, sweep,
+    design lmi); replay, bench and design tube-mpc wrote into it: refused by every command."""
+    _no_work(monkeypatch)
+    monkeypatch.chdir(ROOT)  # the relative bag and spec paths
+    d = tmp_path / "mine"
+    (d / "sub").mkdir(parents=True)
+    (d / "keep").write_text("x")
+    (d / "sub" / "notes.txt").write_text("my notes")
+    before = _tree(d)
+    rc, _, err = _cli([*argv, "--out", str(d)], capsys)
+    assert rc == 2, err
+    assert f"--out {d}: holds files that fitorobot-nav did not write (keep, sub" in err, err
+    assert _tree(d) == before and sorted(p.name for p in tmp_path.iterdir()) == ["mine"]
+
+
+@pytest.mark.parametrize("out", [".", ""])
+def test_row1_out_dot_or_empty_in_a_folder_and_a_checkout_is_refused(out: str, tmp_path: Path,
+                                                                     capsys: pytest.CaptureFixture[str],
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """Row 1: `--out .` (or "") replaced the working directory by the run's files, a checkout's
+    .git included. Tried in a scratch folder with a file in it and inside a scratch git checkout:
+    refused, exit 2, every file still there."""
+    _no_work(monkeypatch)
+    scratch = tmp_path / "p"
+    scratch.mkdir()
+    (scratch / "keep").write_text("x")
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    (repo / "code.py").write_text("print('mine')\n")
+    git = ["git", "-c", "user.name=t", "-c", "user.email=t@t", "-c", "init.defaultBranch=main"]
+    subprocess.run([*git, "init", "-q"], cwd=repo, check=True)
+    subprocess.run([*git, "add", "code.py"], cwd=repo, check=True)
+    subprocess.run([*git, "commit", "-qm", "mine"], cwd=repo, check=True)
+    for where in (scratch, repo):
+        before = _tree(where)
+        monkeypatch.chdir(where)
+        for argv in (["run", "--quiet", "--duration", "3"], ["experiment", "ekm-vs-ckm", "--quiet"],
+                     ["design", "lmi"]):
+            rc, _, err = _cli([*argv, "--out", out], capsys)
+            assert rc == 2, err
+            assert ("an empty path" if out == "" else "is the working directory") in err, err
+            assert _tree(where) == before
+        assert (repo / ".git" / "HEAD").is_file()
+    # the checkout named from outside: refused as a checkout
+    monkeypatch.chdir(tmp_path)
+    (scratch / "keep").unlink()  # an otherwise empty folder with only a checkout's .git is still refused
+    rc, _, err = _cli(["run", "--quiet", "--out", str(repo)], capsys)
+    assert rc == 2 and "is a git checkout" in err, err
+    assert (repo / "code.py").read_text() == "print('mine')\n"
+
+
+def test_row3_root_home_and_mount_points_are_refused_before_the_run(tmp_path: Path,
+                                                                    capsys: pytest.CaptureFixture[str],
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """Row 3: `--out /` or a mount point ran the whole run, then failed with EBUSY: refused first."""
+    _no_work(monkeypatch)
+    home = tmp_path / "home"
+    home.mkdir()
+    monkeypatch.setenv("HOME", str(home))  # an empty home: still never replaced
+    monkeypatch.chdir(tmp_path)
+    mounts = [ln.split()[1] for ln in Path("/proc/mounts").read_text().splitlines()]
+    mount = next(m for m in ("/proc", "/dev", "/sys", *mounts) if m != "/" and os.path.ismount(m))
+    for out, why in (("/", "mount point"), (mount, "mount point"), (str(home), "is the home folder"),
+                     (str(tmp_path), "is the working directory")):
+        rc, _, err = _cli(["run", "--quiet", "--out", out], capsys)
+        assert rc == 2 and why in err and "nothing was run" in err, (out, err)
+    assert home.is_dir()
+
+
+def test_out_of_ours_empty_or_missing_is_replaced_and_marked(tmp_path: Path) -> None:
+    """The rule's other side: a folder an earlier run wrote (its marker), an empty one or a missing one."""
+    target = tmp_path / "run"
+    for _ in range(2):  # missing, then ours
+        with OutputFolder(target) as out:
+            (out.path / "summary.json").write_text("{}")
+            out.commit()
+        assert output.is_ours(target) and sorted(p.name for p in target.iterdir()) == [MARKER, "summary.json"]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with OutputFolder(empty) as out:
+        out.commit()
+    assert output.is_ours(empty)
+    # someone puts a file into the folder during the work: it is not replaced, the run goes beside it
+    with OutputFolder(target) as out:
+        (out.path / "summary.json").write_text("new")
+        (target / "user.txt").write_text("theirs")
+        final = out.commit()
+    assert final == tmp_path / "run.2" and (target / "user.txt").read_text() == "theirs"
+    assert (final / "summary.json").read_text() == "new"
+
+
+def test_row4_free_space_is_checked_first(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    _no_work(monkeypatch)
+
+    def full(path: Any) -> Any:
+        return shutil._ntuple_diskusage(10**9, 10**9 - 10**6, 10**6)  # type: ignore[attr-defined]
+
+    monkeypatch.setattr(output.shutil, "disk_usage", full)
+    rc, _, err = _cli(["run", "--quiet", "--out", str(tmp_path / "o")], capsys)
+    assert rc == 2 and "only 1.0 MB free" in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_row4_a_full_disk_while_writing_names_the_file_and_keeps_the_summary(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """Row 4: ENOSPC while drawing the figures was a RuntimeError traceback and lost every result.
+    Now: exit 2 naming the file, the summary printed and summary.json + trajectory.csv kept."""
+    import fitorobot_nav.reporting.figure_worker as fw
+
+    def enospc(self: Any, table: Any, out_dir: Path, title: str) -> list[Path]:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(Path(out_dir) / "errors.png"))
+
+    monkeypatch.setattr(fw.BackgroundFigures, "draw", enospc)
+    out = tmp_path / "o"
+    rc, stdout, err = _cli(["run", "--quiet", "--localization", "ground-truth", "--controller", "fl",
+                            "--duration", "3", "--out", str(out)], capsys)
+    assert rc == 2, err
+    assert "Traceback" not in err and f"writing {out / 'errors.png'} failed (No space left on device)" in err, err
+    assert "e_x mean" in stdout  # the summary table came first
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "summary.json", "trajectory.csv"], err
+    assert json.loads((out / "summary.json").read_text())["sim_time_s"] == pytest.approx(3.0)
+    assert f"kept what was written in {out}" in err
+
+
+def test_row4_a_full_disk_while_recording_keeps_the_run_and_names_the_bag(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """Row 4, --record: "[Errno 28]" naming no file, and the healthy --out discarded. Now the bag
+    stops (kept as .part, named), the run finishes and its outputs are written; exit 3."""
+    from fitorobot_nav.bags import mcap_format
+
+    real = mcap_format.BagWriter.write
+
+    def write(self: Any, *a: Any) -> None:
+        if self.messages >= 200:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        real(self, *a)
+
+    monkeypatch.setattr(mcap_format.BagWriter, "write", write)
+    out, bag = tmp_path / "o", tmp_path / "r.mcap"
+    rc, _, err = _cli(["run", "--quiet", "--localization", "ground-truth", "--controller", "fl",
+                       "--duration", "3", "--out", str(out), "--record", str(bag)], capsys)
+    assert rc == 3, err
+    assert f"writing {bag}.part failed (No space left on device)" in err, err
+    assert (out / "summary.json").is_file() and (out / "trajectory.png").is_file()
+    rec = json.loads((out / "summary.json").read_text())["recording"]
+    assert rec["messages"] == 200 and rec["path"] == f"{bag}.part" and "No space left" in rec["error"]
+    assert not bag.exists() and Path(f"{bag}.part").is_file()
+
+
+# ---------------------------------------------------------------- rows 5, 6, 9, 10: stopping a launch
+
+def _trajectory(folder: Path) -> dict[str, list[float]]:
+    rows = (folder / "trajectory.csv").read_text().splitlines()
+    head = rows[0].split(",")
+    cols: dict[str, list[float]] = {h: [] for h in head}
+    for r in rows[1:]:
+        for h, x in zip(head, r.split(",")):
+            cols[h].append(float(x))
+    return cols
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
+def test_rows5_9_10_sigterm_and_ctrl_c_brake_first_and_keep_every_output(sig: str, tmp_path: Path) -> None:
+    """Row 5: SIGTERM to `launch` at 4 s wrote nothing (exit 143); row 9: Ctrl-C stopped the nodes
+    with the robot at 0.58 m/s; row 10: the hang of --on-hang wait was on the console only.
+    Now both keep summary.json (status terminated / interrupted), trajectory.csv and the node
+    logs, the robot is braked (last speed < 0.05 m/s) before the nodes stop, and (SIGTERM run)
+    a SIGSTOP/SIGCONT of the controller with --on-hang wait is in summary.json."""
+    import signal
+    import time
+
+    from test_supervision import _Launch
+
+    launch = _Launch(tmp_path, 30.0, *(["--on-hang", "wait"] if sig == "SIGTERM" else []))
+    pid = launch.pid("controller")
+    launch.wait_for(r"all 6 nodes up")
+    try:
+        if sig == "SIGTERM":
+            time.sleep(1.0)
+            os.kill(pid, signal.SIGSTOP)
+            launch.wait_for(r"node 'controller' hung")
+            time.sleep(0.5)
+            os.kill(pid, signal.SIGCONT)
+            time.sleep(2.0)
+        else:
+            time.sleep(4.0)
+        launch.proc.send_signal(getattr(signal, sig))
+        rc = launch.finish()
+    finally:
+        try:
+            os.kill(pid, signal.SIGCONT)
+        except ProcessLookupError:
+            pass
+    text = launch.text()
+    assert rc == (143 if sig == "SIGTERM" else 130), text[-3000:]
+    assert "Traceback" not in text and "nothing written" not in text, text[-3000:]
+    s = json.loads((launch.out / "summary.json").read_text())
+    assert s["status"] == ("terminated" if sig == "SIGTERM" else "interrupted"), s["status_reasons"]
+    assert 3.0 < s["sim_time_s"] < 12.0, s["sim_time_s"]
+    tr = _trajectory(launch.out)
+    assert tr["t"][-1] == pytest.approx(s["sim_time_s"], abs=0.5)
+    assert abs(tr["v_x_true"][-1]) < 0.05, tr["v_x_true"][-20:]  # braked before the nodes stopped
+    assert (launch.out / "nodes" / "controller.log").is_file() and (launch.out / "nodes" / "plant.log").is_file()
+    if sig == "SIGTERM":
+        (hang,) = s["hangs"]
+        assert hang["node"] == "controller" and hang["resumed"] and hang["longest_silence_s"] > 1.0, hang
+
+
+def test_row6_a_killed_localiser_never_speeds_the_robot_up_and_it_stops(tmp_path: Path) -> None:
+    """Row 6: during the 1 s stale-input window after the localiser died the controller ramped
+    /cmd_vel 0.65 -> 1.09 m/s (the robot reached 1.02 m/s before the brake). Now the command is
+    held and ramped down: killed 4 s into `launch`, the true speed never exceeds its value at
+    the kill and is below 0.05 m/s within 1.5 s."""
+    import signal
+    import time
+
+    from test_supervision import _Launch
+
+    launch = _Launch(tmp_path, 20.0)
+    pid = launch.pid("localiser")
+    launch.wait_for(r"all 6 nodes up")
+    time.sleep(4.0)
+    os.kill(pid, signal.SIGKILL)
+    launch.finish()
+    tr = _trajectory(launch.out)
+    t, v, x_est = tr["t"], tr["v_x_true"], tr["x_est"]
+    # the kill: the estimate's last change (the evaluation keeps sampling the last /odom)
+    k_kill = max(k for k in range(1, len(t)) if x_est[k] != x_est[k - 1])
+    t_kill, v_kill = t[k_kill], v[k_kill]
+    assert 3.0 < t_kill < 6.0, t_kill
+    after = [(tk, vk) for tk, vk in zip(t, v) if tk > t_kill]
+    # the command in flight at the kill (issued up to one period Ts = 0.35 s before it) acts
+    # until the controller's next tick: the speed may still rise by that much (measured +0.015 m/s)
+    rise = max(vk for _, vk in after) - v_kill
+    print(f"row 6: killed at t = {t_kill:.2f} s at {v_kill:.3f} m/s; largest speed after it {v_kill + rise:.3f} m/s")
+    assert rise <= 0.03, (v_kill, after[:40])
+    stopped = next(tk for tk, vk in after if abs(vk) < 0.05)
+    print(f"row 6: below 0.05 m/s {stopped - t_kill:.2f} s after the kill")
+    assert stopped - t_kill <= 1.5, (t_kill, stopped)
