@@ -29,7 +29,8 @@ def test_run_writes_the_contract(tmp_path, capsys):
     assert {"mean_abs_lateral_velocity_mps", "max_abs_sideslip_deg"} <= set(s["plant"])
     assert {"controller_ms_median", "controller_ms_p99"} <= set(s["compute"])
     assert set(s["constraints"]) == {"state_violations", "input_violations"}
-    assert set(s["faults"]) == {"rejected_messages", "command_timeouts", "evaluation_rejected_messages"}
+    assert set(s["faults"]) == {"rejected_messages", "command_timeouts", "evaluation_rejected_messages",
+                                "frozen_truth_samples"}
     assert (s["scenario"], s["controller"], s["terrain"], s["localization"]["method"], s["seed"]) == ("u-shape", "oc", "sand", "wheel-odometry", 4)
     assert s["sim_time_s"] == 20.0 and 0 < s["distance_m"] < 20 * 0.31
     # wheel odometry ignores the slip: a real localisation error (measured 0.026 m in

@@ -57,7 +57,8 @@ def test_run_over_dds_matches_the_in_process_run(tmp_path, monkeypatch):
     for k in ("mean_abs_ex_m", "mean_abs_ey_m", "mean_abs_eth_deg"):
         # measured (15 s): see docs/runtime.md; the bound is 1.5x the in-process mean
         assert dds["tracking"][k] <= 1.5 * inproc["tracking"][k], (k, dds["tracking"][k], inproc["tracking"][k])
-    assert dds["faults"] == {"rejected_messages": 0, "command_timeouts": 0, "evaluation_rejected_messages": 0}
+    assert dds["faults"] == {"rejected_messages": 0, "command_timeouts": 0, "evaluation_rejected_messages": 0,
+                             "frozen_truth_samples": 0}
     assert dds["vision"]["frames"] >= 0.9 * inproc["vision"]["frames"]
 
 

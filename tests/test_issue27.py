@@ -306,3 +306,94 @@ def test_row6_a_killed_localiser_never_speeds_the_robot_up_and_it_stops(tmp_path
     stopped = next(tk for tk, vk in after if abs(vk) < 0.05)
     print(f"row 6: below 0.05 m/s {stopped - t_kill:.2f} s after the kill")
     assert stopped - t_kill <= 1.5, (t_kill, stopped)
+
+
+def test_rows7_8_a_stopped_evaluation_keeps_the_trajectory_and_a_frozen_truth_is_no_sample(tmp_path: Path) -> None:
+    """Row 7: SIGSTOP of the evaluation node: status failed but no trajectory.csv (it was killed).
+    Row 8: SIGSTOP of the plant: trajectory.csv repeated the frozen truth for 2.8 s and the
+    errors counted it. One launch: the evaluation stopped at 2 s, the plant at 2.3 s."""
+    import signal
+    import time
+
+    from test_supervision import _Launch
+
+    launch = _Launch(tmp_path, 20.0)
+    pids = {n: launch.pid(n) for n in ("evaluation", "plant")}
+    launch.wait_for(r"all 6 nodes up")
+    try:
+        time.sleep(2.0)
+        os.kill(pids["evaluation"], signal.SIGSTOP)
+        time.sleep(0.3)
+        os.kill(pids["plant"], signal.SIGSTOP)
+        rc = launch.finish()
+    finally:
+        for pid in pids.values():
+            try:
+                os.kill(pid, signal.SIGCONT)
+            except ProcessLookupError:
+                pass
+    text = launch.text()
+    assert rc == 1, text[-3000:]
+    s = json.loads((launch.out / "summary.json").read_text())
+    assert s["status"] == "failed" and any("'evaluation' hung" in r for r in s["status_reasons"]), s["status_reasons"]
+    assert any("'plant' hung" in r for r in s["status_reasons"]), s["status_reasons"]
+    tr = _trajectory(launch.out)  # the trajectory is there
+    assert tr["t"][-1] > 1.5, tr["t"][-1]
+    pose = list(zip(tr["x_true"], tr["y_true"], tr["th_true"]))
+    repeated = [tr["t"][k] for k in range(1, len(pose)) if tr["t"][k] > 1.0 and pose[k] == pose[k - 1]]
+    # a moving robot's truth never repeats; one row after each stop may (its truth is one sample period old)
+    assert len(repeated) <= 2, repeated
+    assert s["faults"]["frozen_truth_samples"] > 5, s["faults"]
+
+
+# ---------------------------------------------------------------- row 11: pool workers end with their parent
+
+def _spawn_workers(parent: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            cmd = (d / "cmdline").read_bytes()
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid == parent and b"spawn_main" in cmd:
+            out.append(int(d.name))
+    return out
+
+
+def test_row11_pool_workers_end_with_their_parent_even_on_sigkill(tmp_path: Path) -> None:
+    """Row 11: `timeout 280 fitorobot-nav bench` left its pool's workers running for 30+ min.
+    The pool workers of experiment --jobs, sweep --jobs and bench (one initializer: parallel.py)
+    now get SIGTERM from the kernel when their parent ends, by SIGKILL too."""
+    import signal
+    import sys
+    import time
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+    p = subprocess.Popen([sys.executable, "-m", "fitorobot_nav", "experiment", "controllers", "--quiet", "--jobs", "2",
+                          "--out", str(tmp_path / "exp")], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                         env=env, cwd=tmp_path, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        workers: list[int] = []
+        while len(workers) < 2 and time.monotonic() < deadline:
+            time.sleep(0.5)
+            workers = _spawn_workers(p.pid)
+        assert len(workers) == 2, workers
+        time.sleep(3.0)  # the workers are running their first tasks
+        p.kill()  # SIGKILL: no handler of the parent runs
+        p.wait()
+        deadline = time.monotonic() + 5.0  # a guard, not a speed check: the kernel's signal is immediate
+        alive = list(workers)
+        while alive and time.monotonic() < deadline:
+            time.sleep(0.1)
+            alive = [w for w in alive if Path(f"/proc/{w}").exists()
+                     and (Path(f"/proc/{w}") / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"]
+        assert not alive, f"workers {alive} outlived their killed parent"
+    finally:
+        try:
+            os.killpg(p.pid, signal.SIGKILL)  # whatever is left of the test's process group
+        except ProcessLookupError:
+            pass

@@ -284,6 +284,12 @@ class Supervisor:
         if c.proc.poll() is None:
             c.proc.kill()
 
+    def resume(self, name: str) -> None:
+        """SIGCONT (a stopped process runs on; a running one is not affected)."""
+        c = self.children[name]
+        if c.proc.poll() is None:
+            c.proc.send_signal(signal.SIGCONT)
+
     def stop(self, names: Sequence[str] | None = None, started: Collection[str] | None = None) -> None:
         """SIGINT to the nodes that are up (they close cleanly); SIGTERM to those still
         starting (``started`` excludes them), which CPython would otherwise answer with a
@@ -607,6 +613,12 @@ class Launch:
                 self.say(f"[launcher] {what} (--on-hang wait: the run goes on)")
                 self.outcome.hangs.append({"node": name, "detected_at_s": round(now, 3),
                                            "silent_at_detection_s": round(silent, 3)})
+                continue
+            if self.sup.children[name].kind == "evaluation":
+                # killed, it would take the run's trajectory with it: woken (a SIGSTOP) and
+                # stopped last as usual, so that it writes what it sampled (issue 27 row 7)
+                self.sup.resume(name)
+                self._fail(what + "; resumed (SIGCONT) to write its results, the rest stopped")
                 continue
             self.sup.kill(name)
             self._fail(what + "; killed")

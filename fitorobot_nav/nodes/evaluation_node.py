@@ -86,6 +86,18 @@ class _Series:
         k = bisect.bisect_right(self.ns, t_ns)
         return self.vals[k - 1] if k else default
 
+    def age_ns(self, t_ns: int) -> int | None:
+        """How old the latest value stamped <= t_ns is (None: no value yet)."""
+        k = bisect.bisect_right(self.ns, t_ns)
+        return t_ns - self.ns[k - 1] if k else None
+
+    def frozen_after_ns(self, floor_ns: int) -> int:
+        """Older than this, the series has stopped (its source is stopped or dead): 3 of its
+        median intervals, at least ``floor_ns``."""
+        if len(self.ns) < 3:
+            return floor_ns
+        return max(floor_ns, 3 * int(np.median(np.diff(self.ns))))
+
 
 class _LocaliserStats:
     def __init__(self) -> None:
@@ -115,6 +127,8 @@ class EvaluationNode:
                  localiser_vision: bool = False, diagnostics_topic: str = "/localiser/diagnostics",
                  extra_localisers: dict[str, str] | None = None, output_path: str = "") -> None:
         self.node, self.robot = node, robot
+        self.rate_hz = params.rate_hz
+        self.frozen_truth_rows = 0  # ticks left out of the table: the ground truth had stopped
         self.plan_duration_s, self.localiser_vision, self.output_path = plan_duration_s, localiser_vision, output_path
         # controller diagnostics (non-stale ticks) and node counters, from topics
         self.compute_ms: list[float] = []
@@ -296,7 +310,8 @@ class EvaluationNode:
             "constraints": {"state_violations": metrics["state_violations"], "input_violations": int(self.saturations)},
             "faults": {"rejected_messages": int(rejected),
                        "command_timeouts": int(self.counter("track_loops", "command_timeouts")),
-                       "evaluation_rejected_messages": int(self.rejected.count)},
+                       "evaluation_rejected_messages": int(self.rejected.count),
+                       "frozen_truth_samples": int(self.frozen_truth_rows)},
             # input ages as the controller saw them (stale: older than controller.input_timeout_s)
             "inputs": self.input_health(),
             "vision": self.localiser.counts() if self.localiser_vision else {},
@@ -329,9 +344,15 @@ class EvaluationNode:
         rows: list[list[float]] = []
         extra: dict[str, list[np.ndarray]] = {tp: [] for tp in self._extra}
         zero, nan7 = np.zeros(2), np.full(7, np.nan)
+        # a frozen truth (the plant stopped, issue 27 row 8) is no sample: its rows are left out
+        frozen = self._gt.frozen_after_ns(round(1.5e9 / self.rate_hz))
+        self.frozen_truth_rows = 0
         for t_ns in self._ticks:
             r, gt = self._ref.at(t_ns), self._gt.at(t_ns)
             if r is None or gt is None:
+                continue
+            if (self._gt.age_ns(t_ns) or 0) > frozen:
+                self.frozen_truth_rows += 1
                 continue
             ref, v_r_ref, v_l_ref = r
             est = self._odom.at(t_ns, nan7)

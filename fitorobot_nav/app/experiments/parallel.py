@@ -40,10 +40,26 @@ def default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _worker_init() -> None:
+def _worker_init(parent_pid: int | None = None) -> None:
     # Ctrl-C is the parent's to handle: it cancels the pool; workers must not print tracebacks
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("MPLBACKEND", "Agg")
+    die_with_parent(parent_pid)
+
+
+def die_with_parent(parent_pid: int | None = None) -> None:
+    """A worker ends with its parent, however the parent ends (SIGKILL, a crash: issue 27 row
+    11 found a bench's workers running 30 min after a `timeout`): Linux's PR_SET_PDEATHSIG
+    sends this process SIGTERM when the parent goes; a parent already gone ends it now."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG = 1 (linux/prctl.h)
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return
+    if parent_pid is not None and os.getppid() != parent_pid:
+        os._exit(1)
 
 
 def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], jobs: int | None = None, desc: str = "runs",
@@ -71,7 +87,7 @@ def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], jobs: int | None = None,
 def _run_pool(fn: Callable[[T], R], tasks: Sequence[T], n_jobs: int, bar: Any) -> list[R]:
     results: dict[int, R] = {}
     pool = ProcessPoolExecutor(max_workers=n_jobs, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_worker_init)
+                               initializer=_worker_init, initargs=(os.getpid(),))
     try:
         pending: dict[Future[R], int] = {pool.submit(fn, t): k for k, t in enumerate(tasks)}
         while pending:

@@ -70,7 +70,7 @@ def _pool(fn: Callable[[Any], dict[str, Any]], tasks: Sequence[Any], on_result: 
     os.environ.update(WORKER_ENV)  # inherited by the spawned workers
     try:
         pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=_worker_init)
+                                   initializer=_worker_init, initargs=(os.getpid(),))
     finally:
         for k, v in saved.items():
             if v is None:
