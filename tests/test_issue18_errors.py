@@ -246,7 +246,10 @@ def test_replay_rate_out_of_range_and_the_shipped_bags_reproduce_in_full(tmp_pat
     n = s["reproduction"]["slip"]["recorded"]
     assert s["reproduction"]["slip"]["replayed"] == n and n >= 90
     s["reproduction"]["slip"]["replayed"], s["replay"]["missing_topics"] = 0, ["/radar/velocity"]
-    assert replay_problems(s) == [f"/slip: replayed 0 of the {n} recorded messages (missing from the bag: /radar/velocity)"]
+    assert replay_problems(s) == [
+        "the bag has no messages on /radar/velocity, which the replayed localiser (wheel-odometry) needs: "
+        "its result is not a replay of wheel-odometry",
+        f"/slip: replayed 0 of the {n} recorded messages (missing from the bag: /radar/velocity)"]
 
 
 # ---------------------------------------------------------------- 9, 12: node

@@ -397,3 +397,91 @@ def test_row11_pool_workers_end_with_their_parent_even_on_sigkill(tmp_path: Path
             os.killpg(p.pid, signal.SIGKILL)  # whatever is left of the test's process group
         except ProcessLookupError:
             pass
+
+
+# ---------------------------------------------------------------- rows 12-16: bags checked for what they claim
+
+SQUARE = ROOT / "bags" / "square_wheel-odometry_grass_20s.mcap"
+
+
+def _copy_with_schema_text(src: Path, dst: Path, topic: str, text: bytes) -> None:
+    """A copy of ``src`` (read with the mcap library) whose ``topic`` keeps its schema name but
+    gets another definition text."""
+    from mcap.reader import make_reader
+
+    from fitorobot_nav.bags import BagWriter
+
+    with open(src, "rb") as f:
+        reader = make_reader(f)
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        w = BagWriter(dst, profile="ros2", metadata=meta)
+        channels: dict[str, int] = {}
+        for schema, ch, msg in reader.iter_messages(log_time_order=False):
+            if ch.topic not in channels:
+                channels[ch.topic] = w.add_channel(ch.topic, schema.name, schema.encoding,
+                                                   text if ch.topic == topic else schema.data, "cdr",
+                                                   {"offered_qos_profiles": ""})
+            w.write(channels[ch.topic], msg.log_time, msg.publish_time, msg.data)
+    w.close()
+
+
+def test_row12_a_schema_text_rewritten_under_its_name_is_not_replayed(tmp_path: Path,
+                                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    """Row 12: a bag whose JointState schema text was rewritten (name kept) replayed "complete,
+    identical", exit 0: only the name was checked. Now the definitions are compared (rosbags'
+    parser: field names and types), so /joint_states is not replayed and the replay exits 3;
+    a comment added to the text changes nothing."""
+    import fitorobot_msgs_py as fm
+    from fitorobot_nav.bags import ros2
+
+    _, _, text = ros2.schema_of(fm.JointState)
+    edited = text.replace(b"float64[] velocity", b"float32[] velocity")
+    assert edited != text
+    bad, ok = tmp_path / "edited.mcap", tmp_path / "commented.mcap"
+    _copy_with_schema_text(SQUARE, bad, "/joint_states", edited)
+    _copy_with_schema_text(SQUARE, ok, "/joint_states", b"# a comment another tool wrote\n" + text)
+    rc, _, err = _cli(["replay", str(bad), "--fast", "--quiet", "--out", str(tmp_path / "r1")], capsys)
+    assert rc == 3, err
+    assert "on /joint_states could not be decoded" in err and "differs from this version's definition" in err, err
+    rc, _, err = _cli(["replay", str(ok), "--fast", "--quiet", "--out", str(tmp_path / "r2")], capsys)
+    assert rc == 0, err
+
+
+def test_row13_trailing_junk_after_a_bag_is_damage(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Row 13: 8 KB of junk appended to a bag: "complete", exit 0."""
+    bag = tmp_path / "junk.mcap"
+    shutil.copyfile(SQUARE, bag)
+    with open(bag, "ab") as f:
+        f.write(os.urandom(8192))
+    rc, out, err = _cli(["replay", str(bag), "--fast", "--quiet", "--out", str(tmp_path / "r")], capsys)
+    assert rc == 3, err
+    assert "8192 bytes of trailing data after the end of the MCAP file" in err, err
+    assert "damaged" in out and "complete," not in out
+
+
+@pytest.mark.parametrize("content", [b"", b"hello, this is text\n" * 20])
+def test_rows14_15_not_an_mcap_file_and_a_directory_say_so(content: bytes, tmp_path: Path,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    """Row 14: a text or empty file named .mcap spoke of a missing metadata record; row 15:
+    `replay DIR` said "does not exist"."""
+    bag = tmp_path / "fake.mcap"
+    bag.write_bytes(content)
+    rc, _, err = _cli(["replay", str(bag), "--quiet", "--out", str(tmp_path / "r")], capsys)
+    assert rc == 2 and "not an MCAP file" in err and "metadata" not in err, err
+    d = tmp_path / "rosbag2_dir"
+    d.mkdir()
+    shutil.copyfile(SQUARE, d / "run_0.mcap")
+    rc, _, err = _cli(["replay", str(d), "--quiet", "--out", str(tmp_path / "r")], capsys)
+    assert rc == 2 and "is a directory, not an MCAP file" in err and str(d / "run_0.mcap") in err, err
+    assert not (tmp_path / "r").exists()
+
+
+def test_row16_a_replay_without_the_topics_its_method_needs_exits_3(tmp_path: Path,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """Row 16: `replay` of the wheel-odometry bag with --localization vo-vc (no camera topics)
+    printed a localisation error and exited 0; `missing_topics` only inside summary.json."""
+    rc, _, err = _cli(["replay", str(SQUARE), "--localization", "vo-vc", "--fast", "--quiet",
+                       "--out", str(tmp_path / "r")], capsys)
+    assert rc == 3, err
+    assert "the bag has no messages on /groundcam/image_raw, /pancam/image_raw" in err, err
+    assert "its result is not a replay of vo-vc" in err

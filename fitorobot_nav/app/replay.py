@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from fitorobot_nav.bags import ros2
-from fitorobot_nav.bags.mcap_format import PART_SUFFIX, BagReader, RawMessage, ReadReport
+from fitorobot_nav.bags.mcap_format import PART_SUFFIX, BagReader, NotABag, RawMessage, ReadReport
 from fitorobot_nav.bags.recorder import RUN_METADATA
 from fitorobot_nav.params import ConfigError, from_mapping
 
@@ -270,17 +270,20 @@ class _Player:
             return
         pub.publish(msg)
 
-    def _class(self, topic: str, schema: str) -> type | None:
+    def _class(self, topic: str, schema: str, encoding: str = ros2.SCHEMA_ENCODING,
+               text: bytes | None = None) -> type | None:
         """The class to publish ``topic`` with: the bag's schema if it is the type the replayed
-        nodes take (None, and noted, if not)."""
+        nodes take, by name and by definition text (None, and noted, if not)."""
         if topic not in self.classes:
             cls = ros2.message_class(schema)
             want = self.bus.topic_type(topic)
-            if cls is not None and cls is want:
+            why = None if cls is None or cls is not want or text is None else ros2.schema_mismatch(cls, encoding, text)
+            if cls is not None and cls is want and why is None:
                 self.pubs[topic] = self.player.create_publisher(cls, topic)
             else:
                 cls = None
-                self.wrong_schema[topic] = f"{schema!r}, expected '{self.fm.ros_type_name(want)}'" if want else schema
+                self.wrong_schema[topic] = (f"{schema!r}: {why}" if why is not None else
+                                            f"{schema!r}, expected '{self.fm.ros_type_name(want)}'" if want else schema)
             self.classes[topic] = cls
         return self.classes[topic]
 
@@ -292,7 +295,7 @@ class _Player:
                 self.truth.append((m.log_time_ns, _pose(ros2.decode(self.fm.Odometry, m.data))))
             if m.topic not in self.play:
                 continue
-            cls = self._class(m.topic, m.schema_name)
+            cls = self._class(m.topic, m.schema_name, m.schema_encoding, m.schema_data)
             if cls is None:
                 self.undecodable[m.topic] = self.undecodable.get(m.topic, 0) + 1
                 continue
@@ -323,7 +326,10 @@ def replay(opts: ReplayOptions, progress: Callable[[float, float], None] | None 
     ``bus_hooks`` get the replay's bus once its nodes are built and the played topics chosen (the
     Foxglove view: it only subscribes, so nothing else changes)."""
     _check_options(opts)
-    reader = BagReader(opts.bag).scan_head()
+    try:
+        reader = BagReader(opts.bag).scan_head()
+    except NotABag as exc:
+        raise ConfigError(str(exc)) from None
     rec = _recorded_run(opts, reader)
     pl = _Player(opts, rec)
     for hook in bus_hooks:
@@ -454,6 +460,9 @@ def replay_problems(s: dict[str, Any]) -> list[str]:
         why = f" (schema {r['wrong_schema'][topic]})" if topic in r["wrong_schema"] else " (not valid CDR)"
         out.append(f"{n} messages on {topic} could not be decoded{why}: not replayed")
     missing = f" (missing from the bag: {', '.join(r['missing_topics'])})" if r["missing_topics"] else ""
+    if r["missing_topics"]:  # the method's inputs are not all there: its result is no replay of it
+        out.append(f"the bag has no messages on {', '.join(r['missing_topics'])}, which the replayed localiser "
+                   f"({r['localization_method']}) needs: its result is not a replay of {r['localization_method']}")
     for topic, c in s["reproduction"].items():
         if c["recorded"] > 0 and c["replayed"] < c["recorded"]:
             out.append(f"/{topic}: replayed {c['replayed']} of the {c['recorded']} recorded messages{missing}")

@@ -128,6 +128,12 @@ class RawMessage:
     publish_time_ns: int
     sequence: int
     data: bytes
+    schema_encoding: str = ""
+    schema_data: bytes = b""  # the schema's text (ros2msg): checked against the type, not only the name
+
+
+class NotABag(ValueError):
+    """The path is no MCAP file (a directory, an empty file, another format)."""
 
 
 @dataclass
@@ -220,8 +226,14 @@ class BagReader:
 
     def __init__(self, path: Path | str) -> None:
         self.path = Path(path)
+        if self.path.is_dir():
+            inside = sorted(p.name for p in self.path.glob("*.mcap"))
+            hint = (f": give the file, e.g. {self.path / inside[0]}" if inside else
+                    " (no .mcap file in it)")
+            raise NotABag(f"bag {self.path} is a directory, not an MCAP file{hint}")
         if not self.path.is_file():
             raise FileNotFoundError(f"bag {self.path} does not exist")
+        _check_magic(self.path)
         self.profile: str | None = None
         self.library: str | None = None
         self.metadata: dict[str, dict[str, str]] = {}
@@ -308,6 +320,17 @@ class BagReader:
                 return
             op, n = head[0], int.from_bytes(head[1:], "little")
             if op == Opcode.FOOTER:
+                end = pos + 9 + n + len(MCAP_MAGIC)  # the footer, then the closing magic
+                f.seek(pos + 9 + n)
+                if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                    rep.error = rep.error or f"no closing MCAP magic after the footer at byte {pos}"
+                    rep.good_bytes = pos
+                    return
+                if end != rep.file_bytes:  # something was appended to a finished bag
+                    rep.error = rep.error or (f"{rep.file_bytes - end} bytes of trailing data after the end "
+                                              f"of the MCAP file (byte {end} of {rep.file_bytes})")
+                    rep.good_bytes = end
+                    return
                 rep.good_bytes = rep.file_bytes
                 rep.complete = not rep.damaged_chunks
                 return
@@ -358,7 +381,8 @@ class BagReader:
             rep.last_log_time_ns = rec.log_time
             if rep.first_log_time_ns is None:
                 rep.first_log_time_ns = rec.log_time
-            return RawMessage(ch.topic, sc.name if sc else "", rec.log_time, rec.publish_time, rec.sequence, rec.data)
+            return RawMessage(ch.topic, sc.name if sc else "", rec.log_time, rec.publish_time, rec.sequence, rec.data,
+                              sc.encoding if sc else "", bytes(sc.data) if sc else b"")
         if isinstance(rec, Schema):
             self.schemas[rec.id] = rec
         elif isinstance(rec, Channel):
@@ -381,6 +405,23 @@ class BagReader:
 
 
 _OPCODES = {int(o) for o in Opcode}
+
+
+def _check_magic(path: Path) -> None:
+    """NotABag unless the file begins with the MCAP magic (the mcap library's own check)."""
+    from mcap.exceptions import InvalidMagic
+
+    size = path.stat().st_size
+    if size == 0:
+        raise NotABag(f"bag {path} is empty (0 bytes): not an MCAP file")
+    with open(path, "rb") as f:
+        try:
+            next(iter(StreamReader(f, record_size_limit=size).records), None)  # type: ignore[arg-type]
+        except InvalidMagic:
+            raise NotABag(f"bag {path} is not an MCAP file (it does not begin with the MCAP magic bytes; "
+                          f"{size} bytes)") from None
+        except Exception:  # an MCAP file damaged after its magic: the reader reports the damage
+            return
 
 
 def _parse_record(raw: bytes) -> list[Any]:
@@ -410,4 +451,4 @@ def _is_crc(exc: BaseException) -> bool:
     return isinstance(exc, zlib.error) or "CRC" in type(exc).__name__
 
 
-__all__ = ["BagReader", "BagWriter", "Chunk", "RawMessage", "ReadReport", "part_path"]
+__all__ = ["BagReader", "BagWriter", "Chunk", "NotABag", "RawMessage", "ReadReport", "part_path"]

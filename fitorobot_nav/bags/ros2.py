@@ -44,6 +44,30 @@ def message_class(schema_name: str) -> type | None:
         return None
 
 
+def schema_mismatch(cls: type, encoding: str, data: bytes) -> str | None:
+    """Why a bag's schema (its encoding and definition text) is not ``cls``'s, or None if it is.
+    The texts are compared as message definitions, parsed by rosbags' ros2msg parser (the
+    field names and types of the type and of each dependency), so that comments and layout
+    do not count and a renamed field, a changed type or a dropped field does."""
+    from rosbags.typesys import get_types_from_msg
+
+    name, want_enc, want = schema_of(cls)
+    if encoding != want_enc:
+        return f"schema encoding {encoding!r}, expected '{want_enc}'"
+    if data == want:
+        return None
+    try:
+        got = get_types_from_msg(data.decode("utf-8"), name)
+    except Exception as exc:  # unreadable text: not this type's definition
+        return f"schema text of {name} cannot be parsed ({type(exc).__name__}: {' '.join(str(exc).split())[:120]})"
+    ours = get_types_from_msg(want.decode("utf-8"), name)
+    for t in sorted(set(ours) | set(got)):
+        if got.get(t) != ours.get(t):
+            return (f"schema text of {name} differs from this version's definition of {t}"
+                    if t in got and t in ours else f"schema text of {name} {'lacks' if t in ours else 'adds'} {t}")
+    return None
+
+
 def decode(cls: type, data: bytes | memoryview) -> Any:
     return fm.deserialize(cls, data)
 
