@@ -19,13 +19,43 @@ from typing import Any, TypeVar
 T = TypeVar("T")
 
 
+def _unique_keys_loader() -> type:
+    """libyaml's safe loader (PyYAML's own without it) that refuses a key given twice in one
+    mapping: YAML 1.2 forbids it and PyYAML would keep the last silently (issue 27: an overlay
+    with ``ros__parameters:`` twice under one node lost the first block)."""
+    import yaml
+
+    base = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+    class UniqueKeyLoader(base):  # type: ignore[misc,valid-type]
+        def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+            if isinstance(node, yaml.MappingNode):
+                self.flatten_mapping(node)  # merge keys (<<) first: what they bring may be overridden
+                seen: dict[Any, Any] = {}
+                for key_node, _ in node.value:
+                    key = self.construct_object(key_node, deep=True)
+                    try:
+                        first = seen.setdefault(key, key_node)
+                    except TypeError:  # an unhashable key: the base class reports it
+                        continue
+                    if first is not key_node:
+                        raise yaml.constructor.ConstructorError(
+                            "while constructing a mapping", node.start_mark,
+                            f"found duplicate key {key!r} (first at line {first.start_mark.line + 1})",
+                            key_node.start_mark)
+            return super().construct_mapping(node, deep)
+
+    return UniqueKeyLoader
+
+
 def load_yaml(source: Any) -> Any:
     """A YAML document (text or an open file) with the safe constructors, through libyaml's
     parser when PyYAML has it (about 8x quicker: the configuration is parsed on every run,
-    every experiment worker and every node process)."""
+    every experiment worker and every node process); a key given twice in a mapping is a
+    ``yaml.YAMLError`` naming it and both lines."""
     import yaml
 
-    return yaml.load(source, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+    return yaml.load(source, Loader=_unique_keys_loader())
 
 
 class ConfigError(ValueError):

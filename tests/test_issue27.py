@@ -485,3 +485,124 @@ def test_row16_a_replay_without_the_topics_its_method_needs_exits_3(tmp_path: Pa
     assert rc == 3, err
     assert "the bag has no messages on /groundcam/image_raw, /pancam/image_raw" in err, err
     assert "its result is not a replay of vo-vc" in err
+
+
+# ---------------------------------------------------------------- rows 17-23: sweeps, overlays, options
+
+def test_row17_an_unknown_sweep_figure_is_refused_up_front(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    """Row 17: `figures: [tracking.nope]` ran every run, wrote an empty table and exited 0."""
+    _no_work(monkeypatch)
+    spec = tmp_path / "s.yaml"
+    spec.write_text("run: {duration: 3, localization: ground-truth}\nfactors: {controller: [fl]}\n"
+                    "seeds: [0]\nfigures: [tracking.nope]\n")
+    rc, _, err = _cli(["sweep", str(spec), "--quiet", "--out", str(tmp_path / "o")], capsys)
+    assert rc == 2, err
+    assert "figures[0] = 'tracking.nope'" in err and "has no figure 'nope'" in err and "mean_abs_ey_m" in err, err
+
+
+def test_row17_the_figure_list_covers_the_summaries_of_real_runs() -> None:
+    """The list the spec is checked against holds every figure of fused, vo-vc and ground-truth runs."""
+    from fitorobot_nav.app.launch import RunOptions, run
+    from fitorobot_nav.app.sweep.spec import FIGURE_KEYS, _check_figure, _Err
+    from fitorobot_nav.app.sweep.task import flatten
+
+    seen: set[str] = set()
+    for loc in ("fused", "vo-vc", "ground-truth"):
+        seen |= set(flatten(run(RunOptions(localization=loc, duration=2.0, controller="fl")).summary))
+    for name in sorted(seen):
+        _check_figure(_Err("test"), "figures[0]", name)  # raises for a figure the list lacks
+    blocks = {n.split(".")[0] for n in seen}
+    assert set(FIGURE_KEYS) <= blocks | {"certificate"}, set(FIGURE_KEYS) - blocks
+
+
+def test_row18_runs_csv_says_why_a_run_is_degraded(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Row 18: a sweep of degraded runs: runs.csv said not why. An MPC run started 0.5 m and
+    30 deg off the path: its one-step mismatch leaves W, degraded by the tube certificate."""
+    import csv
+
+    spec = tmp_path / "s.yaml"
+    spec.write_text("run: {duration: 4, localization: ground-truth, controller: mpc, initial_error: [0.5, 0.5, 30]}\n"
+                    "seeds: [0]\n")
+    rc, _, err = _cli(["sweep", str(spec), "--quiet", "--jobs", "1", "--out", str(tmp_path / "o")], capsys)
+    assert rc == 0, err
+    (row,) = list(csv.DictReader(open(tmp_path / "o" / "runs.csv", encoding="utf-8")))
+    assert row["status"] == "degraded" and "one-step mismatch left W" in row["reason"], row
+
+
+def test_row19_a_key_given_twice_in_an_overlay_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """Row 19: `ros__parameters:` twice under one node: the last silently won."""
+    _no_work(monkeypatch)
+    cfg = tmp_path / "dup.yaml"
+    cfg.write_text("controller:\n  ros__parameters:\n    period_s: 0.3\n  ros__parameters:\n    input_timeout_s: 2.0\n")
+    rc, _, err = _cli(["run", "--quiet", "--config", str(cfg), "--out", str(tmp_path / "o")], capsys)
+    assert rc == 2, err
+    assert f"config file {cfg}" in err and "found duplicate key 'ros__parameters' (first at line 2)" in err, err
+    assert 'line 4' in err
+
+
+def test_rows20_21_options_that_cannot_apply_and_experiment_options_exit_2(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """Row 20: an outage after the end of the run and `--rate` in-process were silently ignored;
+    row 21: `experiment ekm-vs-ckm --frames 3` exited 1."""
+    _no_work(monkeypatch)
+    for argv, words in ((["run", "--ground-camera-outage", "100:200", "--duration", "5"], "starts after the run ends"),
+                        (["run", "--rate", "0"], "--rate 0: applies to --transport dds|rclpy only"),
+                        (["run", "--rate", "2"], "an in-process run is not paced"),
+                        (["experiment", "ekm-vs-ckm", "--frames", "3"], "unrecognized arguments: --frames 3")):
+        rc, _, err = _cli([*argv, "--quiet", "--out", str(tmp_path / "o")], capsys)
+        assert rc == 2 and words in err and len(err.strip().splitlines()) == 1, (argv, err)
+    assert not (tmp_path / "o").exists()
+
+
+def test_row22_a_sigterm_before_the_figure_helper_is_ready_prints_no_traceback(
+        capfd: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """Row 22: a bad --config ended the run while the figure helper was still starting; about 1
+    start in 14 the helper got the SIGTERM with the parent's handler (cli's Terminated) still
+    installed and printed a traceback. Here the helper's start is slowed down (as under load)
+    so that the SIGTERM always lands in that window."""
+    import signal
+    import time
+
+    import fitorobot_nav.reporting.figure_worker as fw
+
+    real = fw._serve
+
+    def slow(*a: Any) -> None:
+        time.sleep(1.0)  # the parent's handlers are still this process's
+        real(*a)
+
+    monkeypatch.setattr(fw, "_serve", slow)
+    previous = signal.signal(signal.SIGTERM, cli._on_sigterm)
+    try:
+        figures = fw.BackgroundFigures()
+        time.sleep(0.2)
+        figures.__exit__(ValueError, ValueError("bad config"), None)  # terminate(): SIGTERM to the helper
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    err = capfd.readouterr().err
+    assert "Traceback" not in err and "Terminated" not in err, err
+
+
+def test_row22_a_deeply_nested_config_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    _no_work(monkeypatch)
+    cfg = tmp_path / "deep.yaml"
+    cfg.write_text("[" * 5000)
+    rc, _, err = _cli(["run", "--quiet", "--config", str(cfg), "--out", str(tmp_path / "o")], capsys)
+    assert rc == 2 and "Traceback" not in err and str(cfg) in err, err
+
+
+def test_row23_an_unwritable_home_hints_at_fitorobot_nav_cache(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """Row 23: HOME unwritable: exit 2 `[Errno 30] .../.cache` with no hint of FITOROBOT_NAV_CACHE."""
+    (tmp_path / "afile").write_text("x")
+    monkeypatch.delenv("FITOROBOT_NAV_CACHE", raising=False)
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path / "afile" / "home"))  # below a file: nothing can be made there
+    monkeypatch.setenv("MPLCONFIGDIR", str(tmp_path / "mpl"))
+    rc, _, err = _cli(["run", "--quiet", "--duration", "2", "--localization", "ground-truth",
+                       "--out", str(tmp_path / "o")], capsys)
+    assert rc == 2, err
+    assert "set FITOROBOT_NAV_CACHE to a writable folder" in err and str(tmp_path / "afile" / "home" / ".cache") in err

@@ -83,6 +83,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         slip_source=args.slip_source, ground_camera_outages=_outage_spans(args.ground_camera_outage),
     )
     opts.validate()
+    cfg = _applicable(args, opts)
     record = _check_record(args)
     from fitorobot_nav.reporting.figure_worker import BackgroundFigures
 
@@ -92,7 +93,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         progress = None if args.quiet else _progress_bar(f"{opts.scenario}/{opts.controller}/{opts.terrain}")
         view = _foxglove(args)
         try:
-            result = run(opts, progress=progress, out_dir=out.path, record=record, rate=args.rate,
+            result = run(opts, cfg, progress=progress, out_dir=out.path, record=record, rate=args.rate,
                          bus_hooks=[view.attach] if view is not None else ())
         except RunFailed as exc:
             return _keep_incomplete(out, exc.summary(), None if exc.result is None else exc.result.table, "run")
@@ -110,6 +111,27 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(_wrote(folder, ["summary.json", "trajectory.csv", *(p.name for p in plots)]))
     _print_recording(result.summary)
     return _recording_status(result.summary, _run_status(result.summary))
+
+
+def _applicable(args: argparse.Namespace, opts: Any) -> Any:
+    """The configuration, loaded before any helper process starts (a bad --config is one line,
+    exit 2), and the options that cannot apply refused (exit 2) rather than silently ignored:
+    --rate paces the multi-process transports only; an outage that starts after the run ends."""
+    from fitorobot_nav.app.launch import load_config
+
+    cfg = load_config(opts.config, opts.profile)
+    if opts.transport == "inproc" and args.rate != 1.0:
+        raise ConfigError(f"--rate {args.rate:g}: applies to --transport dds|rclpy only (an in-process run "
+                          "is not paced: it runs as fast as it can)")
+    if opts.duration is not None:
+        for a, b in opts.ground_camera_outages:
+            if a >= opts.duration:
+                raise ConfigError(f"--ground-camera-outage {a:g}:{b:g}: starts after the run ends "
+                                  f"(--duration {opts.duration:g} s): it would have no effect")
+            if b > opts.duration:
+                print(f"fitorobot-nav: warning: --ground-camera-outage {a:g}:{b:g}: the run ends at "
+                      f"{opts.duration:g} s, before the outage does", file=sys.stderr)
+    return cfg
 
 
 def _outage_spans(texts: Sequence[str] | None) -> tuple[tuple[float, float], ...]:
@@ -205,8 +227,9 @@ def _experiment_arguments(name: str, extra: Sequence[str]) -> dict[str, object]:
     mod = importlib.import_module(EXPERIMENTS[name].split(":")[0])
     add = getattr(mod, "add_arguments", None)
     if add is None:
-        if extra:
-            raise SystemExit(f"fitorobot-nav experiment {name}: error: unrecognized arguments: {' '.join(extra)}")
+        if extra:  # a user error: exit 2, as every other one
+            raise ConfigError(f"experiment {name}: unrecognized arguments: {' '.join(extra)} "
+                              "(it takes no options of its own; see 'fitorobot-nav experiment --help')")
         return {}
     p = argparse.ArgumentParser(prog=f"fitorobot-nav experiment {name}", add_help=False)
     add(p)
@@ -645,9 +668,25 @@ def _main(argv: Sequence[str] | None) -> int:
         return 2
     except Exception as exc:
         if isinstance(exc, OSError):  # a missing file, a full disk while writing the output folder
-            print(f"fitorobot-nav: error: {exc}", file=sys.stderr)
+            print(f"fitorobot-nav: error: {exc}{_cache_hint(exc)}", file=sys.stderr)
             return 2
         raise
+
+
+def _cache_hint(exc: OSError) -> str:
+    """A cache folder that cannot be written (an unwritable or read-only HOME): say where it
+    comes from and how to move it."""
+    from fitorobot_nav.app.launch import cache_dir
+
+    try:
+        cache = cache_dir().absolute()
+        name = Path(os.fsdecode(exc.filename)).absolute() if exc.filename else None
+    except (OSError, RuntimeError, TypeError):
+        return ""
+    if name is None or not (name == cache or cache in name.parents or name in cache.parents):
+        return ""
+    return (f" (the cache of offline designs and textures, {cache}, cannot be written: set FITOROBOT_NAV_CACHE "
+            "to a writable folder)")
 
 
 def command(argv: Sequence[str] | None = None) -> int:

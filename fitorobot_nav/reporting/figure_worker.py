@@ -53,6 +53,10 @@ def _serve(conns: Sequence[Connection], parents: Sequence[Connection]) -> None:
     """The first helper: imports matplotlib, then forks one copy of itself per further group."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it ends this process
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the parent's terminate() ends it quietly
+    # SIGTERM was blocked across the fork (BackgroundFigures): one sent before this point (a bad
+    # --config ends the run at once) was held, not run through the parent's handler, which
+    # printed a "Terminated" traceback from the helper (issue 27 row 22); now it ends it quietly
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
     for conn in parents:  # the parent's ends, inherited by fork: closed, so that the parent's
         conn.close()  # close() reaches every helper as an end of file (no helper outlives it)
     gc.freeze()  # the parent's objects stay shared: no copy-on-write from this process's collector
@@ -87,6 +91,7 @@ class BackgroundFigures:
             return
         ctx = multiprocessing.get_context("fork")
         pipes = [ctx.Pipe() for _ in self.groups]
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})  # inherited by the helper: see _serve
         try:
             self._proc = ctx.Process(target=_serve, args=([p[1] for p in pipes], [p[0] for p in pipes]),
                                      daemon=True)
@@ -94,6 +99,8 @@ class BackgroundFigures:
             self._conns = [p[0] for p in pipes]
         except OSError:
             self._proc = None
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
         for p in pipes:
             p[1].close()
 

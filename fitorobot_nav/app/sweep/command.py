@@ -47,7 +47,7 @@ def build_rows(spec: SweepSpec, tasks: Sequence[Any], records: Mapping[str, Mapp
         rec = records[t.key]
         figs = rec.get("figures", {})
         row: dict[str, Any] = {"cell": t.cell, **{k: _factor_cell(v) for k, v in t.factors}, "seed": t.seed,
-                               "key": t.key, "status": rec["status"], "error": rec.get("error")}
+                               "key": t.key, "status": rec["status"], "reason": _reason(rec), "error": rec.get("error")}
         failed = rec["status"] == "failed"
         for f in figure_names:
             v = figs.get(f)
@@ -59,10 +59,20 @@ def build_rows(spec: SweepSpec, tasks: Sequence[Any], records: Mapping[str, Mapp
     return rows
 
 
+def _reason(rec: Mapping[str, Any]) -> str | None:
+    """Why a run is not ok: a failed run's error, a degraded run's status reasons (None if ok)."""
+    if rec.get("status", "ok") == "ok":
+        return None
+    if rec.get("error"):
+        return str(rec["error"])
+    reasons = rec.get("status_reasons")
+    return "; ".join(reasons) if reasons else "(not recorded: a run stored by an older version)"
+
+
 def figure_columns(rows: Sequence[Mapping[str, Any]], spec: SweepSpec) -> list[str]:
     if not rows:
         return []
-    skip = {"cell", "seed", "key", "status", "error", *spec.factor_keys}
+    skip = {"cell", "seed", "key", "status", "reason", "error", *spec.factor_keys}
     return [k for k in rows[0] if k not in skip]
 
 

@@ -46,7 +46,28 @@ OPTION_KEYS = ("scenario", "controller", "terrain", "localization", "slip_source
                "profile", "config")
 # the summary's blocks of figures (task.flatten), for checking `figures` before running
 FIGURE_BLOCKS = ("tracking", "localization", "plant", "slip", "compute", "constraints", "faults", "inputs", "vision",
-                 "controller_status", "controller_diagnostics_max")
+                 "controller_status", "controller_diagnostics_max", "certificate")
+#: the keys of the blocks whose keys do not depend on the run (a test checks them against the
+#: summaries of fused, vo-vc and ground-truth runs); ``PREFIX.*``: any key under PREFIX
+FIGURE_KEYS: dict[str, tuple[str, ...]] = {
+    "tracking": ("max_abs_ey_m", "mean_abs_eth_deg", "mean_abs_ex_m", "mean_abs_ey_m", "mean_eth_deg", "mean_ex_m",
+                 "mean_ey_m", "std_eth_deg", "std_ex_m", "std_ey_m"),
+    "localization": ("final_position_error_m", "mean_abs_heading_error_deg", "mean_position_error_m",
+                     "nees_heading_inside_95_pct", "nees_heading_mean", "nees_position_inside_95_pct",
+                     "nees_position_mean", "nees_samples", "nees_skipped", "position_error_within_2sigma_pct",
+                     "relative_error_pct"),
+    "plant": ("cameras_rendered", "max_abs_sideslip_deg", "mean_abs_lateral_velocity_mps"),
+    "slip": ("estimated_mean_pct", "held_messages", "invalid_messages", "mae_left_pp", "mae_right_pp", "messages",
+             "sign_ok_left", "sign_ok_right", "true_mean_left_pct", "true_mean_right_pct"),
+    "compute": ("controller_ms_median", "controller_ms_p99", "localiser_frame_ms_median", "localiser_frame_ms_p99"),
+    "constraints": ("input_violations", "state_violations"),
+    "faults": ("command_timeouts", "evaluation_rejected_messages", "frozen_truth_samples", "rejected_messages"),
+    "inputs": ("controller_ticks", "idle_fraction", "idle_ticks", "max_age_s.*", "stale_fraction.*", "stale_ticks.*"),
+    "vision": ("flagged_frames", "frames", "lost_frames", "outliers", "rejected_by_reason.*"),
+    "certificate": ("controller_steps", "mismatch_checked_steps", "mismatch_inside_W_fraction",
+                    "mismatch_inside_W_steps", "mismatch_outside_W_steps", "params_clipped_steps",
+                    "range_checked_steps", "slip_clipped_steps", "speed_clipped_steps"),
+}
 FIGURE_SCALARS = ("distance_m", "reference_length_m", "sim_time_s", "wall_time_s", "track_saturated_steps")
 DEFAULT_FIGURES = ("tracking.mean_abs_ex_m", "tracking.mean_abs_ey_m", "tracking.mean_abs_eth_deg",
                    "tracking.max_abs_ey_m")
@@ -244,6 +265,11 @@ def _check_figure(err: _Err, path: str, name: Any) -> None:
                                          and "." in name):
         raise err(path, name, f"not a summary figure: BLOCK.KEY with BLOCK one of {', '.join(FIGURE_BLOCKS)}, "
                               f"or one of {', '.join(FIGURE_SCALARS)} (summary.json's figures)")
+    block, _, key = name.partition(".")
+    keys = FIGURE_KEYS.get(block)
+    if keys is not None and not any(key == k or k.endswith(".*") and key.startswith(k[:-1]) and len(key) > len(k) - 1
+                                    for k in keys):
+        raise err(path, name, f"the summary's block '{block}' has no figure '{key}'; its figures: {', '.join(keys)}")
 
 
 def load_spec(path: str | Path) -> SweepSpec:

@@ -136,7 +136,9 @@ def run_task(task: RunTask) -> dict[str, Any]:
 
         opts, cfg, terrain = prepare(task)
         r = run(opts, cfg=cfg, terrain_override=terrain)
-        rec: dict[str, Any] = {"status": r.summary.get("status", "ok"), "error": None, "figures": flatten(r.summary)}
+        rec: dict[str, Any] = {"status": r.summary.get("status", "ok"), "error": None, "figures": flatten(r.summary),
+                               # why a run is degraded (runs.csv "reason"), as its summary says
+                               "status_reasons": [str(x) for x in r.summary.get("status_reasons", [])]}
     except Exception as exc:  # recorded, the sweep goes on
         msg = " ".join(str(exc).split()) or "(no message)"
         rec = {"status": "failed", "error": f"{type(exc).__name__}: {msg[:600]}", "figures": {}}
