@@ -620,7 +620,7 @@ def _start_recorder(bus: Any, record: str | Path, run_info: Mapping[str, Any] | 
 
     table: dict[str, tuple[type, tuple[QoS, ...]]] = {}
     # one row per writer where the backend can say (dds): one offered_qos_profiles entry each
-    for info in getattr(bus, "publications", bus.topics)():
+    for info in (getattr(bus, "publications", None) or bus.topics)():  # lazily: not every backend has both
         try:
             cls = get_type(info.type_name)
         except KeyError:
