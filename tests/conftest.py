@@ -13,6 +13,10 @@ settings.register_profile("ci", deadline=None, derandomize=True, print_blob=True
 settings.register_profile("dev", deadline=None)
 settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
+# DDS in the tests stays on lo, without multicast (runtime/discovery.py): the default is Jazzy's
+# (multicast on the host's network). Tests of the default remove this in namespaces they make.
+os.environ.setdefault("FITOROBOT_NAV_DISCOVERY", "loopback")
+
 
 def count_colour(png, rgb, tol=0.15):
     """Pixels of a PNG within ``tol`` of the colour ``rgb`` (0-1): a figure's curves are there

@@ -47,8 +47,12 @@ JAZZY_SUBNET = ("<CycloneDDS><Domain><Discovery><ParticipantIndex>auto</Particip
 
 def test_discovery_config_is_rmw_cyclonedds_text() -> None:
     loop = "LOOPBACK"
-    assert domain_config({}, loop) == loop  # our default: loopback
-    assert domain_config({"CYCLONEDDS_URI": "file:///x.xml"}, loop) is None  # Cyclone reads it itself
+
+    def domain_config(env: dict[str, str], _loop: str) -> str:  # rmw's text alone (no KEEP_INITIAL_PEERS)
+        options = options_from_environment(env)
+        assert options is not None
+        return rmw_cyclonedds_config(options, env.get("CYCLONEDDS_URI", ""))
+
     assert domain_config({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}, loop) == JAZZY_SUBNET
     assert domain_config({"ROS_AUTOMATIC_DISCOVERY_RANGE": ""}, loop) == JAZZY_SUBNET  # rcl: empty -> SUBNET
     assert domain_config({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "CYCLONEDDS_URI": "file:///x.xml"},
@@ -67,6 +71,24 @@ def test_discovery_config_is_rmw_cyclonedds_text() -> None:
         "</Discovery></Domain></CycloneDDS>,")
     # SYSTEM_DEFAULT: no fragment at all, only CYCLONEDDS_URI (empty: Cyclone's defaults)
     assert domain_config({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT", "ROS_STATIC_PEERS": "10.0.0.7"}, loop) == ""
+
+
+def test_our_configuration_is_jazzys_default_plus_kept_initial_peers() -> None:
+    """No ROS variable: Jazzy's default (SUBNET) fragment; FITOROBOT_NAV_DISCOVERY=loopback: ours;
+    every configuration we build keeps its initial peers (Cyclone 11 would prune them after 30 s),
+    placed before CYCLONEDDS_URI's part so that an explicit setting there still wins."""
+    from fitorobot_nav.params import ConfigError
+    from fitorobot_nav.runtime.discovery import KEEP_INITIAL_PEERS
+
+    loop = "<CycloneDDS>LOOP</CycloneDDS>"
+    assert domain_config({}, loop) == JAZZY_SUBNET + KEEP_INITIAL_PEERS + ","
+    assert domain_config({"FITOROBOT_NAV_DISCOVERY": "loopback"}, loop) == KEEP_INITIAL_PEERS + "," + loop
+    assert domain_config({"CYCLONEDDS_URI": "file:///x.xml"}, loop) is None  # Cyclone reads it itself
+    assert domain_config({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "CYCLONEDDS_URI": "file:///x.xml",
+                          "FITOROBOT_NAV_DISCOVERY": "loopback"}, loop) == JAZZY_SUBNET + KEEP_INITIAL_PEERS + ",file:///x.xml"
+    assert domain_config({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT"}, loop) == KEEP_INITIAL_PEERS
+    with pytest.raises(ConfigError, match="FITOROBOT_NAV_DISCOVERY='lo'"):
+        domain_config({"FITOROBOT_NAV_DISCOVERY": "lo"}, loop)
 
 
 def test_discovery_environment_as_rcl_reads_it(capsys: pytest.CaptureFixture[str]) -> None:

@@ -196,6 +196,10 @@ def _one_topic(kind: str, name: str, cls: type, make: Any, me: Any, tr: Any, spi
 def bench_transports(quick: bool) -> tuple[dict[str, list[float]], dict[str, float]]:
     """bench.py provider: inproc and dds, /cmd_vel and 320x240 images."""
     n_lat, n_thr = (50, 1) if quick else (500, 10)  # n_thr: tenths of BURST
+    import os
+
+    # a bench stays on lo (runtime/discovery.py: the default multicasts on the host's network)
+    os.environ.setdefault("FITOROBOT_NAV_DISCOVERY", "loopback")
     samples: dict[str, list[float]] = {}
     ratios: dict[str, float] = {}
     for kind in ("inproc", *DDS_KINDS):

@@ -11,11 +11,21 @@ init.c] and turned into Cyclone XML exactly as rmw_cyclonedds_cpp does
 - the deprecated ``ROS_LOCALHOST_ONLY=1`` wins over both (LOCALHOST, no peers), as in rcl;
 - the fragment, then ``,`` and the value of ``CYCLONEDDS_URI`` (may be empty) appended.
 
-Our default differs on purpose: when none of the three ROS variables is set, the stack stays
-on loopback (``LOOPBACK_CONFIG`` in runtime/dds.py: a simulation does not multicast onto a lab
-network unasked, as Humble's ``ROS_LOCALHOST_ONLY=1`` behaved); with only ``CYCLONEDDS_URI``
-set, that configuration alone is used. ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` gives a
-default Jazzy node's configuration, reachable from another machine.
+Our default is Jazzy's: when none of the three ROS variables is set, the configuration is the
+one rmw_cyclonedds builds for a default Jazzy node (SUBNET: multicast discovery on the
+interface Cyclone picks, participant index auto, up to 32), so a default Jazzy node on the
+same host or the same subnet (Fast DDS or Cyclone) sees our nodes, as it sees another default
+Jazzy node (docs/runtime.md, "On a user's network"). With only ``CYCLONEDDS_URI`` set, that
+configuration alone is used. ``FITOROBOT_NAV_DISCOVERY=loopback`` (the project's switch, below
+the ROS variables) keeps every participant on ``lo`` without multicast (``LOOPBACK_CONFIG`` in
+runtime/dds.py): the test suite and the benches set it, so they never multicast on a host's
+network.
+
+One addition to rmw's text, in every configuration we build: ``Discovery/InitialLocatorPruneDelay``
+1 h (:data:`KEEP_INITIAL_PEERS`). Cyclone 11 stops announcing itself to an initial peer
+(``127.0.0.1``, a static peer) that has not answered within 30 s; Jazzy's Cyclone 0.10.5 has no
+such pruning and keeps announcing, so without it a Jazzy node started 30 s after our launch
+never found it (measured, issue 30).
 """
 
 from __future__ import annotations
@@ -29,6 +39,11 @@ RANGES = ("SUBNET", "LOCALHOST", "OFF", "SYSTEM_DEFAULT")
 RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 PEERS_ENV = "ROS_STATIC_PEERS"
 LOCALHOST_ONLY_ENV = "ROS_LOCALHOST_ONLY"
+PROJECT_ENV = "FITOROBOT_NAV_DISCOVERY"
+PROJECT_VALUES = ("loopback", "jazzy")
+#: Cyclone 11 prunes unanswered initial locators after 30 s; 0.10.5 (Jazzy's) never does
+KEEP_INITIAL_PEERS = ("<CycloneDDS><Domain><Discovery><InitialLocatorPruneDelay>3600 s</InitialLocatorPruneDelay>"
+                      "</Discovery></Domain></CycloneDDS>")
 #: rmw_discovery_options.h RMW_DISCOVERY_OPTIONS_STATIC_PEERS_MAX_LENGTH (incl. the NUL)
 STATIC_PEER_MAX_LENGTH = 256
 
@@ -123,12 +138,30 @@ def rmw_cyclonedds_config(options: DiscoveryOptions, cyclonedds_uri: str = "") -
     return config + cyclonedds_uri
 
 
+def _with_kept_peers(config: str) -> str:
+    """``config`` (fragments separated by commas, the last may be CYCLONEDDS_URI's value) with
+    :data:`KEEP_INITIAL_PEERS` before the user's part, so an explicit setting still wins."""
+    head, sep, uri = config.rpartition("</CycloneDDS>,")
+    if sep:
+        return f"{head}</CycloneDDS>,{KEEP_INITIAL_PEERS},{uri}"
+    return f"{KEEP_INITIAL_PEERS},{config}" if config else KEEP_INITIAL_PEERS
+
+
 def domain_config(env: Mapping[str, str], loopback_config: str) -> str | None:
-    """The Cyclone configuration for our participants: rmw's for Jazzy's switches, else our
-    loopback default, or None (Cyclone reads CYCLONEDDS_URI itself) when only that is set."""
+    """The Cyclone configuration for our participants: rmw's for Jazzy's switches (none set:
+    Jazzy's default, SUBNET), our loopback one with ``FITOROBOT_NAV_DISCOVERY=loopback``, or
+    None (Cyclone reads CYCLONEDDS_URI itself) when only that is set; initial peers are kept
+    (:data:`KEEP_INITIAL_PEERS`) in every configuration we build."""
+    from fitorobot_nav.params import ConfigError
+
     options = options_from_environment(env)
     if options is not None:
-        return rmw_cyclonedds_config(options, env.get("CYCLONEDDS_URI", ""))
+        return _with_kept_peers(rmw_cyclonedds_config(options, env.get("CYCLONEDDS_URI", "")))
     if env.get("CYCLONEDDS_URI"):
         return None
-    return loopback_config
+    project = env.get(PROJECT_ENV, "jazzy") or "jazzy"
+    if project not in PROJECT_VALUES:
+        raise ConfigError(f"{PROJECT_ENV}={project!r} is not one of {', '.join(PROJECT_VALUES)}")
+    if project == "loopback":
+        return _with_kept_peers(loopback_config)
+    return _with_kept_peers(rmw_cyclonedds_config(DiscoveryOptions("SUBNET")))
