@@ -1,4 +1,5 @@
-"""One conformance suite over every backend: inproc (QoS honoured), dds, rclpy (when present).
+"""One conformance suite over every backend: inproc (QoS honoured), dds, rclpy (the real rclpy
+from PyPI: skipped where it is not installed, failed on CI, tests/rclpy_support.py).
 
 publish/subscribe, QoS depth and reliability, timers (create, cancel, destroy), parameters,
 the clock (use_sim_time: /clock drives timers), shutting one node down. DDS runs on the
@@ -8,17 +9,17 @@ wall-clock assertions: waits are bounded by generous timeouts, counts on sim tim
 
 from __future__ import annotations
 
-import importlib.util
 import time
 
 import pytest
+from rclpy_support import rclpy_param
 
 from fitorobot_msgs_py import Clock, Twist, time_from_nanoseconds
 from fitorobot_nav.runtime.api import QoS, make_transport
 
-HAS_RCLPY = importlib.util.find_spec("rclpy") is not None
-BACKENDS = ["inproc", "dds", pytest.param("rclpy", marks=pytest.mark.skipif(
-    not HAS_RCLPY, reason="rclpy is not installed here (no ROS 2 on this machine)"))]
+BACKENDS = ["inproc", "dds", rclpy_param()]
+#: backends on DDS, for the cases inproc has no counterpart of (/clock from another process)
+DDS_BACKENDS = ["dds", rclpy_param()]
 WAIT_S = 20.0  # generous bound for anything that needs discovery on a loaded machine
 
 
@@ -113,8 +114,12 @@ def _free_domain():
 
 
 @pytest.fixture
-def domain(monkeypatch, _free_domain):
+def domain(monkeypatch, _free_domain, request):
     monkeypatch.setenv("ROS_DOMAIN_ID", str(_free_domain))
+    callspec = getattr(request.node, "callspec", None)
+    if callspec is not None and callspec.params.get("kind") == "rclpy":
+        # Fast DDS on the host's network: Jazzy's localhost-only range (no multicast)
+        monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
 def _matched(h: Harness, pub, recv: list) -> None:
@@ -252,5 +257,33 @@ def test_one_node_shuts_down_the_others_keep_running(kind, domain):
         assert got_c[-3:] == [0.0, 1.0, 2.0]
         with pytest.raises(RuntimeError, match="destroyed"):
             b.create_timer(0.1, lambda: None)
+    finally:
+        h.close()
+
+
+@pytest.mark.parametrize("kind", DDS_BACKENDS)
+def test_sim_time_jump_fires_every_missed_period_at_its_own_time(kind, domain):
+    """/clock jumps 0 -> 1 s in one message: a 0.1 s timer fires ten times, each seeing its own
+    due time, in order (rcl's own timers would fire once and skip the rest)."""
+    h = Harness(kind, use_sim_time=True)
+    try:
+        n = h.node(1, "timed", {"use_sim_time": True})
+        fired: list[float] = []
+        n.create_timer(0.1, lambda: fired.append(round(n.now(), 6)))
+        h.clock_to(0.0)
+        h.clock_to(1.0, step_s=1.0)
+        assert fired == pytest.approx([0.1 * k for k in range(1, 11)])
+    finally:
+        h.close()
+
+
+@pytest.mark.parametrize("kind", DDS_BACKENDS)
+def test_clock_is_seen_by_a_transport_with_no_node(kind, domain):
+    """now_ns / clock_seen belong to the transport (a launcher asks before it makes a node)."""
+    h = Harness(kind, use_sim_time=True)
+    try:
+        assert not h.transports[0].clock_seen and h.transports[0].now_ns() == 0
+        h.clock_to(0.5, step_s=0.5)
+        assert h.transports[0].clock_seen and h.transports[0].now_ns() == 500_000_000
     finally:
         h.close()

@@ -25,7 +25,11 @@ One addition to rmw's text, in every configuration we build: ``Discovery/Initial
 1 h (:data:`KEEP_INITIAL_PEERS`). Cyclone 11 stops announcing itself to an initial peer
 (``127.0.0.1``, a static peer) that has not answered within 30 s; Jazzy's Cyclone 0.10.5 has no
 such pruning and keeps announcing, so without it a Jazzy node started 30 s after our launch
-never found it (measured, issue 30).
+never found it (measured, issue 30). And one for LOCALHOST without static peers: our
+participants on 127.0.0.1 only (:data:`LOOPBACK_INTERFACE`). rmw's LOCALHOST text leaves the
+interface to Cyclone, which advertises the host's LAN address; a Fast DDS peer on LOCALHOST
+(rmw_fastrtps: shared memory and UDP on localhost) never reached it (measured in a namespace
+with lo and a veth: 0 /cmd_vel of ours in 10 s; pinned to 127.0.0.1: 90, tests/test_jazzy_discovery.py).
 """
 
 from __future__ import annotations
@@ -44,6 +48,9 @@ PROJECT_VALUES = ("loopback", "jazzy")
 #: Cyclone 11 prunes unanswered initial locators after 30 s; 0.10.5 (Jazzy's) never does
 KEEP_INITIAL_PEERS = ("<CycloneDDS><Domain><Discovery><InitialLocatorPruneDelay>3600 s</InitialLocatorPruneDelay>"
                       "</Discovery></Domain></CycloneDDS>")
+#: LOCALHOST without static peers: our participants on the loopback interface only
+LOOPBACK_INTERFACE = ("<CycloneDDS><Domain><General><Interfaces><NetworkInterface address=\"127.0.0.1\"/></Interfaces>"
+                      "</General></Domain></CycloneDDS>")
 #: rmw_discovery_options.h RMW_DISCOVERY_OPTIONS_STATIC_PEERS_MAX_LENGTH (incl. the NUL)
 STATIC_PEER_MAX_LENGTH = 256
 
@@ -138,13 +145,13 @@ def rmw_cyclonedds_config(options: DiscoveryOptions, cyclonedds_uri: str = "") -
     return config + cyclonedds_uri
 
 
-def _with_kept_peers(config: str) -> str:
+def _with_kept_peers(config: str, extra: str = KEEP_INITIAL_PEERS) -> str:
     """``config`` (fragments separated by commas, the last may be CYCLONEDDS_URI's value) with
-    :data:`KEEP_INITIAL_PEERS` before the user's part, so an explicit setting still wins."""
+    ``extra`` before the user's part, so an explicit setting still wins."""
     head, sep, uri = config.rpartition("</CycloneDDS>,")
     if sep:
-        return f"{head}</CycloneDDS>,{KEEP_INITIAL_PEERS},{uri}"
-    return f"{KEEP_INITIAL_PEERS},{config}" if config else KEEP_INITIAL_PEERS
+        return f"{head}</CycloneDDS>,{extra},{uri}"
+    return f"{extra},{config}" if config else extra
 
 
 def domain_config(env: Mapping[str, str], loopback_config: str) -> str | None:
@@ -156,7 +163,10 @@ def domain_config(env: Mapping[str, str], loopback_config: str) -> str | None:
 
     options = options_from_environment(env)
     if options is not None:
-        return _with_kept_peers(rmw_cyclonedds_config(options, env.get("CYCLONEDDS_URI", "")))
+        extra = KEEP_INITIAL_PEERS
+        if options.automatic_discovery_range == "LOCALHOST" and not options.static_peers:
+            extra += "," + LOOPBACK_INTERFACE  # a Fast DDS LOCALHOST peer reaches only 127.0.0.1 locators
+        return _with_kept_peers(rmw_cyclonedds_config(options, env.get("CYCLONEDDS_URI", "")), extra)
     if env.get("CYCLONEDDS_URI"):
         return None
     project = env.get(PROJECT_ENV, "jazzy") or "jazzy"
