@@ -24,6 +24,7 @@ import numpy as np
 import yaml
 
 from fitorobot_nav.app.config_checks import check_consistency, check_duration, check_layout
+from fitorobot_nav.app.versions import numerical_versions
 from fitorobot_nav.core.control import registry
 from fitorobot_nav.core.control.base import Controller
 from fitorobot_nav.core.control.registry import (
@@ -612,6 +613,7 @@ def _result(opts: RunOptions, graph: GraphPlan, res: Mapping[str, Any], table: d
         "track_saturated_steps": res["track_saturated_steps"],
         "config_file": opts.config,
         "profile": graph.profile,  # config/profiles/<name>.yaml (--profile); None: the stack's defaults
+        "versions": numerical_versions(),  # app/versions.py: the numerical packages (requirements.lock)
         # every validated parameter of the run (defaults included), for reproducing it
         "parameters": graph.parameters,
     }

@@ -13,7 +13,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/fitorobot_nav"]),
         ("share/fitorobot_nav", ["package.xml"]),
-        ("share/fitorobot_nav/launch", ["launch/fitorobot_nav.app.launch.py"]),
+        ("share/fitorobot_nav/launch", ["launch/fitorobot_nav.launch.py"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

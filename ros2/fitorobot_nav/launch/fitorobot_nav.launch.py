@@ -1,6 +1,6 @@
 """ROS 2 launch file: the fitorobot-nav graph, one node per process, on sim time.
 
-    ros2 launch fitorobot_nav fitorobot_nav.app.launch.py scenario:=circle controller:=fl \
+    ros2 launch fitorobot_nav fitorobot_nav.launch.py scenario:=circle controller:=fl \
         terrain:=gravel localization:=vo-vc seed:=0 config:=/path/overlay.yaml rate:=1.0
 
 The node parameters are those `fitorobot-nav launch` gives its processes (built by
