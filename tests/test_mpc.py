@@ -26,6 +26,13 @@ ROBOT = RobotParams()
 
 @pytest.fixture(scope="module")
 def design() -> TubeDesign:
+    # the book's model (2.28), instantaneous input: the tube's theory on the linear model
+    return design_tube_mpc(MpcParams(track_response=()), ROBOT)
+
+
+@pytest.fixture(scope="module")
+def design_lag() -> TubeDesign:
+    # the configured prediction: the closed track loops' response in the model (issue 25)
     return design_tube_mpc(MpcParams(), ROBOT)
 
 
@@ -164,9 +171,11 @@ def test_monte_carlo_linear_model(design, corners):
     assert checks == 6 * 5 * design.horizon
 
 
-def test_osqp_matches_an_independent_cvxpy_formulation(design):
+@pytest.mark.parametrize("lag", [False, True])
+def test_osqp_matches_an_independent_cvxpy_formulation(design, design_lag, lag):
     from fitorobot_nav.core.control.tube_cvxpy import ParametrisedQp
 
+    design = design_lag if lag else design
     rng = np.random.default_rng(3)
     ctrl = TubeMpcController(design)
     ref = ParametrisedQp(design)
@@ -176,8 +185,10 @@ def test_osqp_matches_an_independent_cvxpy_formulation(design):
     for _ in range(200):
         v_ref = rng.uniform(lo_v, hi_v, (n, 2))
         e0 = rng.uniform(-1, 1, 3) * np.array([0.2, 0.2, np.radians(8)])
-        z, level, _ = ctrl.solve(e0, v_ref)
-        g_ref, status = ref.solve(e0, v_ref)
+        # the commands of the last periods (body v, omega near the reference's)
+        past = np.array([0.5 * v_ref[0].sum(), (v_ref[0, 0] - v_ref[0, 1]) / design.b]) + rng.normal(0, 0.05, (3, 2))
+        z, level, _ = ctrl.solve(e0, v_ref, past if lag else None)
+        g_ref, status = ref.solve(e0, v_ref, past if lag else None)
         if g_ref is None:  # infeasible start: OSQP must not claim a solution either
             assert z is None or level != "osqp"
             continue

@@ -124,6 +124,8 @@ class EvaluationNode:
                      "params_clipped_steps": 0, "speed_clipped_steps": 0, "slip_clipped_steps": 0,
                      "range_checked_steps": 0}
         self.diag_max: dict[str, float] = {}
+        self._exceedances: list[dict[str, Any]] = []  # steps whose mismatch left W (issue 25)
+        self._w_coverage: float | None = None
         self.node_status: dict[str, NodeStatus] = {}
         self.localiser = _LocaliserStats()
         self.localisers = {name: _LocaliserStats() for name in (extra_localisers or {})}
@@ -212,6 +214,7 @@ class EvaluationNode:
         cert = self.cert
         cert["controller_steps"] += 1
         cert["params_clipped_steps"] += int(bool(m.params_clipped))
+        self._record_exceedance(m)
         for k, v in zip(m.keys, m.values):
             if k == "mismatch_margin":
                 cert["mismatch_checked_steps"] += 1
@@ -221,11 +224,30 @@ class EvaluationNode:
                 # a controller with certified parameter ranges (LMI, MPC) reports both keys
                 cert["range_checked_steps"] += int(k == "slip_clipped")
 
+    def _record_exceedance(self, m: ControllerDiagnostics) -> None:
+        """Each step whose one-step mismatch left W: when (stamp), which component and by how much
+        (|w| / W_j), kept for the summary (issue 25); and what W is (w_coverage: 1 = a bound)."""
+        d = dict(zip(m.keys, m.values))
+        if "w_coverage" in d:
+            self._w_coverage = float(d["w_coverage"])
+        if float(d.get("mismatch_margin", 0.0)) >= -1e-9:
+            return
+        ratios = {name: float(d.get(f"mismatch_ratio_{c}", 0.0)) for c, name in (("x", "x"), ("y", "y"), ("t", "theta"))}
+        comp = max(ratios, key=lambda c: ratios[c])
+        self._exceedances.append({"t_s": round(nanoseconds_from_time(m.header.stamp) * 1e-9, 3),
+                                  "step": self.cert["controller_steps"], "component": comp,
+                                  "ratio_to_W": round(ratios[comp], 3),
+                                  "stop_mode": bool(d.get("stop_mode", 0.0) > 0.5)})
+
     def certificate(self) -> dict[str, Any]:
         c: dict[str, Any] = dict(self.cert)
         n = c["mismatch_checked_steps"]
         c["mismatch_inside_W_steps"] = n - c["mismatch_outside_W_steps"]
         c["mismatch_inside_W_fraction"] = (c["mismatch_inside_W_steps"] / n) if n else None
+        ex = self._exceedances
+        c["W_coverage_level"] = self._w_coverage  # 1.0: W is a bound
+        c["exceedances"] = ex[:50]
+        c["worst_exceedance"] = max(ex, key=lambda r: r["ratio_to_W"]) if ex else None
         return c
 
     def _count_input_health(self, m: ControllerDiagnostics) -> None:

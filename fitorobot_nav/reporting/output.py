@@ -191,7 +191,15 @@ def certificate_rows(c: Mapping[str, Any]) -> list[tuple[str, str]]:
     n = int(c.get("mismatch_checked_steps", 0) or 0)
     if n:
         inside = int(c.get("mismatch_inside_W_steps", n - int(c.get("mismatch_outside_W_steps", 0))))
-        rows.append(("tube certificate: mismatch inside W", f"{inside} of {n} MPC steps ({100 * inside / n:.1f} %)"))
+        level = c.get("W_coverage_level")
+        kind = ("" if level is None else " (W a bound)" if float(level) >= 1.0
+                else f" (coverage figure: W is a {100 * float(level):g} % set, not a bound)")
+        rows.append(("tube certificate: mismatch inside W", f"{inside} of {n} MPC steps ({100 * inside / n:.1f} %){kind}"))
+        worst = c.get("worst_exceedance")
+        if worst:
+            rows.append(("tube certificate: worst step outside W",
+                         f"t = {worst['t_s']} s (step {worst['step']}{', stopping mode' if worst.get('stop_mode') else ''}): "
+                         f"{worst['component']} {worst['ratio_to_W']} x W"))
     steps = int(c.get("controller_steps", 0) or 0)
     clipped = int(c.get("params_clipped_steps", 0) or 0)
     if steps and (clipped or c.get("range_checked_steps")):

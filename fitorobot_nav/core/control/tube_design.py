@@ -34,7 +34,7 @@ from fitorobot_nav.params import check_choices, to_mapping
 
 FloatArray = NDArray[np.float64]
 
-FORMULATION_VERSION = "tube-mpc-5.22-v1"
+FORMULATION_VERSION = "tube-mpc-5.22-v2"  # v2: track response, stopping mode, self-contained JSON
 
 
 @dataclass(frozen=True)
@@ -55,6 +55,10 @@ class MpcParams:
         "range": (0.0, 10.0), "doc": "W = {|w_x| <= w_max[0] m, |w_y| <= w_max[1] m, |w_th| <= w_max[2] deg} "
                                      "(`experiment uncertainty` on the dynamic plant, VO+VC: the 99th percentile "
                                      "of the residuals, not a bound; docs/mpc.md); book 5.4: 0.0035 m, 0.25 deg"})
+    w_coverage: float = field(default=0.99, metadata={"range": (0.0, 1.0), "doc": (
+        "what w_max is: 1.0 = a bound (one step outside fails the certificate: the run is degraded); p < 1 = a set "
+        "covering a fraction p of the residuals (a coverage figure: degraded only when the steps outside are "
+        "improbable at p, binomial tail < 1e-3)")})
     e_max: tuple[float, float] = field(default=(0.5, 0.5), metadata={"range": (1e-3, 100.0), "doc": "state box E for e_x, e_y [m] (2.31)"})
     e_theta_max_deg: float = field(default=20.0, metadata={"range": (0.1, 180.0), "doc": "state box E for e_theta [deg] (2.31)"})
     q_m: tuple[float, float, float] = field(default=(1.0, 1.0, 1e-4), metadata={"range": (0.0, 1e6), "doc": "diag Q_M of (5.22) (book 5.4)"})
@@ -64,6 +68,19 @@ class MpcParams:
     rpi_max_iter: int = field(default=100, metadata={"range": (1, 10000), "doc": "pre-set iterations allowed for the terminal set (5.21)"})
     solver_eps: float = field(default=1e-6, metadata={"range": (1e-12, 1e-3), "doc": "OSQP eps_abs = eps_rel (well below the smallest tightening margin)"})
     solver_max_iter: int = field(default=20000, metadata={"range": (10, 10**6), "doc": "OSQP iteration limit"})
+    track_response: tuple[float, ...] = field(default=(-0.08, 0.12, 0.013), metadata={
+        "range": (-1.0, 1.0), "doc": "closed track-speed loops in the prediction: c_m, the interval mean of the tracks' "
+                                     "response to a command step, minus 1, m intervals after the step (per unit step); "
+                                     "[] = the book's instantaneous input (2.28). Fitted on commanded against measured "
+                                     "track speeds (`design tube-lag`; docs/mpc.md)"})
+    w_rest: tuple[float, float, float] = field(default=(0.028, 0.0024, 1.0), metadata={
+        "range": (0.0, 10.0), "doc": "W at rest [m, m, deg]: the one-step mismatch while the reference and the hold "
+                                     "(zero track speeds) keep the robot still (estimate jitter, the tracks coasting "
+                                     "down); the stopping mode's certificate (docs/mpc.md)"})
+    stop_steps: int = field(default=10, metadata={"range": (0, 10000), "doc": (
+        "terminal stopping mode (docs/mpc.md): while the horizon's reference leaves v_ref_range below (the start "
+        "and the final stop, down to rest) the tube's ancillary law (5.14) acts alone; its certificate is the "
+        "finite tube over this many steps (speeds in [0, v_ref_range[1]]); 0: no stopping mode")})
     fallback_solver: str = field(default="clarabel", metadata={"choices": ("clarabel", "piqp"), "doc": "second solver of the defensive chain"})
 
     def __post_init__(self) -> None:
@@ -86,6 +103,20 @@ class MpcParams:
     @property
     def w_box(self) -> FloatArray:
         return np.array([self.w_max[0], self.w_max[1], math.radians(self.w_max[2])])
+
+    @property
+    def w_rest_box(self) -> FloatArray:
+        return np.array([self.w_rest[0], self.w_rest[1], math.radians(self.w_rest[2])])
+
+
+def lag_weights(c: tuple[float, ...] | list[float]) -> FloatArray:
+    """w_0..w_M of the applied input: V~_i = sum_m w_m V_{i-m} for the interval means of the tracks'
+    response c_m (V: commanded body velocities); w_0 = 1 + c_0, w_m = c_m - c_{m-1}, w_M = -c_{M-1}
+    (the weights sum to 1: a held command is applied as it is)."""
+    cc = np.asarray(tuple(c), dtype=float)
+    if cc.size == 0:
+        return np.ones(1)
+    return np.concatenate([[1.0 + cc[0]], np.diff(cc), [-cc[-1]]])
 
 
 def b_matrix(ts: float) -> FloatArray:
@@ -130,10 +161,10 @@ def local_gains(params: MpcParams, b: float) -> dict[str, FloatArray]:
             "Acl_n": a_n + bd @ k_n, "Acl_r": a_r + bd @ k_r, "Acl_l": a_l + bd @ k_l, "vbar": np.array([vbar, vbar])}
 
 
-def reachable_sets(gains: Mapping[str, FloatArray], w: Zonotope, horizon: int, dv: tuple[float, float]
-                   ) -> list[Zonotope]:
-    """R_0 = {0}, ..., R_N of (5.18); ``dv`` = (max |dv_r|, max |dv_l|)."""
-    out = [Zonotope.point(np.zeros(3))]
+def reachable_sets(gains: Mapping[str, FloatArray], w: Zonotope, horizon: int, dv: tuple[float, float],
+                   start: Zonotope | None = None) -> list[Zonotope]:
+    """R_0 = {0} (or ``start``, symmetric about 0), ..., R_N of (5.18); ``dv`` = (max |dv_r|, max |dv_l|)."""
+    out = [start if start is not None else Zonotope.point(np.zeros(3))]
     for _ in range(horizon):
         r = out[-1]
         nxt = r.map(gains["Acl_n"]) + r.map(gains["Acl_r"]).scale(dv[0]) + r.map(gains["Acl_l"]).scale(dv[1]) + w
@@ -145,6 +176,81 @@ def input_tightening_sets(gains: Mapping[str, FloatArray], sets: list[Zonotope],
     """K^n R_i + dr K^r R_i + dl K^l R_i of (5.20)."""
     return [(r.map(gains["K_n"]) + r.map(gains["K_r"]).scale(dv[0]) + r.map(gains["K_l"]).scale(dv[1])).compact()
             for r in sets]
+
+
+def stop_gains(params: MpcParams, b: float, contraction: float = 0.5) -> dict[str, FloatArray]:
+    """The stopping mode's law about its own speed box [0, v_ref_range[0]] (v-bar at its middle).
+
+    At rest e_y cannot be steered ((2.29): it moves only with v^rf e_theta and omega^rf e_x), so the
+    mode does not try: u = K_s e drives e_x and e_theta each by ``contraction`` per period
+    (u_1 = -c e_x / Ts, u_2 = -c e_theta / Ts) and leaves e_y to its own dynamics; no scheduling
+    (K^r = K^l = 0), so A_cl^r = A^r, A_cl^l = A^l in the tube (5.18)."""
+    g = local_gains(replace(params, v_ref_range=(0.0, params.v_ref_range[0])), b)
+    bd = b_matrix(params.ts)
+    k_s = -contraction / params.ts * np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    zero = np.zeros((2, 3))
+    return {**g, "K_n": k_s, "K_r": zero, "K_l": zero, "Acl_n": g["A_n"] + bd @ k_s, "Acl_r": g["A_r"], "Acl_l": g["A_l"]}
+
+
+def _stop_tube(params: MpcParams, gains: Mapping[str, FloatArray], b: float, alpha: float
+               ) -> tuple[FloatArray, FloatArray]:
+    """Interval hulls of the stopping mode's tube X_0..X_M from X_0 = alpha E, and the largest
+    |C_j u| per step, for any sequence of the two laws (K_s while the reference moves, the hold
+    u = 0 at rest): each step the box of every law's image (A_cl^n + dr A_cl^r + dl A_cl^l over the
+    speed box, as (5.18)) is taken, their union boxed, W added. Sound for any switching."""
+    vbar = float(gains["vbar"][0])
+    dv = max(abs(0.0 - vbar), abs(params.v_ref_range[0] - vbar))
+    bd = b_matrix(params.ts)
+    zero = np.zeros((2, 3))
+    # the hold acts at rest only: its model is A_v(0) exactly (no speed spread)
+    a_rest = gains["A_n"] - vbar * (gains["A_r"] + gains["A_l"]) + bd @ zero
+    laws = [(gains["Acl_n"], gains["Acl_r"], gains["Acl_l"], gains["K_n"]), (a_rest, 0.0 * a_rest, 0.0 * a_rest, zero)]
+    c_rows = input_rows(b)
+    box = alpha * params.e_box
+    hulls, u_need = [box], []
+    for _ in range(params.stop_steps + 1):
+        z = Zonotope.box(box)
+        u_need.append(max(float(np.max(z.map(c_rows @ k).support(np.eye(2)))) for *_, k in laws))
+        nxt = np.zeros(3)
+        for (a_n, a_r, a_l, _k), w in zip(laws, (params.w_box, params.w_rest_box)):
+            img = z.map(a_n) + z.map(a_r).scale(dv) + z.map(a_l).scale(dv)
+            nxt = np.maximum(nxt, img.interval_hull() + w)  # W while moving, W_rest at rest
+        box = nxt
+        hulls.append(box)
+    return np.array(hulls[:-1]), np.array(u_need)
+
+
+def stop_certificate(params: MpcParams, gains: Mapping[str, FloatArray], b: float, v_max: float) -> dict[str, Any]:
+    """The terminal stopping mode's certificate, for ``stop_steps`` steps from entry.
+
+    While the period's reference is below the MPC's box (speeds in [0, v_lo], v_lo = v_ref_range[0])
+    the mode applies u = K_s e (``gains``: :func:`stop_gains`), and at rest the hold u = 0 (zero
+    track speeds: the robot cannot realise a few cm/s, and does not need to). The tube of
+    :func:`_stop_tube` from the entry box alpha E stays inside E and its inputs inside U (2.33)
+    (worst slip, v^rf = v_lo) for i = 0..stop_steps; alpha (the largest such, by bisection) > 0
+    certifies the mode; online an entry outside alpha E is flagged."""
+    e_box = params.e_box
+    u_room = v_max * (1.0 - params.slip_range[1]) - params.v_ref_range[0]
+
+    def ok(alpha: float) -> bool:
+        hulls, u_need = _stop_tube(params, gains, b, alpha)
+        return bool(np.all(hulls <= e_box) and np.all(u_need <= u_room))
+
+    lo, hi = 0.0, 1.0
+    if not ok(0.0):
+        alpha = -1.0
+    elif ok(1.0):
+        alpha = 1.0
+    else:
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+        alpha = lo
+    hulls, u_need = _stop_tube(params, gains, b, max(alpha, 0.0))
+    return {"steps": params.stop_steps, "speed_box": [0.0, params.v_ref_range[0]], "alpha": alpha,
+            "laws": "u = K_s e while the reference moves, u = 0 at rest",
+            "entry_half_widths": (max(alpha, 0.0) * e_box).tolist(), "tube_hulls": hulls.tolist(),
+            "input_need": u_need.tolist(), "input_room": u_room, "certified": bool(alpha > 0.0)}
 
 
 def vertex_matrices(params: MpcParams, b: float) -> FloatArray:
@@ -204,6 +310,8 @@ class TubeDesign:
     k_vertices: FloatArray  # (4, 2, 3)
     a_vertices: FloatArray  # (4, 3, 3)
     report: Mapping[str, Any]
+    stop_gain: FloatArray = field(default_factory=lambda: np.zeros((2, 3)))  # K_s of the stopping mode
+    stop_entry: FloatArray = field(default_factory=lambda: np.zeros(3))  # alpha E: its certified entry box
 
     @property
     def horizon(self) -> int:
@@ -237,6 +345,7 @@ class TubeDesign:
             "terminal_h": self.terminal_h.tolist(), "terminal_hv": self.terminal_hv.tolist(),
             "terminal_hv_tight": self.terminal_hv_tight.tolist(), "p_terminal": self.p_terminal.tolist(),
             "k_vertices": self.k_vertices.tolist(), "a_vertices": self.a_vertices.tolist(), "report": dict(self.report),
+            "stop_gain": self.stop_gain.tolist(), "stop_entry": self.stop_entry.tolist(),
         }
 
     @classmethod
@@ -255,6 +364,7 @@ class TubeDesign:
             terminal_h=arr(d["terminal_h"]), terminal_hv=arr(d["terminal_hv"]),
             terminal_hv_tight=arr(d["terminal_hv_tight"]), p_terminal=arr(d["p_terminal"]),
             k_vertices=arr(d["k_vertices"]), a_vertices=arr(d["a_vertices"]), report=dict(d["report"]),
+            stop_gain=arr(d["stop_gain"]), stop_entry=arr(d["stop_entry"]),
         )
 
 
@@ -340,12 +450,23 @@ def design_tube_mpc(params: MpcParams, robot: RobotParams) -> TubeDesign:
     if radius <= 0:
         report["status"] = "terminal_set_too_small"
         raise TubeDesignError("Omega - R_N is empty: the terminal constraint of (5.22) cannot be met", report)
+    stop_k, stop_entry = np.zeros((2, 3)), np.zeros(3)
+    if params.stop_steps > 0:
+        sg = stop_gains(params, b)
+        stop = stop_certificate(params, sg, b, v_max)
+        stop_k, stop_entry = sg["K_n"], np.array(stop["entry_half_widths"])
+        report["stop_mode"] = stop
+        if not stop["certified"]:
+            report["status"] = "stop_mode_uncertified"
+            raise TubeDesignError(f"the stopping mode's finite tube over {params.stop_steps} steps leaves E or U from any "
+                                  f"entry set (alpha {stop['alpha']:.3g}): reduce W or stop_steps", report)
     timings["total_s"] = time.perf_counter() - t_all
     report["timings"] = timings
     report["status"] = "ok"
     return TubeDesign(params=params, b=b, v_max=v_max, gains=gains, r_gen=tuple(r.g for r in sets), e_tight=e_tight,
                       u_tight=u_tight, terminal_h=omega.h_mat, terminal_hv=omega.h_vec, terminal_hv_tight=hv_tight,
-                      p_terminal=p_term, k_vertices=k_v, a_vertices=a_v, report=report)
+                      p_terminal=p_term, k_vertices=k_v, a_vertices=a_v, report=report, stop_gain=stop_k,
+                      stop_entry=stop_entry)
 
 
 def with_period(params: MpcParams, ts: float) -> MpcParams:
@@ -353,4 +474,4 @@ def with_period(params: MpcParams, ts: float) -> MpcParams:
 
 
 __all__ = ["FORMULATION_VERSION", "MpcParams", "TubeDesign", "TubeDesignError", "design_tube_mpc", "input_bounds",
-           "input_rows", "local_gains", "reachable_sets", "terminal_lmi", "vertex_matrices"]
+           "input_rows", "lag_weights", "local_gains", "reachable_sets", "stop_certificate", "stop_gains", "terminal_lmi", "vertex_matrices"]

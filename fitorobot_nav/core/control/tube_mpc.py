@@ -47,7 +47,9 @@ from fitorobot_nav.core.control.tube_design import (
     design_tube_mpc,
     input_bounds,
     input_rows,
+    lag_weights,
 )
+from fitorobot_nav.core.models import nominal_error_matrix
 from fitorobot_nav.core.planning import Trajectory
 from fitorobot_nav.params import ConfigError, to_mapping
 
@@ -101,13 +103,18 @@ def build_qp(design: TubeDesign) -> QpData:
         vals.append(v)
 
     varying: list[tuple[int, int]] = []
+    wts = lag_weights(prm.track_response)
     row = 0
-    for i in range(n):  # x_{i+1} - A_i x_i - B g_i = (A_0 e0 if i == 0 else 0)
+    # x_{i+1} - A_i x_i - B sum_m w_m g_{i-m} = A_0 e0 + B o_0 (i = 0), B o_i (i > 0): the closed track
+    # loops apply each interval's command with their step response (track_response; lag_weights)
+    for i in range(n):
         for a in range(3):
             put(row + a, qd.xi(i + 1) + a, 1.0)
             for c in range(2):
                 if bd[a, c] != 0:
-                    put(row + a, qd.gi(i) + c, -bd[a, c])
+                    for m, wm in enumerate(wts):
+                        if i - m >= 0 and wm != 0.0:
+                            put(row + a, qd.gi(i - m) + c, -wm * bd[a, c])
         if i > 0:
             for a in range(3):
                 put(row + a, qd.xi(i) + a, -1.0)  # -I part of -A_i
@@ -152,10 +159,36 @@ def build_qp(design: TubeDesign) -> QpData:
     return qd
 
 
-def update_qp(qd: QpData, design: TubeDesign, e0: FloatArray, v_ref: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+def body_input(v_ref: FloatArray, b: float) -> FloatArray:
+    """(..., 2) track speeds -> (v, omega) of the body, the coordinates of u (2.13)-(2.14)."""
+    v_ref = np.asarray(v_ref, dtype=float)
+    return np.stack([0.5 * (v_ref[..., 0] + v_ref[..., 1]), (v_ref[..., 0] - v_ref[..., 1]) / b], axis=-1)
+
+
+def lag_offsets(weights: FloatArray, r_body: FloatArray, past: FloatArray | None) -> FloatArray:
+    """(N, 2) known part o_i of the applied input u~_i = sum_m w_m g_{i-m} + o_i (2.13)-(2.14):
+    o_i = sum_{m <= i} w_m (R_i - R_{i-m}) + sum_{m > i} w_m (R_i - P_{i-m}), R the intervals' body
+    references, P the commands issued before (``past[0]`` the last, body velocities with the slip
+    they were issued with; None: at rest)."""
+    n, mm = r_body.shape[0], len(weights)
+    out = np.zeros((n, 2))
+    for i in range(n):
+        for m in range(mm):
+            if i - m >= 0:
+                out[i] += weights[m] * (r_body[i] - r_body[i - m])
+            else:
+                j = m - i - 1
+                p = past[j] if past is not None and j < len(past) else np.zeros(2)
+                out[i] += weights[m] * (r_body[i] - p)
+    return out
+
+
+def update_qp(qd: QpData, design: TubeDesign, e0: FloatArray, v_ref: FloatArray,
+              past: FloatArray | None = None) -> tuple[FloatArray, FloatArray, FloatArray]:
     """New A values (varying entries), lb and u for the measured error and the planned references.
 
-    ``v_ref``: (N, 2) reference track speeds at k..k+N-1."""
+    ``v_ref``: (N, 2) reference track speeds at k..k+N-1. ``past``: (M, 2) the body velocities
+    the controller commanded in the last M periods, latest first (None: the robot at rest)."""
     prm = design.params
     n = qd.n
     ent = a_v_entries(v_ref, prm.nominal_slip, prm.ts, design.b)
@@ -164,6 +197,11 @@ def update_qp(qd: QpData, design: TubeDesign, e0: FloatArray, v_ref: FloatArray)
     a0[0, 1], a0[1, 0], a0[1, 2] = ent[0]
     lb, u = qd.lb.copy(), qd.u.copy()
     rhs = a0 @ e0
+    wts = lag_weights(prm.track_response)
+    if len(wts) > 1:
+        off = lag_offsets(wts, body_input(v_ref, design.b), past) @ b_matrix(prm.ts).T  # (N, 3)
+        rhs = rhs + off[0]
+        lb[3:3 * n] = u[3:3 * n] = off[1:].ravel()
     lb[0:3] = u[0:3] = rhs
     lo, hi = input_bounds(v_ref, design.v_max, prm.slip_range[1])  # (N, 2)
     s = 6 * n
@@ -323,6 +361,32 @@ class _Osqp:
         return QpResult(z, status, iters)
 
 
+class StopMode:
+    """The terminal stopping mode (docs/mpc.md): u = K_s e (:func:`tube_design.stop_gains`) while the
+    period's reference is below the MPC's speed box; certified by the finite tube of
+    :func:`tube_design.stop_certificate` for entries inside alpha E."""
+
+    def __init__(self, design: TubeDesign) -> None:
+        self.design = design
+        self.k = np.asarray(design.stop_gain, dtype=float)
+        self.entry = np.asarray(design.stop_entry, dtype=float)
+        self.weights = lag_weights(design.params.track_response)
+
+    def step(self, e: FloatArray, v_ref0: FloatArray, past: FloatArray, entering: bool
+             ) -> tuple[FloatArray, FloatArray, float | None]:
+        """(u, the predicted next error x_1, the entry margin min(alpha E - |e|) when entering)."""
+        prm = self.design.params
+        # at rest the hold: zero track speeds (u = the reference's own body input, 0); moving, K_s e
+        rest = bool(np.all(np.abs(np.asarray(v_ref0, dtype=float)) <= 1e-9))
+        u = np.zeros(2) if rest else self.k @ e
+        a0 = nominal_error_matrix((float(v_ref0[0]), float(v_ref0[1])), prm.nominal_slip, prm.ts, self.design.b)
+        vr = np.asarray(v_ref0, dtype=float).reshape(1, 2)
+        applied = self.weights[0] * u + lag_offsets(self.weights, body_input(vr, self.design.b), past)[0]
+        x1 = a0 @ e + b_matrix(prm.ts) @ applied
+        entry = float(np.min(self.entry - np.abs(e))) if entering else None
+        return u, x1, entry
+
+
 class TubeMpcController:
     """Robust tube MPC (5.22) with an OSQP set up once, warm-started, and a fallback chain."""
 
@@ -351,17 +415,25 @@ class TubeMpcController:
         self._interrupted = osqp_interrupt_flag(self._osqp)
         self._c_rows = input_rows(design.b)
         self._w_box = design.params.w_box
+        self._w_rest_box = design.params.w_rest_box
         # the chain's solver levels, in order (tests replace one to force the next)
         self.solvers: list[QpSolver] = [_Osqp(self, warm=True), _Osqp(self, warm=False),
                                         DenseSecondSolver(self.prm.fallback_solver)]
         self.counters: dict[str, int] = {k: 0 for k in FALLBACKS}
         self.counters["mismatch_outside_W"] = 0
+        self._stop = StopMode(design) if self.prm.stop_steps > 0 else None
         self.reset()
 
     def reset(self) -> None:
         self._prev_z: FloatArray | None = None
         self._prev_x1: FloatArray | None = None
         self._last_slip = tuple(self.prm.nominal_slip)
+        # the body velocities this controller commanded (latest first), for the track loops'
+        # response in the prediction (track_response); the robot starts at rest
+        self._past = np.zeros((max(len(self.prm.track_response), 1), 2))
+        self._was_stop = False
+        self._prev_rest = False
+        self._stop_count = 0
 
     # ------------------------------------------------------------------ pieces
 
@@ -390,11 +462,12 @@ class TubeMpcController:
         ok = res.info.status_val == 1 and res.x is not None and bool(np.all(np.isfinite(res.x)))
         return (np.asarray(res.x, dtype=float) if ok else None), str(res.info.status), int(res.info.iter)
 
-    def solve(self, e0: FloatArray, v_ref: FloatArray) -> tuple[FloatArray | None, str, dict[str, float]]:
+    def solve(self, e0: FloatArray, v_ref: FloatArray, past: FloatArray | None = None
+              ) -> tuple[FloatArray | None, str, dict[str, float]]:
         """The QP through the solver levels of the chain (OSQP warm, OSQP cold, the second
         solver); returns (z or None, the level that answered or the last status, info).
         Counters: ``osqp`` the warm solves that answered, the later levels each attempt."""
-        ax, lb, u = update_qp(self.qp, self.design, e0, v_ref)
+        ax, lb, u = update_qp(self.qp, self.design, e0, v_ref, past)
         warm = self._shift(self._prev_z) if self._prev_z is not None else None
         problem = QpProblem(self.qp, ax, lb, u, warm)
         t0 = time.perf_counter()
@@ -434,14 +507,49 @@ class TubeMpcController:
             self._last_slip = (slip.i_r, slip.i_l)
         v_ref = self.horizon_references(reference)
         lo_v, hi_v = self.prm.v_ref_range
-        speed_out = bool(np.any(v_ref < lo_v - 1e-9) or np.any(v_ref > hi_v + 1e-9))
+        # the period's own reference decides the mode: inside the MPC's box the QP (5.22); below it
+        # (the start and the final stop, down to rest) the stopping mode with its finite tube
+        stop = self._stop is not None and bool(np.any(v_ref[0] < lo_v - 1e-9)) and bool(np.all(v_ref[0] <= hi_v + 1e-9))
+        # later intervals below the box (the stop ahead) enter the QP at the box's edge: the
+        # nominal plan only; the step's certificate (R_1 = W) concerns the first interval
+        horizon_out = bool(np.any(v_ref[1:] < lo_v - 1e-9) or np.any(v_ref[1:] > hi_v + 1e-9))
+        speed_out = bool(np.any(v_ref[0] > hi_v + 1e-9)) or (not stop and bool(np.any(v_ref[0] < lo_v - 1e-9)))
+        stop_long = False
+        if stop:
+            self._stop_count = self._stop_count + 1 if self._was_stop else 1
+            stop_long = self._stop_count > self.prm.stop_steps
+            speed_out = speed_out or stop_long
+        self._was_stop = stop
         # signed slips (negative = skid) outside the certified slip_range are clipped to it below
         lo_i, hi_i = self.prm.slip_range
         slip_out = any(i < lo_i - 1e-9 or i > hi_i + 1e-9 for i in self._last_slip)
         clipped = speed_out or slip_out
-        z, level, info = self.solve(e, v_ref)
+        ir = min(max(self._last_slip[0], lo_i), hi_i)
+        il = min(max(self._last_slip[1], lo_i), hi_i)
         flags: list[str] = []
-        if z is not None:
+        diag: dict[str, float] = {}
+        x: FloatArray | None
+        if stop:
+            assert self._stop is not None
+            u, x1, entry = self._stop.step(e, v_ref[0], self._past, self._stop_count == 1)
+            rest = bool(np.all(np.abs(v_ref[0]) <= 1e-9))
+            diag["at_rest"] = 1.0 if rest else 0.0
+            z, level, info = None, "stop", {"qp_iterations": 0.0, "qp_solve_ms": 0.0}
+            diag["stop_mode"] = 1.0
+            diag["stop_steps"] = float(self._stop_count)
+            if entry is not None:
+                diag["margin_stop_entry"] = entry
+                if entry < -1e-9:
+                    flags.append("stop_entry_outside")
+            if stop_long:
+                flags.append("stop_longer_than_certified")
+            x = None
+        else:
+            z, level, info = self.solve(e, np.clip(v_ref, lo_v, hi_v), self._past)
+            x1 = None
+        if stop:
+            pass
+        elif z is not None:
             u = z[0:2].copy()
             x = z[2 * self.n:].reshape(self.n, 3)
             self._prev_z = z
@@ -458,7 +566,7 @@ class TubeMpcController:
             u = self.design.vertex_gain(np.clip(v_ref[0], lo_v, hi_v)) @ e
             x = None
             self._prev_z = None
-        if level != "osqp":
+        if level not in ("osqp", "stop"):
             flags.append(level)
         if not np.all(np.isfinite(u)):
             u = np.zeros(2)
@@ -467,37 +575,45 @@ class TubeMpcController:
         lo_u, hi_u = input_bounds(v_ref[0:1], self.design.v_max, self.prm.slip_range[1])
         cu = self._c_rows @ u
         margin_u = float(min(np.min(hi_u[0] - cu), np.min(cu - lo_u[0])))
-        diag: dict[str, float] = dict(info)
+        diag.update(info)
         diag["margin_input"] = margin_u
         if x is not None:
             diag["margin_state"] = float(np.min(self.design.e_tight[1:] - np.abs(x)))
             diag["margin_terminal"] = float(np.min(self.design.terminal_hv_tight - self.design.terminal_h @ x[-1]))
         if self._prev_x1 is not None:
             mis = e - self._prev_x1
-            mm = float(np.min(self._w_box - np.abs(mis)))
+            w_chk = self._w_rest_box if self._prev_rest else self._w_box  # the W of the step that predicted
+            mm = float(np.min(w_chk - np.abs(mis)))
             diag["mismatch_margin"] = mm
+            # the residual itself, per component and relative to W (the summary names the worst)
+            for j, c in enumerate("xyt"):
+                diag[f"mismatch_{c}"] = float(mis[j])
+                diag[f"mismatch_ratio_{c}"] = float(abs(mis[j]) / w_chk[j]) if w_chk[j] > 0 else 0.0
             if mm < -1e-9:  # float noise at W's boundary is not a violation
                 self.counters["mismatch_outside_W"] += 1
                 flags.append("mismatch_outside_W")
-        self._prev_x1 = None if x is None else x[0].copy()
+        self._prev_x1 = x1 if stop else (None if x is None else x[0].copy())
+        self._prev_rest = bool(stop and diag.get("at_rest", 0.0) > 0.5)
         for key in ("input", "state", "terminal"):  # the summary keeps maxima: a violation's size
             diag[f"violation_{key}"] = max(0.0, -diag.get(f"margin_{key}", 0.0))
         diag["violation_mismatch"] = max(0.0, -diag.get("mismatch_margin", 0.0))
-        diag["fallback_level"] = float(FALLBACKS.index(level)) if level in FALLBACKS else 5.0
+        diag["w_coverage"] = float(self.prm.w_coverage)  # 1: W is a bound; p < 1: a coverage level
+        diag["fallback_level"] = float(FALLBACKS.index(level)) if level in FALLBACKS else (0.0 if stop else 5.0)
         diag["terminal_cost"] = float(e @ self.design.p_terminal @ e)
         # track speeds (2.24)-(2.25) with the current signed slip estimate, clipped to the
         # certified slip_range (the bound U of (2.33) holds only inside it)
-        ir = min(max(self._last_slip[0], lo_i), hi_i)
-        il = min(max(self._last_slip[1], lo_i), hi_i)
         half_b_u2 = 0.5 * self.design.b * float(u[1])
         # with the interval's reference (the one the model used): v^sl = v^rf - u_1 over the period
         v_r = (float(v_ref[0, 0]) - float(u[0]) - half_b_u2) / (1.0 - ir)
         v_l = (float(v_ref[0, 1]) - float(u[0]) + half_b_u2) / (1.0 - il)
         diag["u1"], diag["u2"] = float(u[0]), float(u[1])
         v_r_s, v_l_s, saturated = saturate_tracks(v_r, v_l, self.design.v_max)
+        v_body = body_input(np.array([(1.0 - ir) * v_r_s, (1.0 - il) * v_l_s]), self.design.b)
+        self._past = np.vstack([v_body, self._past[:-1]])
         diag["saturated"] = 1.0 if saturated else 0.0
         diag["params_clipped"] = 1.0 if clipped else 0.0
         diag["speed_clipped"] = 1.0 if speed_out else 0.0
+        diag["horizon_speed_clipped"] = 1.0 if horizon_out and not stop else 0.0
         diag["slip_clipped"] = 1.0 if slip_out else 0.0
         if saturated:
             flags.append("saturated")
