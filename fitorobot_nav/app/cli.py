@@ -385,6 +385,26 @@ def cmd_design_tube_mpc(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_design_tube_w(args: argparse.Namespace) -> int:
+    """W of the tube MPC as a bound from MPC runs (app/experiments/design_w.py)."""
+    import json
+
+    from fitorobot_nav.app.experiments.design_w import main
+    from fitorobot_nav.app.launch import SCENARIOS, TERRAINS, load_config
+
+    for key, vals, allowed in (("--scenarios", args.scenarios, SCENARIOS), ("--terrains", args.terrains, TERRAINS)):
+        bad = [v for v in vals if v not in allowed]
+        if bad:
+            raise ConfigError(f"{key}: {bad[0]!r} is not allowed (allowed: {', '.join(allowed)})")
+    if not 1 <= args.seeds <= 1000 or not 1.0 <= args.margin <= 10.0:
+        raise ConfigError(f"--seeds {args.seeds} must be in [1, 1000] and --margin {args.margin} in [1, 10]")
+    res = main(load_config(args.config), Path(args.out), args.scenarios, args.terrains, list(range(args.seeds)),
+               args.margin)
+    print(json.dumps({k: res[k] for k in ("rule", "W", "W_rest", "design", "config_values")}, indent=2))
+    print(f"  wrote {Path(args.out) / 'w.json'}")
+    return 0
+
+
 def _add_run(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     """The ``run`` command's options."""
     from fitorobot_nav.app.launch import SCENARIOS, TERRAINS
@@ -519,10 +539,15 @@ def _add_design(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     d = sub.add_parser("design", help="offline controller design", formatter_class=fmt,
                        epilog="Exit status: 0 a certified design; 2 bad parameters or no design (the diagnosis is "
                               "printed and written to design.json).")
-    d.add_argument("what", choices=("lmi", "tube-mpc"))
+    d.add_argument("what", choices=("lmi", "tube-mpc", "tube-w"),
+                   help="tube-w: identify the tube MPC's W as a bound from MPC runs (docs/mpc.md)")
     d.add_argument("--config", default=None, help="YAML overlay (lmi_controller / mpc_controller sections)")
     d.add_argument("--out", default="out/design", help="output folder (replaced as a whole)")
     d.add_argument("--no-cache", action="store_true", help="solve again even if a cached design matches")
+    d.add_argument("--scenarios", nargs="+", default=["circle", "u-shape"], help="tube-w: scenarios")
+    d.add_argument("--terrains", nargs="+", default=["sand", "gravel", "grass", "pavement"], help="tube-w: terrains")
+    d.add_argument("--seeds", type=int, default=2, help="tube-w: seeds 0..N-1 per scenario and terrain")
+    d.add_argument("--margin", type=float, default=1.2, help="tube-w: W = margin x max |w|")
     d.set_defaults(func=cmd_design)
 
 
@@ -584,6 +609,8 @@ def _main(argv: Sequence[str] | None) -> int:
             args.out = f"out/{args.name}"
         if args.command == "design" and args.what == "tube-mpc":
             return cmd_design_tube_mpc(args)
+        if args.command == "design" and args.what == "tube-w":
+            return cmd_design_tube_w(args)
         return int(args.func(args))
     except KeyboardInterrupt as exc:
         # CPython marks a KeyboardInterrupt that leaves code run by exec/eval of a string (the

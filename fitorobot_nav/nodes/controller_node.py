@@ -22,7 +22,7 @@ from fitorobot_nav.core.control.base import Controller, ReferenceState
 from fitorobot_nav.core.control.base import SlipEstimate as CoreSlip
 from fitorobot_nav.core.control.linear import LinearGains
 from fitorobot_nav.core.control.registry import ControllerSection
-from fitorobot_nav.core.models import RobotParams, tracking_error
+from fitorobot_nav.core.models import RobotParams, tracking_error, unicycle_step
 from fitorobot_nav.nodes.common import (
     DETAIL_PREFIX,
     RejectCounter,
@@ -49,12 +49,29 @@ class ControllerNodeParams:
 INPUTS = ("reference", "estimate", "slip")
 
 
+def pose_at(msg: Odometry, t: float, max_age_s: float) -> tuple[np.ndarray, float]:
+    """Latency compensation (issue 25): the pose of ``msg`` propagated from its stamp to the control
+    instant ``t`` along its own twist (body v and omega: the filter's velocity estimate, the
+    plan's for /reference), an exact arc (2.7); and the stamp's age. Over DDS the estimate is a
+    transport older than in process (+0.015 m of e_x lag bias, issue 16): the tube's prediction
+    starts from the error at t. Ages outside [0, max_age_s] are not extrapolated."""
+    from fitorobot_msgs_py import sec_from_time
+
+    age = t - sec_from_time(msg.header.stamp)
+    q = pose_of(msg)
+    if not 0.0 < age <= max_age_s:
+        return q, float(age)
+    v, w = twist_of(msg)
+    return unicycle_step(q, float(v), float(w), float(age)), float(age)
+
+
 class ControllerNode:
     def __init__(self, node: NodeHandle, params: ControllerNodeParams, robot: RobotParams, controller: Controller) -> None:
         self.node, self.params, self.robot, self.controller = node, params, robot, controller
         self.rejected = RejectCounter()
         self.status = StatusReporter(node, self.rejected)
         self.ref: ReferenceState | None = None
+        self._ref_msg: Odometry | None = None
         self.odom: Odometry | None = None
         self.slip = CoreSlip()
         # ages count from the node's start (sim time 0 in a run; the wall clock for a node on its own)
@@ -76,6 +93,7 @@ class ControllerNode:
         p = pose_of(msg)
         b = self.robot.b
         self.ref = ReferenceState(self.node.now(), float(p[0]), float(p[1]), float(p[2]), v + 0.5 * b * w, v - 0.5 * b * w)
+        self._ref_msg = msg  # its stamp, for the latency compensation
         self._ref_t = self.node.now()
 
     def _on_odom(self, msg: Odometry) -> None:
@@ -85,6 +103,20 @@ class ControllerNode:
     def _on_slip(self, msg: SlipEstimate) -> None:
         self.slip = CoreSlip(msg.slip_right, msg.slip_left, bool(msg.valid))
         self._slip_t = self.node.now()
+
+    def _compensated_error(self, t: float, odom: Odometry, ages: dict[str, float]) -> np.ndarray:
+        """The tracking error (2.9) at the control instant: the reference and the estimate each
+        propagated from its stamp to t (:func:`pose_at`); their stamp ages go to the diagnostics."""
+        ref_msg = self._ref_msg
+        ref_pose = self.ref.pose if self.ref is not None else np.zeros(3)
+        if ref_msg is not None:
+            ref_pose, ages["stamp_age_reference_s"] = pose_at(ref_msg, t, self.params.input_timeout_s)
+        est, ages["stamp_age_estimate_s"] = pose_at(odom, t, self.params.input_timeout_s)
+        feed = getattr(self.controller, "set_localisation_covariance", None)
+        if feed is not None:  # the tube MPC's online W (issue 25): the filter's pose covariance
+            cov = odom.pose.covariance
+            feed(np.array([[cov[0], cov[1]], [cov[6], cov[7]]], dtype=float), float(cov[35]), float(est[2]))
+        return tracking_error(ref_pose, est)
 
     def _input_ages(self, t: float) -> dict[str, float]:
         """Age of each input [s] and whether it is stale (older than input_timeout_s); warns
@@ -117,7 +149,7 @@ class ControllerNode:
             self._diag(t, None, 0.0, status, 0.0, 0.0, False, ages)
             return
         slip = self.slip if not ages["stale_slip"] else CoreSlip(self.slip.i_r, self.slip.i_l, False)
-        e = tracking_error(ref.pose, pose_of(odom))
+        e = self._compensated_error(t, odom, ages)
         t0 = time.perf_counter_ns()
         out = self.controller.step(e, ref, slip)
         ms = (time.perf_counter_ns() - t0) / 1e6

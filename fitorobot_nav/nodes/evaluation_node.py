@@ -126,6 +126,8 @@ class EvaluationNode:
         self.diag_max: dict[str, float] = {}
         self._exceedances: list[dict[str, Any]] = []  # steps whose mismatch left W (issue 25)
         self._w_coverage: float | None = None
+        self._loc_cov: dict[str, Any] = {"steps": 0, "inside": 0, "inside_x": 0, "inside_y": 0, "inside_theta": 0,
+                                         "confidence": float("nan")}
         self.node_status: dict[str, NodeStatus] = {}
         self.localiser = _LocaliserStats()
         self.localisers = {name: _LocaliserStats() for name in (extra_localisers or {})}
@@ -215,6 +217,7 @@ class EvaluationNode:
         cert["controller_steps"] += 1
         cert["params_clipped_steps"] += int(bool(m.params_clipped))
         self._record_exceedance(m)
+        self._count_localisation_coverage(m)
         for k, v in zip(m.keys, m.values):
             if k == "mismatch_margin":
                 cert["mismatch_checked_steps"] += 1
@@ -239,6 +242,43 @@ class EvaluationNode:
                                   "ratio_to_W": round(ratios[comp], 3),
                                   "stop_mode": bool(d.get("stop_mode", 0.0) > 0.5)})
 
+    def _count_localisation_coverage(self, m: ControllerDiagnostics) -> None:
+        """ORACLE (evaluation only): is the true localisation error inside the box L_k the tube MPC
+        took from the filter's covariance (loc_box_*, at loc_confidence)? The estimate the step
+        used (latest /odom stamped <= the step) against the ground truth at the estimate's stamp,
+        in the error frame of (2.9): delta = R(theta_est) (p_true - p_est), theta_true - theta_est."""
+        d = dict(zip(m.keys, m.values))
+        if "loc_box_x" not in d:
+            return
+        t_ns = nanoseconds_from_time(m.header.stamp)
+        k = bisect.bisect_right(self._odom.ns, t_ns)
+        if not k:
+            return
+        est_ns, est = self._odom.ns[k - 1], self._odom.vals[k - 1]
+        gt = self._gt.at(est_ns)
+        if gt is None:
+            return
+        c, s_ = math.cos(est[2]), math.sin(est[2])
+        dx, dy = gt[0] - est[0], gt[1] - est[1]
+        delta = np.array([c * dx + s_ * dy, -s_ * dx + c * dy, math.remainder(gt[2] - est[2], math.tau)])
+        box = np.array([d["loc_box_x"], d["loc_box_y"], d["loc_box_t"]])
+        cov = self._loc_cov
+        cov["steps"] += 1
+        cov["inside"] += int(bool(np.all(np.abs(delta) <= box)))
+        for j, name in enumerate(("x", "y", "theta")):
+            cov[f"inside_{name}"] += int(abs(delta[j]) <= box[j])
+        cov["confidence"] = float(d.get("loc_confidence", float("nan")))
+
+    def localisation_coverage(self) -> dict[str, Any] | None:
+        """The online W's localisation part: its stated confidence and the measured coverage (oracle)."""
+        c = self._loc_cov
+        if not c["steps"]:
+            return None
+        n = c["steps"]
+        return {"confidence": c["confidence"], "steps": n, "coverage": c["inside"] / n,
+                **{f"coverage_{k}": c[f"inside_{k}"] / n for k in ("x", "y", "theta")},
+                "oracle": "ground truth, evaluation only"}
+
     def certificate(self) -> dict[str, Any]:
         c: dict[str, Any] = dict(self.cert)
         n = c["mismatch_checked_steps"]
@@ -248,6 +288,7 @@ class EvaluationNode:
         c["W_coverage_level"] = self._w_coverage  # 1.0: W is a bound
         c["exceedances"] = ex[:50]
         c["worst_exceedance"] = max(ex, key=lambda r: r["ratio_to_W"]) if ex else None
+        c["localisation_part"] = self.localisation_coverage()
         return c
 
     def _count_input_health(self, m: ControllerDiagnostics) -> None:

@@ -200,6 +200,10 @@ def certificate_rows(c: Mapping[str, Any]) -> list[tuple[str, str]]:
             rows.append(("tube certificate: worst step outside W",
                          f"t = {worst['t_s']} s (step {worst['step']}{', stopping mode' if worst.get('stop_mode') else ''}): "
                          f"{worst['component']} {worst['ratio_to_W']} x W"))
+    loc = c.get("localisation_part")
+    if loc:
+        rows.append(("tube online W: localisation part", f"coverage {100 * loc['coverage']:.1f} % of {loc['steps']} steps "
+                     f"at a stated {100 * loc['confidence']:g} % (oracle: ground truth)"))
     steps = int(c.get("controller_steps", 0) or 0)
     clipped = int(c.get("params_clipped_steps", 0) or 0)
     if steps and (clipped or c.get("range_checked_steps")):

@@ -115,6 +115,21 @@ def certified_ranges(design: LmiDesign) -> dict[str, Any]:
             "lyapunov": design.params.lyapunov}
 
 
+def certificate_data(design: LmiDesign) -> dict[str, Any]:
+    """Everything needed to verify the LMI certificate without the code (issue 25): the 16 vertex
+    models A_j and B_d of (2.27) (vertices in the order of box.vertices(): v_r, v_l, i_r, i_l),
+    the gains K_j, the vertex Lyapunov matrices S_j (the common S repeated for the book's form),
+    mu, Q_L, R_L and E. The decrease condition at every vertex pair (i, j):
+    (A_i + B K_i)' S_j^-1 (A_i + B K_i) - S_i^-1 + (Q + K_i' R K_i) / mu <= 0."""
+    from fitorobot_nav.core.control.lmi_design import problem_data
+
+    data = problem_data(design.params, design.box, RobotParams(b=design.b, v_max=design.params.v_max))
+    return {"A_vertices": data.a.tolist(), "B_d": data.b_d.tolist(), "gains": design.gains.tolist(),
+            "S_vertices": design.s_stack().tolist(), "mu": design.mu, "Q": design.q_l.tolist(),
+            "R": design.r_l.tolist(), "E_half_widths": design.params.e_box.tolist(),
+            "vertices": design.box.vertices().tolist(), "lyapunov": design.params.lyapunov}
+
+
 def run_design(config: Mapping[str, Any] | None, out_dir: Path, cache_dir: Path | None = None) -> dict[str, Any]:
     """Solve (4.40) for ``config`` (ROS 2 layout or bare fields), write design.json and the figure."""
     from fitorobot_nav.reporting.lmi_plots import plot_lmi_design
@@ -155,6 +170,7 @@ def run_design(config: Mapping[str, Any] | None, out_dir: Path, cache_dir: Path 
             "input_hash": d.input_hash,
         })
         result.update(design_checks(d))
+        result["certificate_data"] = certificate_data(d)
         # the name within the design folder: out_dir is a temporary folder until the command commits it
         result["figure"] = plot_lmi_design(d, out_dir / FIGURE_PNG).name
     else:

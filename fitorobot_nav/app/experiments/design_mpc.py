@@ -11,7 +11,7 @@ import numpy as np
 
 from fitorobot_nav.core.control import registry
 from fitorobot_nav.core.control.registry import ControllerConfig
-from fitorobot_nav.core.control.tube_design import TubeDesign, TubeDesignError
+from fitorobot_nav.core.control.tube_design import TubeDesign, TubeDesignError, b_matrix, input_rows
 
 DESIGN_JSON = "design.json"
 FIGURES = ("tube_reachable_tightening.png", "tube_terminal_set.png")
@@ -31,6 +31,34 @@ def summary(design: TubeDesign) -> dict[str, Any]:
         "spectral_radius": rep["spectral_radius"],
         "terminal_set": {k: ts[k] for k in ("iterations", "converged", "facets", "extent", "omega_minus_R_N_inradius")},
         "assumption_4": rep["assumption_4"], "timings": rep["timings"],
+    }
+
+
+def certificate_data(design: TubeDesign) -> dict[str, Any]:
+    """Everything needed to verify the tube certificate without the code (issue 25): the vertex
+    models A_v^j and B_d of (2.28), the vertex gains K_j, the terminal cost P = mu S^-1 with S,
+    Q and R of its LMI (4.19), W (radians), E, the tightenings, the terminal set Omega (H e <= h)
+    and Omega - R_N, and the stopping mode (K_s, its speed box, entry box, W_rest, steps)."""
+    prm = design.params
+    mu = float(design.report["terminal_cost"]["mu"])
+    stop = design.report.get("stop_mode") or {}
+    return {
+        "conventions": "e(k+1) = A_v e + B_d u + w, u = [v^rf - v^sl, omega^rf - omega^sl]; vertices j = (v_r, v_l) "
+                       "in {lo, hi}^2, v_r fastest; terminal LMI: (A_j + B_d K_j)' P (A_j + B_d K_j) - P + Q + "
+                       "K_j' R K_j <= 0; Omega robustly invariant: H (A_j + B_d K_j) e + h_W(H) <= h on Omega",
+        "A_vertices": design.a_vertices.tolist(), "B_d": b_matrix(prm.ts).tolist(),
+        "K_vertices": design.k_vertices.tolist(), "P_terminal": np.asarray(design.p_terminal).tolist(),
+        "S_terminal": (mu * np.linalg.inv(design.p_terminal)).tolist(), "mu": mu,
+        "Q": np.diag(prm.q_lqr).tolist(), "R": np.diag(prm.r_lqr).tolist(),
+        "W_half_widths": prm.w_box.tolist(), "W_rest_half_widths": prm.w_rest_box.tolist(),
+        "W_coverage": prm.w_coverage, "E_half_widths": prm.e_box.tolist(),
+        "input_rows": input_rows(design.b).tolist(), "input_set_U": design.report["input_set_U"],
+        "e_tight": design.e_tight.tolist(), "u_tight": design.u_tight.tolist(),
+        "terminal_set": {"H": design.terminal_h.tolist(), "h": design.terminal_hv.tolist(),
+                         "h_minus_R_N": design.terminal_hv_tight.tolist()},
+        "stop_mode": {"K_s": design.stop_gain.tolist(), "entry_half_widths": design.stop_entry.tolist(),
+                      "speed_box": stop.get("speed_box"), "steps": prm.stop_steps, "alpha": stop.get("alpha")},
+        "track_response": list(prm.track_response),
     }
 
 
@@ -58,6 +86,7 @@ def run_design(config: ControllerConfig, out_dir: Path, cache_dir: Path | None) 
                            "terminal_cost_P": np.asarray(design.p_terminal).tolist(),
                            "gains": {k: np.asarray(v).tolist() for k, v in design.gains.items()},
                            "report": design.report}
+    res["certificate_data"] = certificate_data(design)
     res["figures"] = [str(p) for p in plot_tube_design(design, out_dir)]
     (out_dir / DESIGN_JSON).write_text(json.dumps(res, indent=1, default=float) + "\n")
     return res

@@ -77,6 +77,14 @@ class MpcParams:
         "range": (0.0, 10.0), "doc": "W at rest [m, m, deg]: the one-step mismatch while the reference and the hold "
                                      "(zero track speeds) keep the robot still (estimate jitter, the tracks coasting "
                                      "down); the stopping mode's certificate (docs/mpc.md)"})
+    w_online: bool = field(default=True, metadata={"doc": (
+        "W online from the localiser (the book's Section 6.2): each step the state tightenings E - R_i and the "
+        "terminal set Omega - R_N shrink by the box L_k the fused filter's pose covariance gives at "
+        "w_loc_confidence (the true error = the measured one - the localisation error); robust for W, "
+        "probabilistic at that level for L_k (docs/mpc.md)")})
+    w_loc_confidence: float = field(default=0.95, metadata={"range": (0.5, 0.9999), "doc": (
+        "joint confidence of the localisation box L_k: per component z sigma with z = Phi^-1((1 + p^(1/3)) / 2) "
+        "(Sidak: the box holds a Gaussian error with probability >= p)")})
     stop_steps: int = field(default=10, metadata={"range": (0, 10000), "doc": (
         "terminal stopping mode (docs/mpc.md): while the horizon's reference leaves v_ref_range below (the start "
         "and the final stop, down to rest) the tube's ancillary law (5.14) acts alone; its certificate is the "

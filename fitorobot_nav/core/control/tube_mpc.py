@@ -361,6 +361,22 @@ class _Osqp:
         return QpResult(z, status, iters)
 
 
+def localisation_box(cov_xy: FloatArray, var_yaw: float, heading: float, confidence: float) -> FloatArray:
+    """Half-widths (e_x, e_y, e_theta) of the box L holding the localisation error in the error frame
+    of (2.9) with probability >= ``confidence`` for a Gaussian error with the filter's covariance:
+    the position covariance rotated into the robot's frame (e = R(theta) (p_ref - p)), each
+    component at z sigma, z = Phi^-1((1 + p^(1/3)) / 2) (Sidak's inequality: the joint coverage of
+    the three intervals is at least the product of their levels, whatever the correlation)."""
+    from statistics import NormalDist
+
+    c, s_ = math.cos(heading), math.sin(heading)
+    rot = np.array([[c, s_], [-s_, c]])
+    cov_e = rot @ np.asarray(cov_xy, dtype=float) @ rot.T
+    z = NormalDist().inv_cdf(0.5 * (1.0 + confidence ** (1.0 / 3.0)))
+    var = np.array([cov_e[0, 0], cov_e[1, 1], var_yaw], dtype=float)
+    return np.asarray(z * np.sqrt(np.maximum(var, 0.0)), dtype=float)
+
+
 class StopMode:
     """The terminal stopping mode (docs/mpc.md): u = K_s e (:func:`tube_design.stop_gains`) while the
     period's reference is below the MPC's speed box; certified by the finite tube of
@@ -432,6 +448,7 @@ class TubeMpcController:
         # response in the prediction (track_response); the robot starts at rest
         self._past = np.zeros((max(len(self.prm.track_response), 1), 2))
         self._was_stop = False
+        self._loc_box: FloatArray | None = None
         self._prev_rest = False
         self._stop_count = 0
 
@@ -462,12 +479,32 @@ class TubeMpcController:
         ok = res.info.status_val == 1 and res.x is not None and bool(np.all(np.isfinite(res.x)))
         return (np.asarray(res.x, dtype=float) if ok else None), str(res.info.status), int(res.info.iter)
 
+    def set_localisation_covariance(self, cov_xy: FloatArray, var_yaw: float, heading: float) -> None:
+        """The fused filter's pose covariance for this step (w_online; the controller node feeds
+        it from /odom): the box L_k of :func:`localisation_box`; non-finite or absent: none."""
+        box = localisation_box(cov_xy, var_yaw, heading, self.prm.w_loc_confidence)
+        self._loc_box = box if self.prm.w_online and bool(np.all(np.isfinite(box))) else None
+
+    def _tighten_for_localisation(self, lb: FloatArray, u: FloatArray) -> None:
+        """E - R_i - L_k on x_1..x_N (bounds only, in place): the true error is the measured one
+        minus the localisation error, in L_k at the stated level. Omega - R_N is not tightened: it
+        is the measured error's invariant set (W robust), and x_N's state rows already keep
+        x_N + R_N + L_k inside E."""
+        box = self._loc_box
+        if box is None:
+            return
+        n = self.n
+        s = 3 * n  # the state rows follow the dynamics rows
+        lb[s:s + 3 * n] += np.tile(box, n)
+        u[s:s + 3 * n] -= np.tile(box, n)
+
     def solve(self, e0: FloatArray, v_ref: FloatArray, past: FloatArray | None = None
               ) -> tuple[FloatArray | None, str, dict[str, float]]:
         """The QP through the solver levels of the chain (OSQP warm, OSQP cold, the second
         solver); returns (z or None, the level that answered or the last status, info).
         Counters: ``osqp`` the warm solves that answered, the later levels each attempt."""
         ax, lb, u = update_qp(self.qp, self.design, e0, v_ref, past)
+        self._tighten_for_localisation(lb, u)
         warm = self._shift(self._prev_z) if self._prev_z is not None else None
         problem = QpProblem(self.qp, ax, lb, u, warm)
         t0 = time.perf_counter()
@@ -578,11 +615,17 @@ class TubeMpcController:
         diag.update(info)
         diag["margin_input"] = margin_u
         if x is not None:
-            diag["margin_state"] = float(np.min(self.design.e_tight[1:] - np.abs(x)))
+            lbox = self._loc_box if self._loc_box is not None else np.zeros(3)
+            diag["margin_state"] = float(np.min(self.design.e_tight[1:] - lbox - np.abs(x)))
             diag["margin_terminal"] = float(np.min(self.design.terminal_hv_tight - self.design.terminal_h @ x[-1]))
+        if self._loc_box is not None:  # the online localisation part (probabilistic at its level)
+            for j, c in enumerate("xyt"):
+                diag[f"loc_box_{c}"] = float(self._loc_box[j])
+            diag["loc_confidence"] = float(self.prm.w_loc_confidence)
         if self._prev_x1 is not None:
             mis = e - self._prev_x1
             w_chk = self._w_rest_box if self._prev_rest else self._w_box  # the W of the step that predicted
+            diag["mismatch_from_rest"] = 1.0 if self._prev_rest else 0.0
             mm = float(np.min(w_chk - np.abs(mis)))
             diag["mismatch_margin"] = mm
             # the residual itself, per component and relative to W (the summary names the worst)
@@ -660,5 +703,5 @@ def make_mpc_controller(ctx: ControllerContext) -> TubeMpcController:
 
 
 __all__ = ["FALLBACKS", "PREPARER", "SECOND_SOLVERS", "DenseSecondSolver", "QpData", "QpProblem", "QpResult",
-           "QpSolver", "TubeMpcController", "build_qp", "dense_problem", "make_mpc_controller",
+           "QpSolver", "TubeMpcController", "build_qp", "localisation_box", "dense_problem", "make_mpc_controller",
            "second_solver_available", "solve_clarabel", "solve_piqp", "update_qp"]

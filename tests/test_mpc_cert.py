@@ -1,0 +1,218 @@
+"""Issue 25: the certificates where the robot drives.
+
+W's identification against closed forms on synthetic residuals; the tracks' response in the
+prediction against the plant's step response; the stopping mode's certificate by Monte Carlo;
+design.json verified by an independent eigenvalue / LP check that reads only the JSON.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fitorobot_nav.core.control.tube_design import MpcParams, design_tube_mpc, lag_weights, stop_gains
+from fitorobot_nav.core.models import RobotParams, nominal_error_matrix
+
+ROBOT = RobotParams()
+
+
+@pytest.fixture(scope="module")
+def tube_json(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    from fitorobot_nav.app.experiments.design_mpc import run_design
+    from fitorobot_nav.core.control.registry import ControllerConfig
+
+    out = tmp_path_factory.mktemp("tube_design")
+    run_design(ControllerConfig(robot=ROBOT, ts=0.35, params=MpcParams()), out, None)
+    return json.loads((out / "design.json").read_text())
+
+
+# --------------------------------------------------------------------------- W identification
+
+
+def test_w_identification_against_closed_forms():
+    """identify_bound on residuals uniform in a known box: E[max |w|] = a n / (n + 1) (closed form
+    for |w| uniform on [0, a]), and a new residual exceeds the max of n with probability 1/(n + 1)
+    (order statistics: the bound's stated confidence)."""
+    from fitorobot_nav.app.experiments.design_w import identify_bound
+
+    rng = np.random.default_rng(0)
+    a = np.array([0.01, 0.004, 0.03])
+    n, trials = 40, 4000
+    maxima, exceed = [], 0
+    for _ in range(trials):
+        w = rng.uniform(-1, 1, (n, 3)) * a
+        res = identify_bound(w, margin=1.2)
+        assert res["bound"] == pytest.approx(1.2 * np.abs(w).max(axis=0))
+        assert res["exceedance_probability_of_max_at_most"] == pytest.approx(1 / (n + 1))
+        maxima.append(res["max"])
+        exceed += int(abs(rng.uniform(-1, 1) * a[0]) > res["max"][0])
+    m = np.mean(maxima, axis=0)
+    # E[max] = a n/(n+1); its standard error over 4000 trials is ~a/(n sqrt(4000)) ~ 4e-4 a
+    assert np.all(np.abs(m - a * n / (n + 1)) < 3e-3 * a)
+    # P(exceed) = 1/41 = 0.0244; binomial sd over 4000 trials 0.0024: 3 sd
+    assert abs(exceed / trials - 1 / (n + 1)) < 0.0075
+
+
+# --------------------------------------------------------------------------- the tracks' response
+
+
+def _plant_step_response(v0: float, v1: float, ts: float, periods: int) -> np.ndarray:
+    """Interval means (per period Ts) of a track's speed after a set-point step v0 -> v1 at t = 0:
+    the stack's PI track loop (core.tracks, config defaults, 50 Hz, reading the previous sample as
+    /joint_states delivers it) on the plant's actuator (first order, tau 0.25 s, v_max per unit
+    effort: core.sim.plant.Plant.step's law)."""
+    from fitorobot_nav.core.tracks import PIController, PIParams
+
+    dt, tau, v_max = 0.02, 0.25, ROBOT.v_max
+    pi = PIController(PIParams())
+    v, meas = v0, v0
+    for _ in range(500):  # settled at v0
+        u, _ = pi.step(v0, meas, dt)
+        meas = v
+        target = v_max * u
+        v = target + (v - target) * math.exp(-dt / tau)
+    means = []
+    n = int(round(ts / dt))
+    for _ in range(periods):
+        acc = 0.0
+        for _ in range(n):
+            u, _ = pi.step(v1, meas, dt)
+            meas = v
+            target = v_max * u
+            v_new = target + (v - target) * math.exp(-dt / tau)
+            acc += 0.5 * (v + v_new)
+            v = v_new
+        means.append(acc / n)
+    return np.array(means)
+
+
+def test_track_response_prediction_against_the_plant_step_response():
+    """The prediction's interval means of a commanded step, 1 + c_m (track_response, fitted on a
+    run's commanded against measured track speeds), against the plant's: closer than the book's
+    instantaneous input (c = 0), which misses the first interval by ~10 % of the step."""
+    prm = MpcParams()
+    sim = _plant_step_response(0.3, 0.6, prm.ts, 4)
+    rel = (sim - 0.6) / 0.3  # c_m of the plant: measured [-0.042, 0.096, 0.023, 0.005]
+    c = np.array(list(prm.track_response) + [0.0] * (4 - len(prm.track_response)))
+    err_model, err_book = np.abs(rel - c), np.abs(rel)
+    assert err_book[:2].max() > 0.08  # measured 0.096: the lag the book's model ignores
+    assert err_model.max() < 0.08  # measured 0.039 (first interval)
+    assert err_model.sum() < 0.5 * err_book.sum()  # measured 0.087 against 0.166
+    # the weights reproduce a held command (sum 1) and the step response's interval means
+    w = lag_weights(prm.track_response)
+    assert w.sum() == pytest.approx(1.0)
+    steps = np.cumsum(w)[:3]  # applied mean m intervals after a unit step = sum of the first m+1 weights
+    assert steps == pytest.approx(1.0 + c[:3])
+
+
+# --------------------------------------------------------------------------- the stopping mode
+
+
+def test_stop_phase_certified_by_monte_carlo():
+    """From every corner of the certified entry box alpha E, with any sequence of speeds in the stop
+    box [0, v_lo] (the reference at rest in any period), W's corners while moving and W_rest's at
+    rest, the stopping mode's law keeps e in E and |C u| inside U for stop_steps steps. Independent
+    of the design's box propagation: the true switched system, simulated."""
+    prm = MpcParams()
+    d = design_tube_mpc(prm, ROBOT)
+    stop = d.report["stop_mode"]
+    assert stop["certified"] and stop["alpha"] > 0.05  # measured alpha 0.165 at W_rest of the config
+    k_s = stop_gains(prm, ROBOT.b)["K_n"]
+    np.testing.assert_allclose(d.stop_gain, k_s)
+    bd = np.array([[prm.ts, 0], [0, 0], [0, prm.ts]])
+    c = np.array([[-1.0, -0.5 * ROBOT.b], [-1.0, 0.5 * ROBOT.b]])
+    room = ROBOT.v_max * (1 - prm.slip_range[1]) - prm.v_ref_range[0]
+    rng = np.random.default_rng(4)
+    worst_state, worst_input = 0.0, 0.0
+    for corner in itertools.product((-1, 1), repeat=3):
+        for _ in range(40):
+            e = np.array(corner) * np.array(stop["entry_half_widths"])
+            for _k in range(prm.stop_steps):
+                rest = rng.random() < 0.3
+                v = np.zeros(2) if rest else rng.uniform(0, prm.v_ref_range[0], 2)
+                u = np.zeros(2) if rest else k_s @ e
+                worst_input = max(worst_input, float(np.max(np.abs(c @ u)) / room))
+                w = rng.choice([-1, 1], 3) * (prm.w_rest_box if rest else prm.w_box)
+                e = nominal_error_matrix(tuple(v), prm.nominal_slip, prm.ts, ROBOT.b) @ e + bd @ u + w
+                worst_state = max(worst_state, float(np.max(np.abs(e) / prm.e_box)))
+    assert worst_state <= 1.0 and worst_input <= 1.0  # measured 0.78 / 0.13 (the box tube is conservative)
+
+
+def test_the_stop_is_inside_the_design_on_the_default_run():
+    """The default run (circle, gravel, mpc): no step outside the certified ranges; the stop and the
+    start run in the stopping mode."""
+    from fitorobot_nav.app.launch import RunOptions, load_config, run
+
+    r = run(RunOptions(), cfg=load_config(None))
+    cert = r.summary["certificate"]
+    assert cert["range_checked_steps"] > 90
+    assert cert["params_clipped_steps"] == 0 and cert["speed_clipped_steps"] == 0  # 17 of 102 before issue 25
+    assert r.summary["controller_diagnostics_max"]["stop_mode"] == 1.0
+
+
+# --------------------------------------------------------------------------- design.json alone
+
+
+def test_tube_design_json_verifies_independently(tube_json):
+    """Reads only design.json: the terminal cost decreases at every vertex (eigenvalues of the
+    LMI (4.19)'s Schur form), S = mu P^-1 >= I, Omega is robustly invariant under every vertex
+    closed loop with W (one LP per facet and vertex, scipy's HiGHS), Omega - R_N and the
+    tightened sets are non-empty, and the stopping mode's entry box is inside E."""
+    from scipy.optimize import linprog
+
+    cd = tube_json["certificate_data"]
+    a, bd, k = np.array(cd["A_vertices"]), np.array(cd["B_d"]), np.array(cd["K_vertices"])
+    p, q, r = np.array(cd["P_terminal"]), np.array(cd["Q"]), np.array(cd["R"])
+    w = np.array(cd["W_half_widths"])
+    worst = -np.inf
+    for j in range(len(a)):
+        acl = a[j] + bd @ k[j]
+        dec = acl.T @ p @ acl - p + q + k[j].T @ r @ k[j]
+        worst = max(worst, float(np.linalg.eigvalsh(0.5 * (dec + dec.T)).max()))
+    assert worst <= 1e-6 * np.linalg.norm(p)  # measured ~ -1e-3 relative
+    assert np.linalg.eigvalsh(np.array(cd["S_terminal"])).min() >= 1.0 - 1e-6
+    h_mat, h_vec = np.array(cd["terminal_set"]["H"]), np.array(cd["terminal_set"]["h"])
+    h_w = np.abs(h_mat) @ w  # support of the box W along each facet normal
+    slack = np.inf
+    for j in range(len(a)):
+        m = h_mat @ (a[j] + bd @ k[j])
+        for row in range(h_mat.shape[0]):
+            lp = linprog(-m[row], A_ub=h_mat, b_ub=h_vec, bounds=[(None, None)] * 3, method="highs")
+            assert lp.status == 0
+            slack = min(slack, h_vec[row] - h_w[row] - (-lp.fun))
+    assert slack >= -1e-7
+    e = np.array(cd["E_half_widths"])
+    assert np.all(np.array(cd["e_tight"]) > 0) and np.all(np.array(cd["e_tight"]) <= e + 1e-12)
+    lp = linprog(np.zeros(3), A_ub=h_mat, b_ub=np.array(cd["terminal_set"]["h_minus_R_N"]) - 1e-6,
+                 bounds=[(None, None)] * 3, method="highs")
+    assert lp.status == 0  # Omega - R_N not empty
+    assert np.all(np.array(cd["stop_mode"]["entry_half_widths"]) <= e) and cd["stop_mode"]["alpha"] > 0
+
+
+def test_lmi_design_json_verifies_independently(tmp_path: Path):
+    """Reads only the LMI's design.json: at every vertex pair (i, j) the decrease condition
+    (A_i + B K_i)' S_j^-1 (A_i + B K_i) - S_i^-1 + (Q + K_i' R K_i) / mu <= 0 by eigenvalues, and
+    every ellipsoid {e' S_j^-1 e <= 1} inside E (diag S_j <= E^2)."""
+    from fitorobot_nav.app.experiments.design_lmi import run_design
+
+    run_design(None, tmp_path, cache_dir=Path(tmp_path) / "cache")
+    cd = json.loads((tmp_path / "design.json").read_text())["certificate_data"]
+    a, bd, k = np.array(cd["A_vertices"]), np.array(cd["B_d"]), np.array(cd["gains"])
+    s = np.array(cd["S_vertices"])
+    q, r, mu = np.array(cd["Q"]), np.array(cd["R"]), float(cd["mu"])
+    p = np.array([np.linalg.inv(sj) for sj in s])
+    worst = -np.inf
+    for i in range(len(a)):
+        acl = a[i] + bd @ k[i]
+        base = (q + k[i].T @ r @ k[i]) / mu - p[i]
+        for j in range(len(a)):
+            m = acl.T @ p[j] @ acl + base
+            worst = max(worst, float(np.linalg.eigvalsh(0.5 * (m + m.T)).max()) / np.linalg.norm(p[i]))
+    assert worst <= 1e-6  # measured: see docs/lmi.md
+    e = np.array(cd["E_half_widths"])
+    assert np.all(np.diagonal(s, axis1=1, axis2=2) <= e**2 + 1e-9)
