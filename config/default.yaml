@@ -93,3 +93,22 @@ mpc_controller:
     e_theta_max_deg: 20.0
     q_m: [1.0, 1.0, 1.0e-4]     # Q_M (book 5.4)
     r_m: [1.0, 1.0]             # R_M (book 5.4)
+# Nav2's path followers (docs/nav2.md): Regulated Pure Pursuit and MPPI re-implemented from
+# navigation2 Jazzy, following the path on /plan at their own controller_frequency (20 Hz,
+# controller.period_s does not apply), no slip. Nav2's defaults (docs/parameters.md lists
+# every key); the *_tuned sections are one tuned configuration each, chosen on the square and
+# the S-shape (seeds 100-101), never on the headline's routes or seeds (docs/nav2.md).
+rpp_controller:
+  ros__parameters: {}
+rpp_tuned_controller:
+  ros__parameters:
+    desired_linear_vel: 0.5
+    lookahead_dist: 0.6
+mppi_controller:
+  ros__parameters: {}
+mppi_tuned_controller:
+  ros__parameters:
+    path_align_weight: 10.0
+    path_follow_weight: 5.0
+    vx_std: 0.2
+    wz_std: 0.4

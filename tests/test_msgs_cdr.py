@@ -130,11 +130,11 @@ def test_registry_lists_every_type_by_ros_name() -> None:
     assert set(reg) == {
         "builtin_interfaces/msg/Time", "std_msgs/msg/Header",
         "geometry_msgs/msg/Vector3", "geometry_msgs/msg/Quaternion", "geometry_msgs/msg/Point",
-        "geometry_msgs/msg/Pose", "geometry_msgs/msg/PoseWithCovariance",
+        "geometry_msgs/msg/Pose", "geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovariance",
         "geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistWithCovariance",
         "geometry_msgs/msg/TwistWithCovarianceStamped",
         "geometry_msgs/msg/Transform", "geometry_msgs/msg/TransformStamped", "tf2_msgs/msg/TFMessage",
-        "nav_msgs/msg/Odometry", "sensor_msgs/msg/JointState", "sensor_msgs/msg/Image", "sensor_msgs/msg/Imu",
+        "nav_msgs/msg/Odometry", "nav_msgs/msg/Path", "sensor_msgs/msg/JointState", "sensor_msgs/msg/Image", "sensor_msgs/msg/Imu",
         "rosgraph_msgs/msg/Clock", "fitorobot_msgs/msg/SlipEstimate",
         "fitorobot_msgs/msg/ControllerDiagnostics", "fitorobot_msgs/msg/LocalizerDiagnostics",
         "fitorobot_msgs/msg/TrackLoopStatus", "fitorobot_msgs/msg/NodeStatus",
@@ -145,7 +145,7 @@ def test_registry_lists_every_type_by_ros_name() -> None:
     reg.clear()  # a fresh dict each call: clearing one does not affect the next
     assert len(fm.registry()) == len(ALL)
     with pytest.raises(KeyError):
-        fm.get_type("nav_msgs/msg/Path")
+        fm.get_type("nav_msgs/msg/OccupancyGrid")
 
 
 def test_dds_type_names_follow_rmw_cyclonedds() -> None:

@@ -574,6 +574,17 @@ def _outages(graph: GraphPlan) -> dict[str, Any]:
             "ground_outage_kind": rig["ground_outage_kind"], "cameras_rendered": bool(plant.parameters["cameras_on"])}
 
 
+def _path_block(graph: GraphPlan, table: Mapping[str, np.ndarray], res: Mapping[str, Any]) -> dict[str, Any]:
+    """Cross-track and heading error to the geometric path, time to the goal, outcome and the
+    track energy (core.metrics.path_following_stats; docs/nav2.md)."""
+    from fitorobot_nav.core.control.path_follow import path_from_poses
+    from fitorobot_nav.core.metrics import path_following_stats
+
+    true_pose = np.column_stack([table["x_true"], table["y_true"], table["th_true"]])
+    stats = path_following_stats(table["t"], true_pose, path_from_poses(graph.trajectory.pose))
+    return {**stats, "track_energy_j": res.get("track_energy_j")}
+
+
 def _result(opts: RunOptions, graph: GraphPlan, res: Mapping[str, Any], table: dict[str, np.ndarray],
             wall: float, sim_time: float | None = None) -> RunResult:
     if len(table["t"]) < 2:
@@ -592,6 +603,8 @@ def _result(opts: RunOptions, graph: GraphPlan, res: Mapping[str, Any], table: d
         "distance_m": res["distance_m"],
         "reference_length_m": graph.trajectory.length_m,
         "tracking": res["tracking"],
+        # path following from the true pose (what Nav2's followers are judged on; every controller)
+        "path": _path_block(graph, table, res),
         # the method name sits inside the block (and as localization_method): the
         # issue's schema names both the method and the metrics block "localization"
         "localization_method": opts.localization,

@@ -16,11 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from fitorobot_msgs_py import ControllerDiagnostics, Odometry, SlipEstimate, Twist
+from fitorobot_msgs_py import ControllerDiagnostics, Odometry, SlipEstimate, Twist, yaw_from_quaternion
+from fitorobot_msgs_py import Path as PathMsg
 from fitorobot_nav.core.control import registry
-from fitorobot_nav.core.control.base import Controller, ReferenceState
+from fitorobot_nav.core.control.base import Controller, ControlOutput, ReferenceState
 from fitorobot_nav.core.control.base import SlipEstimate as CoreSlip
 from fitorobot_nav.core.control.linear import LinearGains
+from fitorobot_nav.core.control.path_follow import PathFollower
 from fitorobot_nav.core.control.registry import ControllerSection
 from fitorobot_nav.core.models import RobotParams, tracking_error
 from fitorobot_nav.nodes.common import (
@@ -35,7 +37,7 @@ from fitorobot_nav.nodes.common import (
 )
 from fitorobot_nav.nodes.planner_node import trajectory_from_parameters
 from fitorobot_nav.params import from_mapping
-from fitorobot_nav.runtime.api import NodeHandle
+from fitorobot_nav.runtime.api import QOS_LATCHED_READER, NodeHandle
 
 
 @dataclass(frozen=True)
@@ -69,7 +71,46 @@ class ControllerNode:
         subscribe_finite(node, Odometry, "/reference", self._on_reference, self.rejected)
         subscribe_finite(node, Odometry, "/odom", self._on_odom, self.rejected)
         subscribe_finite(node, SlipEstimate, "/slip", self._on_slip, self.rejected)
-        self.timer = node.create_timer(params.period_s, self._tick)
+        self.follower = controller if isinstance(controller, PathFollower) else None
+        period = params.period_s
+        if self.follower is not None:
+            period = self._setup_path_follower(self.follower)
+        self.timer = node.create_timer(period, self._tick)
+
+    # ----------------------------------------------------------------- path followers (docs/nav2.md)
+
+    def _setup_path_follower(self, follower: PathFollower) -> float:
+        """A Nav2 path follower takes the whole path from /plan (transient local: a late
+        subscriber still gets it) and runs at its own period (Nav2's controller_frequency)."""
+        self.plan_poses = 0
+        subscribe_finite(self.node, PathMsg, "/plan", self._on_plan, self.rejected, QOS_LATCHED_READER)
+        return float(follower.period_s)
+
+    def _on_plan(self, msg: PathMsg) -> None:
+        if self.follower is None or len(msg.poses) < 2:
+            return
+        path = np.array([[p.pose.position.x, p.pose.position.y, yaw_from_quaternion(p.pose.orientation)]
+                         for p in msg.poses], dtype=float)
+        self.follower.set_plan(path)
+        self.plan_poses = len(path)
+        self.status.set("plan_poses", float(len(path)))
+
+    def _tick_path_follower(self, follower: PathFollower, t: float, ages: dict[str, float]) -> None:
+        """Nav2's controller server: pose and twist from /odom, the command from the path."""
+        odom = self.odom
+        if odom is None or ages["stale_estimate"] or not self.plan_poses:
+            status = "inputs_stale" if odom is not None and ages["stale_estimate"] else "inputs_waiting"
+            self.pub_cmd.publish(Twist())
+            self._diag(t, None, 0.0, status, 0.0, 0.0, False, ages)
+            return
+        pose = pose_of(odom)
+        v, w = twist_of(odom)
+        t0 = time.perf_counter_ns()
+        out = follower.follow(pose, v, w)
+        ms = (time.perf_counter_ns() - t0) / 1e6
+        # the tracking error (2.9) to the reference robot, for the diagnostics only
+        e = tracking_error(self.ref.pose, pose) if self.ref is not None else None
+        self._publish(t, e, ms, out, ages)
 
     def _on_reference(self, msg: Odometry) -> None:
         v, w = twist_of(msg)
@@ -107,6 +148,9 @@ class ControllerNode:
     def _tick(self) -> None:
         t = self.node.now()
         ages = self._input_ages(t)
+        if self.follower is not None:
+            self._tick_path_follower(self.follower, t, ages)
+            return
         ref, odom = self.ref, self.odom
         if ref is None or odom is None or ages["stale_reference"] or ages["stale_estimate"]:
             # nothing (fresh) to track: command a stop rather than act on an old error
@@ -121,6 +165,9 @@ class ControllerNode:
         t0 = time.perf_counter_ns()
         out = self.controller.step(e, ref, slip)
         ms = (time.perf_counter_ns() - t0) / 1e6
+        self._publish(t, e, ms, out, ages)
+
+    def _publish(self, t: float, e: np.ndarray | None, ms: float, out: ControlOutput, ages: dict[str, float]) -> None:
         self.compute_ms.append(ms)
         self.saturations += int(out.saturated)
         self.statuses[out.status] = self.statuses.get(out.status, 0) + 1

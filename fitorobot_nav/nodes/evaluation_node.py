@@ -260,6 +260,11 @@ class EvaluationNode:
             return 0.0
         return float(dict(zip(m.keys, m.values)).get(key, 0.0))
 
+    def _track_energy(self) -> float | None:
+        m = self.node_status.get("plant")
+        got = dict(zip(m.keys, m.values)) if m is not None else {}
+        return float(got["track_energy_j"]) if "track_energy_j" in got else None
+
     def _now_ns(self) -> int:
         return round(self.node.now() * 1e9)
 
@@ -292,6 +297,8 @@ class EvaluationNode:
             "slip": {**metrics["slip"], "messages": self.slip_counts["messages"],
                      "held_messages": self.slip_counts["held"], "invalid_messages": self.slip_counts["invalid"]},
             "plant": metrics["plant"],
+            # the dynamic plant's track energy (None on the kinematic plant), for the path block
+            "track_energy_j": self._track_energy(),
             "compute": compute,
             "constraints": {"state_violations": metrics["state_violations"], "input_violations": int(self.saturations)},
             "faults": {"rejected_messages": int(rejected),

@@ -11,18 +11,20 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from fitorobot_msgs_py import Odometry
+from fitorobot_msgs_py import Odometry, Path, PoseStamped, quaternion_from_yaw
+from fitorobot_nav.core.control.path_follow import path_from_poses
 from fitorobot_nav.core.models import RobotParams
 from fitorobot_nav.core.planning import Scenario, Segment, Trajectory, plan
 from fitorobot_nav.nodes.common import (
     RejectCounter,
     StatusReporter,
+    header,
     node_parameters,
     odometry_msg,
     require,
 )
 from fitorobot_nav.params import ConfigError
-from fitorobot_nav.runtime.api import NodeHandle
+from fitorobot_nav.runtime.api import QOS_LATCHED, NodeHandle
 
 
 @dataclass(frozen=True)
@@ -37,6 +39,7 @@ class PlannerNode:
         self.pub = node.create_publisher(Odometry, "/reference")
         self.status = StatusReporter(node, RejectCounter())
         self.timer = node.create_timer(1.0 / params.rate_hz, self._tick)
+        self.pub_plan = publish_plan(node, trajectory)
         self._tick()
 
     def _tick(self) -> None:
@@ -44,6 +47,27 @@ class PlannerNode:
         r = self.trajectory.state(t)
         self.pub.publish(odometry_msg(t, r.pose, r.v(), r.omega(self.trajectory.b), frame_id="world",
                                       child_frame_id="reference"))
+
+
+def plan_message(trajectory: Trajectory, t: float = 0.0, spacing: float = 0.05) -> Path:
+    """The planned scenario's geometric path as nav_msgs/Path (world frame, a pose every
+    ``spacing`` m, each oriented along the path): what Nav2's path followers take."""
+    path = path_from_poses(trajectory.pose, spacing)
+    msg = Path(header=header(t, "world"))
+    for x, y, yaw in path:
+        ps = PoseStamped(header=header(t, "world"))
+        ps.pose.position.x, ps.pose.position.y = float(x), float(y)
+        ps.pose.orientation = quaternion_from_yaw(float(yaw))
+        msg.poses.append(ps)
+    return msg
+
+
+def publish_plan(node: NodeHandle, trajectory: Trajectory) -> object:
+    """/plan, once, latched (transient local): the path the planner follows, for the path
+    followers (docs/nav2.md) and a viewer. Kept apart from the reference publication."""
+    pub = node.create_publisher(Path, "/plan", QOS_LATCHED)
+    pub.publish(plan_message(trajectory, node.now()))
+    return pub
 
 
 def scenario_parameters(scenario: Scenario) -> dict[str, Any]:

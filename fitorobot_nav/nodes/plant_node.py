@@ -136,6 +136,13 @@ class PlantNode:
             self.node.log("warn", f"no /track_effort for {age:.2f} s (timeout {self.effort_timeout_s:g} s): "
                                   "motor drivers braking")
 
+    def _report_energy(self) -> None:
+        """The track energy so far on /node_status (the dynamic plant knows the thrust), every
+        0.5 s of simulated time (issue 24's energy figure; the kinematic plant has none)."""
+        energy = getattr(self.plant, "track_energy_j", None)
+        if energy is not None and self._k % max(1, round(0.5 / self.params.plant.dt)) == 0:
+            self.status.set("track_energy_j", float(energy))
+
     def _tick(self) -> None:
         self._watchdog()
         s = self.plant.step(self.effort)
@@ -149,6 +156,7 @@ class PlantNode:
             t = self.node.now()
             self.pub_ground.publish(_image_msg(t, "groundcam", ground))
             self.pub_pan.publish(_image_msg(t, "pancam", pan))
+        self._report_energy()
         if self._k % self._every:
             return
         t = self.node.now()

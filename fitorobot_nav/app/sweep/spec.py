@@ -45,14 +45,14 @@ TOP_KEYS = ("name", "description", "run", "factors", "cells", "seeds", "figures"
 OPTION_KEYS = ("scenario", "controller", "terrain", "localization", "slip_source", "duration", "initial_error",
                "profile", "config")
 # the summary's blocks of figures (task.flatten), for checking `figures` before running
-FIGURE_BLOCKS = ("tracking", "localization", "plant", "slip", "compute", "constraints", "faults", "inputs", "vision",
+FIGURE_BLOCKS = ("tracking", "path", "localization", "plant", "slip", "compute", "constraints", "faults", "inputs", "vision",
                  "controller_status", "controller_diagnostics_max")
 FIGURE_SCALARS = ("distance_m", "reference_length_m", "sim_time_s", "wall_time_s", "track_saturated_steps")
 DEFAULT_FIGURES = ("tracking.mean_abs_ex_m", "tracking.mean_abs_ey_m", "tracking.mean_abs_eth_deg",
                    "tracking.max_abs_ey_m")
 MAX_SEEDS = 100_000
 MAX_RUNS = 1_000_000
-HASH_FORMAT = 1  # bump when what a stored run holds changes: every key changes with it
+HASH_FORMAT = 2  # bump when what a stored run holds changes: every key changes with it
 
 
 @dataclass(frozen=True)
@@ -482,7 +482,7 @@ def _cell_digest(opts: RunOptions, cfg: StackConfig, ter: TerrainParams, scenari
     used = cfg.controller_config(opts.controller)  # validated, its period synchronised
     payload = {"format": HASH_FORMAT, "options": {k: v for k, v in dataclasses.asdict(opts).items() if k != "seed"},
                "sections": {n: to_mapping(getattr(cfg, n)) for n in NODE_PARAMS},
-               "controllers": {sec: to_mapping(c.params) for sec, c in sorted(cfg.controllers.items())},
+               # the section of the controller the cell runs (the others do not change its runs)
                "controller": None if used.params is None else to_mapping(used.params),
                "terrain": to_mapping(ter), "scenario": dataclasses.asdict(scenario), "duration": duration}
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=repr).encode()).hexdigest()

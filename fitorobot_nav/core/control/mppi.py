@@ -35,6 +35,7 @@ from fitorobot_nav.core.control.path_follow import (
     GoalChecker,
     GoalTolerance,
     first_after_integrated_distance,
+    goal_armed,
     not_a_path_step,
 )
 from fitorobot_nav.core.models import RobotParams, track_speeds
@@ -246,10 +247,15 @@ class CriticData:
     pose: FloatArray
     goal: FloatArray
     furthest: int | None = None
+    # the goal counts for the critics' thresholds only on the path's last stretch (goal_armed)
+    goal_armed: bool = True
 
 
-def _within(pose: FloatArray, goal: FloatArray, tol: float) -> bool:
-    """utils::withinPositionGoalTolerance (squared distance strictly inside)."""
+def _within(pose: FloatArray, goal: FloatArray, tol: float, armed: bool = True) -> bool:
+    """utils::withinPositionGoalTolerance (squared distance strictly inside); never before the
+    path's last stretch (``armed``; a route that passes near its own end, docs/nav2.md)."""
+    if not armed:
+        return False
     dx, dy = float(pose[0] - goal[0]), float(pose[1] - goal[1])
     return dx * dx + dy * dy < tol * tol
 
@@ -269,23 +275,23 @@ def critic_costs(data: CriticData, p: MppiParams) -> F32:
     over = np.maximum(data.vx - np.float32(p.vx_max), 0.0) + np.maximum(np.float32(p.vx_min) - data.vx, 0.0)
     costs += np.float32(p.constraint_weight) * over.sum(axis=0) * dt
     # GoalCritic: mean distance to the goal once within its threshold
-    if p.goal_weight and _within(pose, goal, p.goal_threshold):
+    if p.goal_weight and _within(pose, goal, p.goal_threshold, data.goal_armed):
         costs += np.float32(p.goal_weight) * _dist(data.x - np.float32(goal[0]), data.y - np.float32(goal[1])).mean(axis=0)
     # GoalAngleCritic: mean heading error to the path's last yaw
-    if p.goal_angle_weight and _within(pose, goal, p.goal_angle_threshold):
+    if p.goal_angle_weight and _within(pose, goal, p.goal_angle_threshold, data.goal_armed):
         ang = np.abs(shortest_angular_distance(data.yaws, data.pyaw[-1]))
         costs += np.float32(p.goal_angle_weight) * ang.mean(axis=0)
     # PreferForwardCritic: reversing
-    if p.prefer_forward_weight and not _within(pose, goal, p.prefer_forward_threshold):
+    if p.prefer_forward_weight and not _within(pose, goal, p.prefer_forward_threshold, data.goal_armed):
         costs += np.float32(p.prefer_forward_weight) * np.maximum(-data.vx, 0.0).sum(axis=0) * dt
-    if p.path_align_weight and not _within(pose, goal, p.path_align_threshold):
+    if p.path_align_weight and not _within(pose, goal, p.path_align_threshold, data.goal_armed):
         costs += path_align_cost(data, p)
-    if p.path_follow_weight and len(data.px) >= 2 and not _within(pose, goal, p.path_follow_threshold):
+    if p.path_follow_weight and len(data.px) >= 2 and not _within(pose, goal, p.path_follow_threshold, data.goal_armed):
         k = min(_furthest(data) + p.path_follow_offset, len(data.px) - 1)
         costs += np.float32(p.path_follow_weight) * _dist(data.x[-1] - data.px[k], data.y[-1] - data.py[k])
-    if p.path_angle_weight and not _within(pose, goal, p.path_angle_threshold):
+    if p.path_angle_weight and not _within(pose, goal, p.path_angle_threshold, data.goal_armed):
         costs += path_angle_cost(data, p)
-    if p.twirling_weight and not _within(pose, goal, p.xy_goal_tolerance):
+    if p.twirling_weight and not _within(pose, goal, p.xy_goal_tolerance, data.goal_armed):
         costs += np.float32(p.twirling_weight) * np.abs(data.wz).mean(axis=0)
     return costs
 
@@ -305,7 +311,8 @@ def path_align_cost(data: CriticData, p: MppiParams) -> F32:
     traj_dist = _cumsum0(_dist(np.diff(tx, axis=0), np.diff(ty, axis=0)))
     k = closest_path_points(path_dist, traj_dist)
     d = _dist(px[k] - tx[1:], py[k] - ty[1:])
-    return (np.float32(p.path_align_weight) * d.mean(axis=0)).astype(np.float32)
+    out: F32 = (np.float32(p.path_align_weight) * d.mean(axis=0)).astype(np.float32)
+    return out
 
 
 def path_angle_cost(data: CriticData, p: MppiParams) -> F32:
@@ -374,7 +381,8 @@ class Mppi:
         vx, wz = propagate(cvx, cwz, v0, w0, p)
         x, y, yaws = integrate(vx, wz, pose, p.model_dt)
         data = CriticData(vx, wz, x, y, yaws, path[:, 0].astype(np.float32), path[:, 1].astype(np.float32),
-                          path[:, 2].astype(np.float32), pose, goal)
+                          path[:, 2].astype(np.float32), pose, goal,
+                          goal_armed=goal_armed(self._plan, self.p.prune_distance))
         costs = critic_costs(data, p)
         # control cost on the (clamped) noises
         costs += np.float32(p.gamma / p.vx_std ** 2) * (self.u_vx @ (cvx - self.u_vx[:, None]))
@@ -413,7 +421,8 @@ class Mppi:
         if len(self._plan) == 0:
             return ControlOutput(0.0, 0.0, status="no_plan")
         pose = np.asarray(pose, dtype=float)
-        if self._goal_reached or self.goal_checker.is_goal_reached(pose, self._plan[-1]):
+        armed = goal_armed(self._plan, self.p.max_robot_pose_search_dist)
+        if self._goal_reached or (armed and self.goal_checker.is_goal_reached(pose, self._plan[-1])):
             self._goal_reached = True
             return ControlOutput(0.0, 0.0, status="goal_reached", diagnostics={"goal_reached": 1.0})
         vc, wc, diag = self.command(pose, v, omega)

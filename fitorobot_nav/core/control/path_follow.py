@@ -79,6 +79,20 @@ class GoalChecker:
         return False
 
 
+def remaining_length(path: FloatArray) -> float:
+    """Arc length of a (pruned) path [m]."""
+    return float(np.sum(np.hypot(*np.diff(path[:, :2], axis=0).T))) if len(path) > 1 else 0.0
+
+
+def goal_armed(path: FloatArray, within: float) -> bool:
+    """Whether the goal checker runs this cycle: once the pruned path left is shorter than
+    ``within``. Nav2's controller server checks every cycle; on a route that passes close to
+    its own end (the book's 375-degree circle passes 0.12 m from it 0.6 m after the start)
+    that stops the robot at the start, so the check waits for the path's last stretch
+    (docs/nav2.md)."""
+    return remaining_length(path) <= within
+
+
 def path_from_poses(xy: FloatArray, spacing: float = 0.05) -> FloatArray:
     """A path (n, 3) resampled every ``spacing`` m of arc length from dense points (x, y, ...),
     the yaw of each point the direction of the segment leaving it (as Nav2's planners
@@ -126,7 +140,9 @@ __all__ = [
     "GoalTolerance",
     "PathFollower",
     "first_after_integrated_distance",
+    "goal_armed",
     "not_a_path_step",
     "path_from_poses",
+    "remaining_length",
     "to_base_frame",
 ]

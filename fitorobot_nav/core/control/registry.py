@@ -49,6 +49,9 @@ class ControllerSpec:
     period_field: str | None = None
     prepare: str | None = None  # "module:PREPARER"
     doc: str = ""
+    # another configuration of a registered controller (same code, other parameters):
+    # tests that exercise the code run once per code, not per variant
+    variant_of: str | None = None
 
     def params_class(self) -> type | None:
         return None if self.params is None else _load(self.params)
@@ -63,6 +66,18 @@ CONTROLLERS: Mapping[str, ControllerSpec] = {
     "mpc": ControllerSpec("mpc", "fitorobot_nav.core.control.tube_mpc:make_mpc_controller", section="mpc_controller",
                           params="fitorobot_nav.core.control.tube_design:MpcParams", period_field="ts",
                           prepare="fitorobot_nav.core.control.tube_mpc:PREPARER", doc="robust tube MPC (5.22)"),
+    # Nav2's path followers (docs/nav2.md): the path from /plan, no slip; each at its own
+    # controller_frequency. The tuned variants: the same code with parameters tuned off the headline routes
+    "rpp": ControllerSpec("rpp", "fitorobot_nav.core.control.rpp:make_rpp", section="rpp_controller",
+                          params="fitorobot_nav.core.control.rpp:RppParams", doc="Nav2 Regulated Pure Pursuit (path follower)"),
+    "rpp-tuned": ControllerSpec("rpp-tuned", "fitorobot_nav.core.control.rpp:make_rpp_tuned", section="rpp_tuned_controller",
+                                params="fitorobot_nav.core.control.rpp:RppParams", doc="RPP, lookahead and speed tuned (docs/nav2.md)",
+                                variant_of="rpp"),
+    "mppi": ControllerSpec("mppi", "fitorobot_nav.core.control.mppi:make_mppi", section="mppi_controller",
+                           params="fitorobot_nav.core.control.mppi:MppiParams", doc="Nav2 MPPI (path follower)"),
+    "mppi-tuned": ControllerSpec("mppi-tuned", "fitorobot_nav.core.control.mppi:make_mppi_tuned",
+                                 section="mppi_tuned_controller", params="fitorobot_nav.core.control.mppi:MppiParams",
+                                 doc="MPPI, critic weights and noise tuned (docs/nav2.md)", variant_of="mppi"),
 }
 
 
@@ -101,8 +116,9 @@ class Preparer(Generic[A]):
     load: Callable[[Mapping[str, Any]], A]
 
 
-def controller_names() -> tuple[str, ...]:
-    return tuple(CONTROLLERS)
+def controller_names(variants: bool = True) -> tuple[str, ...]:
+    """Every registered controller; ``variants=False``: one per code (no tuned variants)."""
+    return tuple(n for n, s in CONTROLLERS.items() if variants or s.variant_of is None)
 
 
 def spec(name: str) -> ControllerSpec:

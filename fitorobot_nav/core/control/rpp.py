@@ -33,6 +33,7 @@ from fitorobot_nav.core.control.path_follow import (
     GoalChecker,
     GoalTolerance,
     first_after_integrated_distance,
+    goal_armed,
     not_a_path_step,
     to_base_frame,
 )
@@ -211,7 +212,8 @@ class RegulatedPurePursuit:
     def follow(self, pose: FloatArray, v: float, omega: float) -> ControlOutput:
         if len(self._plan) == 0:
             return ControlOutput(0.0, 0.0, status="no_plan")
-        if self._goal_reached or self.goal_checker.is_goal_reached(pose, self._goal):
+        armed = goal_armed(self._plan, self.p.max_robot_pose_search_dist)
+        if self._goal_reached or (armed and self.goal_checker.is_goal_reached(pose, self._goal)):
             self._goal_reached = True
             return ControlOutput(0.0, 0.0, status="goal_reached", diagnostics={"goal_reached": 1.0})
         vc, wc, status, diag = self.command(np.asarray(pose, dtype=float), v, omega)

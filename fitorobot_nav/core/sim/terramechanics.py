@@ -360,6 +360,7 @@ class TerramechanicsPlant:
         self._v0 = np.zeros(2)
         self.newton_iterations = 0
         self.thrust = np.zeros(2)
+        self.track_energy_j = 0.0  # sum of |track thrust x track speed| dt (issue 24's energy)
         self._state_cls = PlantState
         self.field_period_s = 0.1
         self._next_field_t = 0.0
@@ -396,6 +397,9 @@ class TerramechanicsPlant:
         vx, vy, w = float(zm[0]), float(zm[1]), float(zm[2])
         pose = se2_step(s.pose, vx, vy, w, dt)
         self._z, self._v0 = z, v0_new
+        # the track thrust from the motor droop V = v0 - droop T (the residual's track rows)
+        self.thrust = (v0_new - z[3:]) / self.body.droop
+        self.track_energy_j += float(np.sum(np.abs(self.thrust * z[3:]))) * dt
         hb = 0.5 * self.robot.b
         slip = np.zeros(2)
         for j, yj in enumerate((-hb, hb)):
