@@ -470,6 +470,40 @@ def bench_plant(quick: bool) -> tuple[Samples, Ratios]:
                                                         / np.median(samples["plant.kinematic.step"]))}
 
 
+def bench_nav2(quick: bool) -> tuple[Samples, Ratios]:
+    """Nav2's followers (issue 24): one cycle of RPP and of MPPI at 2000 x 56 (with its thread
+    CPU time: the wall time on a loaded machine includes waiting for a core) on the book's
+    circle, beside ``controller.mpc.step.n10`` (provider mpc); and the run's realtime factor
+    with each (the circle, fused localisation, as `fitorobot-nav run --controller rpp|mppi`)."""
+    from fitorobot_nav.app.launch import RunOptions, load_config, load_trajectory, run
+    from fitorobot_nav.core.control.mppi import Mppi
+    from fitorobot_nav.core.control.path_follow import path_from_poses
+    from fitorobot_nav.core.control.rpp import RegulatedPurePursuit
+
+    cfg = load_config()
+    path = path_from_poses(load_trajectory("circle", cfg.robot).pose)
+    pose = np.array([0.3, 0.02, 0.1])
+    samples: Samples = {}
+    r = RegulatedPurePursuit(cfg.robot, cfg.controller_config("rpp").params)  # type: ignore[arg-type]
+    r.set_plan(path)
+    samples["controller.rpp.step"] = time_calls(lambda: r.command(pose, 0.45, 0.15), 500 if quick else 5000)
+    m = Mppi(cfg.robot, cfg.controller_config("mppi").params)  # type: ignore[arg-type]
+    m.set_plan(path)
+    n = 20 if quick else 200
+    samples["controller.mppi.step"] = time_calls(lambda: m.command(pose, 0.45, 0.15), n, warmup=5)
+    cpu = []
+    for _ in range(n):
+        c0 = time.thread_time_ns()
+        m.command(pose, 0.45, 0.15)
+        cpu.append((time.thread_time_ns() - c0) / 1e6)
+    samples["controller.mppi.step.thread_cpu"] = cpu
+    ratios: Ratios = {}
+    for name in ("rpp", "mppi"):
+        res = run(RunOptions(controller=name, duration=10.0 if quick else None))
+        ratios[f"run.realtime_factor.{name}"] = float(res.summary["sim_time_s"]) / float(res.summary["wall_time_s"])
+    return samples, ratios
+
+
 # name -> "module:function(quick) -> (samples, ratios)"
 PROVIDERS: Mapping[str, str] = {
     "transport": "fitorobot_nav.runtime.bench_transport:bench_transports",
@@ -485,6 +519,7 @@ PROVIDERS: Mapping[str, str] = {
     "sweep": "fitorobot_nav.app.bench:bench_sweep",
     "plant": "fitorobot_nav.app.bench:bench_plant",
     "replay": "fitorobot_nav.app.bench:bench_replay",
+    "nav2": "fitorobot_nav.app.bench:bench_nav2",
 }
 
 

@@ -32,7 +32,7 @@ RUNS: Sequence[tuple[str, str, int]] = (("tune-l", "gravel", 100), ("tune-s", "s
 
 RPP_GRID: Sequence[dict[str, Any]] = [
     {"desired_linear_vel": v, "lookahead_dist": la}
-    for v, la in itertools.product((0.45, 0.5, 0.6), (0.3, 0.45, 0.6, 0.9))]
+    for v, la in itertools.product((0.5, 0.6), (0.3, 0.45, 0.6))]
 MPPI_GRID: Sequence[dict[str, Any]] = [
     {},  # the plugin's defaults
     {"path_align_weight": 14.0, "path_angle_weight": 2.0, "path_follow_offset": 5},  # nav2_bringup's
