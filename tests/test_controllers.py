@@ -82,7 +82,31 @@ LATE_MEASURED = {"oc": (0.0142, 1.42, 0.0533), "fl": (0.0138, 2.30, 0.1052), "lm
 LATE_UNMEASURED = (0.02, 1.2, 0.06)  # a new controller: x2.5 gives the original 0.05 m, 3 deg, 0.15 m
 
 
-@pytest.mark.parametrize("name", controller_names())
+# Nav2's path followers (issue 24) follow the geometric path, not the reference robot: from
+# the same offset start they must reach the goal and hold the path. Measured on this run
+# (kinematic plant, ground truth, seed 3): RPP late max |cross-track| 0.031 m, MPPI 0.056 m.
+FOLLOWER_LATE_MEASURED = {"rpp": 0.031, "mppi": 0.056}
+
+
+@pytest.mark.parametrize("name", [n for n in controller_names(variants=False) if n in FOLLOWER_LATE_MEASURED])
+def test_path_follower_reaches_the_goal_from_offset_start(name):
+    r = run(RunOptions(config=KINEMATIC, scenario="circle", controller=name, terrain="gravel", seed=3,
+                       initial_error=(0.3, 0.2, 0.15), localization="ground-truth", duration=60.0))
+    s, t = r.summary["path"], r.table
+    # the goal check stops the robot within 0.25 m (xy_goal_tolerance); the tracks then coast
+    # through the actuator lag: measured final error 0.251 m (rpp)
+    assert s["goal_reached"] and s["final_position_error_m"] <= 0.4
+    late = (t["t"] > 20.0) & (t["t"] < s["time_to_goal_s"])
+    from fitorobot_nav.core.control.path_follow import path_from_poses
+    from fitorobot_nav.core.metrics import project_on_path
+
+    pose = np.column_stack([t["x_true"], t["y_true"], t["th_true"]])
+    ct, _, _ = project_on_path(pose, path_from_poses(r.trajectory.pose))
+    assert np.max(np.abs(ct[late])) < 2.5 * FOLLOWER_LATE_MEASURED[name]
+    assert r.summary["controller_status"].get("goal_reached", 0) > 0  # the follower's own goal check
+
+
+@pytest.mark.parametrize("name", [n for n in controller_names(variants=False) if n not in FOLLOWER_LATE_MEASURED])
 def test_converges_from_offset_start(name):
     r = run(RunOptions(config=KINEMATIC, scenario="circle", controller=name, terrain="gravel", seed=3, initial_error=(0.3, 0.2, 0.15),
                        localization="ground-truth"))

@@ -12,8 +12,21 @@ from fitorobot_nav.core.control.registry import controller_names
 from fitorobot_nav.core.planning import Scenario, Segment
 
 
-@pytest.mark.parametrize("controller", controller_names())
+FOLLOWERS = ("rpp", "mppi")  # Nav2's path followers (issue 24): judged against the path, not the reference
+
+
+@pytest.mark.parametrize("controller", controller_names(variants=False))
 def test_every_controller_runs_on_vo_vc(controller):
+    if controller in FOLLOWERS:  # 25 s of the circle: the localisation part is what this test is about
+        r = run(RunOptions(scenario="circle", controller=controller, terrain="gravel", localization="vo-vc", seed=2,
+                           duration=25.0))
+        s = r.summary
+        assert s["vision"]["frames"] > 100 and s["vision"]["lost_frames"] == 0
+        assert s["localization"]["mean_position_error_m"] < 0.2
+        # measured mean |cross-track| 0.030 m (rpp), 0.061 m (mppi) on the fused default, seed 0
+        assert s["path"]["mean_abs_cross_track_m"] < 0.2 and s["path"]["progress_m"] > 8.0
+        assert np.all(np.isfinite(r.table["x_est"]))
+        return
     r = run(RunOptions(scenario="circle", controller=controller, terrain="gravel", localization="vo-vc", seed=2))
     s = r.summary
     assert s["vision"]["frames"] > 150 and s["vision"]["lost_frames"] == 0

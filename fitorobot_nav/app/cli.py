@@ -231,7 +231,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
     from fitorobot_nav.app.launch import RunFailed, RunOptions, RunResult, load_config, run, run_processes
     from fitorobot_nav.reporting.output import OutputFolder, summary_table, write_json, write_trajectory_csv
 
-    opts = RunOptions(transport=args.transport, duration=args.duration, config=args.config, seed=args.seed)
+    opts = RunOptions(transport=args.transport, duration=args.duration, config=args.config, seed=args.seed,
+                      controller=args.controller)
     opts.validate()
     record = _check_record(args)
     cfg = load_config(opts.config)
@@ -427,6 +428,12 @@ def _add_run(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     r.set_defaults(func=cmd_run)
 
 
+def _controller_choices() -> tuple[str, ...]:
+    from fitorobot_nav.core.control.registry import controller_names
+
+    return controller_names()
+
+
 def _add_launch(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     """The ``launch`` command's options."""
     from fitorobot_nav.runtime.api import transport_names
@@ -439,6 +446,7 @@ def _add_launch(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     la.add_argument("--record", default=None, metavar="BAG.mcap", help="record every topic to an MCAP bag")
     la.add_argument("--out", default="out/launch")
     la.add_argument("--seed", type=int, default=0)
+    la.add_argument("--controller", default="mpc", choices=_controller_choices(), help="motion controller")
     la.add_argument("--overwrite", action="store_true", help="--record may replace an existing bag")
     la.add_argument("--rate", type=float, default=1.0, help="sim time per wall second (default 1)")
     la.add_argument("--lease", type=float, default=1.0,

@@ -216,41 +216,26 @@ def lateral_stats(table: Mapping[str, np.ndarray], min_speed: float = 0.1) -> di
             "max_abs_sideslip_deg": float(np.max(np.abs(side)))}
 
 
-def path_following_stats(t: np.ndarray, true_pose: np.ndarray, path: np.ndarray, xy_tolerance: float = 0.25,
-                         window_back_m: float = 0.5, window_ahead_m: float = 2.0) -> dict[str, Any]:
-    """Path-following figures of the true motion against the geometric path (n, 3) (issue 24,
-    docs/nav2.md): the cross-track error (signed distance to the path, left positive) and the
-    heading error to the path's tangent, from the start until the goal is reached (or the end);
-    the time to the goal, the first sample within ``xy_tolerance`` of the path's end once the
-    projection has come within 1 m of the end (routes may pass near their own end earlier);
-    the final position and heading errors; the outcome.
-
-    Each sample projects onto the path segments within [-window_back_m, +window_ahead_m] of
-    arc length around the previous projection, so a route that crosses itself is followed in
-    order."""
-    t = np.asarray(t, dtype=float)
+def project_on_path(true_pose: np.ndarray, path: np.ndarray, window_back_m: float = 0.5,
+                    window_ahead_m: float = 2.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per sample: the cross-track error (signed distance to the path, left positive), the
+    heading error to the path's tangent and the arc length reached. Each sample projects onto
+    the path segments within [-window_back_m, +window_ahead_m] of arc length around the
+    previous projection, so a route that crosses itself is followed in order."""
     q = np.asarray(true_pose, dtype=float)
     p = np.asarray(path, dtype=float)
     seg = np.diff(p[:, :2], axis=0)
     seg_len = np.hypot(seg[:, 0], seg[:, 1])
     s0 = np.concatenate([[0.0], np.cumsum(seg_len)])
-    total = float(s0[-1])
     tangent = np.arctan2(seg[:, 1], seg[:, 0])
-    goal = p[-1, :2]
-    ct = np.full(len(q), np.nan)
-    he = np.full(len(q), np.nan)
-    prog = np.zeros(len(q))
+    ct, he, prog = np.zeros(len(q)), np.zeros(len(q)), np.zeros(len(q))
     s_prev = 0.0
-    t_goal: float | None = None
-    i_goal = len(q)
     for i, (x, y, th) in enumerate(q):
-        lo = int(np.searchsorted(s0, s_prev - window_back_m, side="right")) - 1
-        hi = int(np.searchsorted(s0, s_prev + window_ahead_m, side="right"))
-        lo, hi = max(lo, 0), min(max(hi, lo + 1), len(seg))
+        lo = max(int(np.searchsorted(s0, s_prev - window_back_m, side="right")) - 1, 0)
+        hi = min(max(int(np.searchsorted(s0, s_prev + window_ahead_m, side="right")), lo + 1), len(seg))
         a, d, ln = p[lo:hi, :2], seg[lo:hi], seg_len[lo:hi]
         u = np.clip(((x - a[:, 0]) * d[:, 0] + (y - a[:, 1]) * d[:, 1]) / np.maximum(ln * ln, 1e-12), 0.0, 1.0)
-        cx, cy = a[:, 0] + u * d[:, 0], a[:, 1] + u * d[:, 1]
-        dist = np.hypot(x - cx, y - cy)
+        dist = np.hypot(x - (a[:, 0] + u * d[:, 0]), y - (a[:, 1] + u * d[:, 1]))
         k = int(np.argmin(dist))
         j = lo + k
         cross = d[k, 0] * (y - a[k, 1]) - d[k, 1] * (x - a[k, 0])
@@ -258,9 +243,25 @@ def path_following_stats(t: np.ndarray, true_pose: np.ndarray, path: np.ndarray,
         he[i] = float(np.arctan2(np.sin(th - tangent[j]), np.cos(th - tangent[j])))
         s_prev = float(s0[j] + u[k] * ln[k])
         prog[i] = s_prev
-        if t_goal is None and s_prev >= total - 1.0 and math.hypot(x - goal[0], y - goal[1]) <= xy_tolerance:
-            t_goal, i_goal = float(t[i]), i + 1
-    sel = slice(0, max(i_goal, 1))
+    return ct, he, prog
+
+
+def path_following_stats(t: np.ndarray, true_pose: np.ndarray, path: np.ndarray,
+                         xy_tolerance: float = 0.25) -> dict[str, Any]:
+    """Path-following figures of the true motion against the geometric path (n, 3) (issue 24,
+    docs/nav2.md): cross-track error and heading error (:func:`project_on_path`) from the start
+    until the goal is reached (or the end); the time to the goal, the first sample within
+    ``xy_tolerance`` of the path's end once the projection is within 1 m of the end (routes
+    may pass near their own end earlier); the final position and heading errors; the outcome."""
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(true_pose, dtype=float)
+    p = np.asarray(path, dtype=float)
+    ct, he, prog = project_on_path(q, p)
+    total = float(np.sum(np.hypot(*np.diff(p[:, :2], axis=0).T)))
+    near = (prog >= total - 1.0) & (np.hypot(q[:, 0] - p[-1, 0], q[:, 1] - p[-1, 1]) <= xy_tolerance)
+    hit = np.nonzero(near)[0]
+    t_goal = float(t[hit[0]]) if len(hit) else None
+    sel = slice(0, int(hit[0]) + 1 if len(hit) else len(q))
     act = np.abs(ct[sel])
     final = q[-1]
     return {
@@ -271,7 +272,7 @@ def path_following_stats(t: np.ndarray, true_pose: np.ndarray, path: np.ndarray,
         "time_to_goal_s": t_goal,
         "goal_reached": t_goal is not None,
         "outcome": "goal_reached" if t_goal is not None else "timed_out",
-        "final_position_error_m": float(math.hypot(final[0] - goal[0], final[1] - goal[1])),
+        "final_position_error_m": float(math.hypot(final[0] - p[-1, 0], final[1] - p[-1, 1])),
         "final_heading_error_deg": float(np.degrees(abs(math.atan2(math.sin(final[2] - p[-1, 2]),
                                                                    math.cos(final[2] - p[-1, 2]))))),
         "progress_m": float(prog[-1]),

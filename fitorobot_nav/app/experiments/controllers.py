@@ -8,6 +8,8 @@ heading says so)."""
 
 from __future__ import annotations
 
+import argparse
+
 import json
 from collections.abc import Iterable
 from pathlib import Path
@@ -17,6 +19,7 @@ import numpy as np
 
 from fitorobot_nav.app.experiments.parallel import run_tasks
 from fitorobot_nav.app.launch import RunOptions, run
+from fitorobot_nav.core.control import registry
 from fitorobot_nav.core.control.registry import controller_names
 
 # Section 4.4.1 / 5.4 (physical robot on gravel): mean +- std of e_x, e_y [m], e_th [deg]
@@ -123,13 +126,22 @@ def markdown(agg: list[dict[str, Any]], seeds: list[int], heading: str, setting:
     return "\n".join(lines) + "\n"
 
 
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Extra command-line options of ``experiment controllers`` (see cli.py)."""
+    p.add_argument("--controllers", nargs="+", default=None, choices=controller_names(), metavar="NAME",
+                   help="the controllers (default: the book's; Nav2's rpp, mppi and their -tuned variants "
+                        "on request, judged on the path: config/sweeps/nav2.yaml)")
+
+
 def main(out_dir: Path, seed: int = 0, quiet: bool = False, n_seeds: int = 3,
          controllers: Iterable[str] | None = None, with_vision: bool = True, jobs: int | None = None,
          duration: float | None = None, slip_source: str | None = None, config: str | None = None) -> int:
     from fitorobot_nav.reporting.plots import bar_chart
 
     seeds = list(range(seed, seed + n_seeds))
-    ctrls = list(controllers or controller_names())
+    # default: the book's controllers (Nav2's path followers, --controllers rpp mppi, are judged on the
+    # path, not on these tracking errors: config/sweeps/nav2.yaml)
+    ctrls = list(controllers or [n for n in controller_names() if not registry.spec(n).path_follower])
     src = slip_source or "auto"
     if src == "vision" and not with_vision:
         src = "auto"

@@ -52,6 +52,8 @@ class ControllerSpec:
     # another configuration of a registered controller (same code, other parameters):
     # tests that exercise the code run once per code, not per variant
     variant_of: str | None = None
+    # follows the geometric path on /plan (core.control.path_follow.PathFollower), not the reference robot
+    path_follower: bool = False
 
     def params_class(self) -> type | None:
         return None if self.params is None else _load(self.params)
@@ -69,15 +71,18 @@ CONTROLLERS: Mapping[str, ControllerSpec] = {
     # Nav2's path followers (docs/nav2.md): the path from /plan, no slip; each at its own
     # controller_frequency. The tuned variants: the same code with parameters tuned off the headline routes
     "rpp": ControllerSpec("rpp", "fitorobot_nav.core.control.rpp:make_rpp", section="rpp_controller",
-                          params="fitorobot_nav.core.control.rpp:RppParams", doc="Nav2 Regulated Pure Pursuit (path follower)"),
+                          params="fitorobot_nav.core.control.rpp:RppParams", doc="Nav2 Regulated Pure Pursuit (path follower)",
+                          path_follower=True),
     "rpp-tuned": ControllerSpec("rpp-tuned", "fitorobot_nav.core.control.rpp:make_rpp_tuned", section="rpp_tuned_controller",
                                 params="fitorobot_nav.core.control.rpp:RppParams", doc="RPP, lookahead and speed tuned (docs/nav2.md)",
-                                variant_of="rpp"),
+                                variant_of="rpp", path_follower=True),
     "mppi": ControllerSpec("mppi", "fitorobot_nav.core.control.mppi:make_mppi", section="mppi_controller",
-                           params="fitorobot_nav.core.control.mppi:MppiParams", doc="Nav2 MPPI (path follower)"),
+                           params="fitorobot_nav.core.control.mppi:MppiParams", doc="Nav2 MPPI (path follower)",
+                           path_follower=True),
     "mppi-tuned": ControllerSpec("mppi-tuned", "fitorobot_nav.core.control.mppi:make_mppi_tuned",
                                  section="mppi_tuned_controller", params="fitorobot_nav.core.control.mppi:MppiParams",
-                                 doc="MPPI, critic weights and noise tuned (docs/nav2.md)", variant_of="mppi"),
+                                 doc="MPPI, critic weights and noise tuned (docs/nav2.md)", variant_of="mppi",
+                                 path_follower=True),
 }
 
 

@@ -1,0 +1,128 @@
+"""The headline table of issue 24 (docs/results.md, docs/nav2.md) from a sweep of
+config/sweeps/nav2.yaml: per route and terrain, every controller's path figures (means with
+95 % bootstrap intervals), the goals reached, and the tube MPC's cross-track error against
+Nav2's followers as ratios with the paired interval of MPC - k x follower (k = 0.5 for RPP,
+0.7 for MPPI: the issue's targets).
+
+    python3 -m fitorobot_nav.reporting.nav2_table OUT_DIR [--splice docs/results.md] [--command TEXT]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from fitorobot_nav.app.sweep.stats import describe_columns
+
+BEGIN = "<!-- nav2 headline: generated, begin (python3 -m fitorobot_nav.reporting.nav2_table) -->"
+END = "<!-- nav2 headline: generated, end -->"
+ORDER = ("oc", "fl", "lmi", "mpc", "rpp", "rpp-tuned", "mppi", "mppi-tuned")
+FIGS = (("path.mean_abs_cross_track_m", "mean cross-track [m]", 1.0, 3),
+        ("path.p95_abs_cross_track_m", "p95 cross-track [m]", 1.0, 3),
+        ("path.mean_abs_heading_error_deg", "heading error [deg]", 1.0, 2),
+        ("path.time_to_goal_s", "time to goal [s]", 1.0, 1),
+        ("path.track_energy_j", "energy [kJ]", 1e-3, 2))
+TARGETS = (("rpp", 0.5), ("mppi", 0.7), ("rpp-tuned", 0.5), ("mppi-tuned", 0.7))
+CT = "path.mean_abs_cross_track_m"
+
+
+def _num(v: str | None) -> float:
+    try:
+        return float(v) if v not in (None, "") else math.nan
+    except ValueError:
+        return math.nan
+
+
+def read_runs(out: Path) -> list[dict[str, str]]:
+    with open(out / "runs.csv", encoding="utf-8") as f:
+        return [r for r in csv.DictReader(f) if r.get("status") != "failed"]
+
+
+def _fmt(st: Mapping[str, float], scale: float, nd: int) -> str:
+    if not math.isfinite(st["mean"]):
+        return "-"
+    m, lo, hi = st["mean"] * scale, st["ci_low"] * scale, st["ci_high"] * scale
+    if math.isfinite(lo) and math.isfinite(hi):
+        return f"{m:.{nd}f} [{lo:.{nd}f}, {hi:.{nd}f}]"
+    return f"{m:.{nd}f}"
+
+
+def tables(runs: Sequence[Mapping[str, str]]) -> str:
+    contexts = sorted({(r["scenario"], r["terrain"]) for r in runs})
+    seeds = sorted({int(r["seed"]) for r in runs})
+    lines = [f"Seeds {seeds[0]}-{seeds[-1]} ({len(seeds)} per cell); means with 95 % bootstrap intervals "
+             "(BCa, app/sweep/stats.py); figures from the true pose against the geometric path, "
+             "until the goal (xy 0.25 m) is reached.", ""]
+    for scen, ter in contexts:
+        sel = [r for r in runs if r["scenario"] == scen and r["terrain"] == ter]
+        ctrls = [c for c in ORDER if any(r["controller"] == c for r in sel)]
+        lines += [f"**{scen}, {ter}**", "",
+                  "| controller | " + " | ".join(h for _, h, _, _ in FIGS) + " | goals reached |",
+                  "|---" * (len(FIGS) + 2) + "|"]
+        for c in ctrls:
+            rows = [r for r in sel if r["controller"] == c]
+            st = describe_columns({f: [_num(r.get(f)) for r in rows] for f, _, _, _ in FIGS})
+            goals = sum(_num(r.get("path.goal_reached")) == 1.0 for r in rows)
+            lines.append(f"| {c} | " + " | ".join(_fmt(st[f], s, nd) for f, _, s, nd in FIGS)
+                         + f" | {goals}/{len(rows)} |")
+        lines += ["", ratio_table(sel), ""]
+    return "\n".join(lines)
+
+
+def ratio_table(sel: Sequence[Mapping[str, str]]) -> str:
+    """MPC's mean cross-track error over each follower's, and the paired interval of MPC - k x it."""
+    by: dict[str, dict[int, float]] = {}
+    for r in sel:
+        by.setdefault(r["controller"], {})[int(r["seed"])] = _num(r.get(CT))
+    if "mpc" not in by:
+        return ""
+    out = ["| MPC mean cross-track vs | ratio of means | target | paired MPC - k x it [m], 95 % | met |",
+           "|---|---|---|---|---|"]
+    for name, k in TARGETS:
+        if name not in by:
+            continue
+        seeds = sorted(set(by["mpc"]) & set(by[name]))
+        d = [by["mpc"][s] - k * by[name][s] for s in seeds]
+        st = describe_columns({"d": d})["d"]
+        mm = sum(by["mpc"][s] for s in seeds) / len(seeds)
+        mf = sum(by[name][s] for s in seeds) / len(seeds)
+        met = "yes" if st["ci_high"] < 0 else ("no" if st["ci_low"] > 0 else "not resolved")
+        out.append(f"| {name} | {mm / mf:.2f} | <= {k} | {st['mean']:+.4f} [{st['ci_low']:+.4f}, "
+                   f"{st['ci_high']:+.4f}] | {met} |")
+    return "\n".join(out)
+
+
+def block(out: Path, command: str) -> str:
+    return f"{BEGIN}\n\n`{command}`\n\n{tables(read_runs(out))}\n{END}\n"
+
+
+def splice(doc: str, generated: str) -> str:
+    if BEGIN in doc and END in doc:
+        a, b = doc.index(BEGIN), doc.index(END) + len(END)
+        return doc[:a] + generated.rstrip("\n") + doc[b:]
+    return doc.rstrip("\n") + "\n\n" + generated
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("out", help="the sweep's output folder (runs.csv)")
+    ap.add_argument("--splice", default=None, help="replace the generated block in this markdown file")
+    ap.add_argument("--command", default="fitorobot-nav sweep config/sweeps/nav2.yaml", help="the command shown")
+    a = ap.parse_args(argv)
+    text = block(Path(a.out), a.command)
+    if a.splice:
+        p = Path(a.splice)
+        p.write_text(splice(p.read_text(encoding="utf-8"), text), encoding="utf-8")
+    else:
+        print(text)
+    return 0
+
+
+__all__: list[Any] = ["block", "main", "ratio_table", "splice", "tables"]
+
+if __name__ == "__main__":
+    raise SystemExit(main())
