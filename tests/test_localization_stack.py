@@ -11,7 +11,6 @@ from fitorobot_nav.app.launch import RunOptions, load_config, run
 from fitorobot_nav.core.control.registry import controller_names
 from fitorobot_nav.core.planning import Scenario, Segment
 
-
 FOLLOWERS = ("rpp", "mppi")  # Nav2's path followers (issue 24): judged against the path, not the reference
 
 

@@ -9,7 +9,6 @@ heading says so)."""
 from __future__ import annotations
 
 import argparse
-
 import json
 from collections.abc import Iterable
 from pathlib import Path
