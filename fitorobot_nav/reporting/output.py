@@ -211,6 +211,15 @@ def summary_table(s: Mapping[str, Any]) -> str:
         ("e_y mean +- std, mean |e_y|", f"{tr['mean_ey_m']:+.3f} +- {tr['std_ey_m']:.3f} m, {tr['mean_abs_ey_m']:.3f} m (max {tr['max_abs_ey_m']:.3f})"),
         ("e_th mean +- std, mean |e_th|", f"{tr['mean_eth_deg']:+.2f} +- {tr['std_eth_deg']:.2f} deg, {tr['mean_abs_eth_deg']:.2f} deg"),
     ]
+    pa = s.get("path") or {}
+    if pa:  # against the geometric path (what Nav2's followers are judged on; docs/nav2.md)
+        tg = pa.get("time_to_goal_s")
+        rows.append(("path: cross-track mean / p95, heading", f"{pa['mean_abs_cross_track_m']:.3f} / "
+                     f"{pa['p95_abs_cross_track_m']:.3f} m, {pa['mean_abs_heading_error_deg']:.2f} deg"))
+        en = pa.get("track_energy_j")
+        rows.append(("path: outcome, time to goal, energy", f"{pa['outcome']}, "
+                     f"{'-' if tg is None else format(tg, '.1f') + ' s'}, "
+                     f"{'-' if en is None else format(en / 1000.0, '.1f') + ' kJ'}"))
     if 'mean_position_error_m' in lo:
         rows.append(("localisation error mean / final", f"{lo['mean_position_error_m']:.3f} m / {lo['final_position_error_m']:.3f} m ({lo['relative_error_pct']:.2f} %), heading {lo['mean_abs_heading_error_deg']:.2f} deg"))
     if lo.get("nees_samples"):
