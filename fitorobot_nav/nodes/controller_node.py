@@ -35,7 +35,7 @@ from fitorobot_nav.nodes.common import (
     subscribe_finite,
     twist_of,
 )
-from fitorobot_nav.nodes.planner_node import trajectory_from_parameters
+from fitorobot_nav.nodes.planner_node import PATH_TOPIC, trajectory_from_parameters
 from fitorobot_nav.params import from_mapping
 from fitorobot_nav.runtime.api import QOS_LATCHED_READER, NodeHandle
 
@@ -80,10 +80,11 @@ class ControllerNode:
     # ----------------------------------------------------------------- path followers (docs/nav2.md)
 
     def _setup_path_follower(self, follower: PathFollower) -> float:
-        """A Nav2 path follower takes the whole path from /plan (transient local: a late
-        subscriber still gets it) and runs at its own period (Nav2's controller_frequency)."""
+        """A Nav2 path follower takes the whole path the planner follows (planner_node.PATH_TOPIC,
+        transient local: a late subscriber still gets it) and runs at its own period (Nav2's
+        controller_frequency)."""
         self.plan_poses = 0
-        subscribe_finite(self.node, PathMsg, "/plan", self._on_plan, self.rejected, QOS_LATCHED_READER)
+        subscribe_finite(self.node, PathMsg, PATH_TOPIC, self._on_plan, self.rejected, QOS_LATCHED_READER)
         return float(follower.period_s)
 
     def _on_plan(self, msg: PathMsg) -> None:

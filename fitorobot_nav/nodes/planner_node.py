@@ -62,10 +62,15 @@ def plan_message(trajectory: Trajectory, t: float = 0.0, spacing: float = 0.05) 
     return msg
 
 
+#: the path the planner follows, for Nav2's path followers: the topic issue 23's planner
+#: publishes it on (/plan is that planner's input, a user's new path)
+PATH_TOPIC = "/planner/path"
+
+
 def publish_plan(node: NodeHandle, trajectory: Trajectory) -> object:
-    """/plan, once, latched (transient local): the path the planner follows, for the path
+    """PATH_TOPIC, once, latched (transient local): the path the planner follows, for the path
     followers (docs/nav2.md) and a viewer. Kept apart from the reference publication."""
-    pub = node.create_publisher(Path, "/plan", QOS_LATCHED)
+    pub = node.create_publisher(Path, PATH_TOPIC, QOS_LATCHED)
     pub.publish(plan_message(trajectory, node.now()))
     return pub
 
