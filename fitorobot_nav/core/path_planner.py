@@ -1,0 +1,351 @@
+"""From a geometric path (waypoints) to the reference robot (2.7)-(2.8) (docs/planning.md).
+
+1. Curve. Every interior waypoint is a corner of the polyline, rounded by a circular
+   arc tangent to both legs (anchored at its vertex: the straights keep their lines).
+   Its radius is the largest whose tangent length fits in half of each adjacent leg (so
+   a densely sampled arc comes back as the arc it samples), capped so that the arc
+   passes within ``corner_tolerance_m`` of the vertex, never below ``min_radius_m``. A
+   corner that cannot be rounded at ``min_radius_m`` within its legs is smoothed: its
+   waypoint is dropped (the curve cuts it) and :attr:`PathPlan.smoothed` says where and
+   by how much. The curvature (piecewise constant) is then averaged over
+   ``transition_length_m`` (an exact box filter): every jump becomes a linear ramp, i.e.
+   a clothoid, so the curvature is continuous, and an average never exceeds the largest
+   value, so the radius bound holds. The ramps cut the corners by a few cm; a similarity
+   transform about the start (rotation and scale within a fraction of a percent) puts
+   the end back on the last waypoint (not on a re-plan, whose start pose is kept).
+2. Speed. v(s) <= min(the waypoints' speed, ``speed_mps``, the track limit
+   v (1 + |kappa| b / 2) <= ``track_speed_max_mps``, the lateral acceleration
+   v^2 |kappa| <= ``lateral_accel_mps2``); a forward pass with ``accel_mps2`` from the
+   start speed (rest) and a backward pass with ``decel_mps2`` to rest at the end.
+3. Time. The trajectory's cells (``dt``) take the arc length and the heading change the
+   profile covers in them: v_k = ds / dt and omega_k = dtheta / dt, so the reference
+   track speeds (2.8) v_k +- omega_k b / 2 are time averages of the pointwise ones and
+   keep their limits exactly; the reference pose is integrated with (2.7) (exact arcs).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fitorobot_nav.core.models import unicycle_step
+from fitorobot_nav.core.planning import Trajectory
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PathLimits:
+    """The planner's limits for a geometric path (``planner.path``)."""
+
+    speed_mps: float = field(default=0.5, metadata={"range": (0.01, 2.0), "doc": "cruise speed where the path gives none [m/s]"})
+    accel_mps2: float = field(default=0.5, metadata={"range": (0.01, 10.0), "doc": "acceleration limit of the reference [m/s^2] (the scripted scenarios' 0.5)"})
+    decel_mps2: float = field(default=0.5, metadata={"range": (0.01, 10.0), "doc": "deceleration limit of the reference [m/s^2]"})
+    lateral_accel_mps2: float = field(default=0.5, metadata={"range": (0.01, 10.0), "doc": "lateral acceleration limit v^2 |kappa| [m/s^2]"})
+    track_speed_max_mps: float = field(default=0.7, metadata={"range": (0.05, 2.0), "doc": "largest reference track speed v (1 + |kappa| b/2) [m/s] (0.7: the top of the tube MPC's A_v box; the track limit is robot.v_max)"})
+    min_radius_m: float = field(default=1.0, metadata={"range": (0.26, 100.0), "doc": "smallest turning radius of the curve [m]: the inner track keeps (1 - b/(2R)) / (1 + b/(2R)) of the outer's speed (0.6 at 1 m), above zero as (2.1) needs (R > b/2)"})
+    transition_length_m: float = field(default=1.0, metadata={"range": (0.01, 50.0), "doc": "length of each clothoid over which the curvature ramps between 0 and 1/R [m]"})
+    corner_tolerance_m: float = field(default=0.5, metadata={"range": (0.0, 100.0), "doc": "a corner's fillet passes at most this far inside its waypoint (unless min_radius_m needs more) [m]"})
+    ds_m: float = field(default=0.01, metadata={"range": (1e-3, 0.5), "doc": "arc-length step of the curve's samples [m]"})
+    max_goal_distance_m: float = field(default=1000.0, metadata={"range": (1.0, 1.0e6), "doc": "a goal farther than this from the start is refused as unreachable [m]"})
+
+
+class PathError(ValueError):
+    """A path the planner refuses: ``index`` is the waypoint (0-based) or -1 for the whole path."""
+
+    def __init__(self, index: int, problem: str) -> None:
+        super().__init__(f"point {index}: {problem}" if index >= 0 else problem)
+        self.index, self.problem = index, problem
+
+
+@dataclass(frozen=True)
+class PathStart:
+    """Where a (re-)plan starts: the reference robot's pose, speed and curvature."""
+
+    x: float
+    y: float
+    theta: float
+    v: float = 0.0
+    kappa: float = 0.0
+
+
+@dataclass(frozen=True)
+class SmoothedCorner:
+    index: int  # waypoint index in the input
+    x: float
+    y: float
+    deviation_m: float  # distance from the waypoint to the curve
+    problem: str
+
+
+@dataclass(frozen=True)
+class PathPlan:
+    """The planned curve (samples every ds) with its speed and time, and the trajectory."""
+
+    s: FloatArray
+    x: FloatArray
+    y: FloatArray
+    theta: FloatArray
+    kappa: FloatArray
+    v: FloatArray
+    t: FloatArray  # time at each sample [s]
+    trajectory: Trajectory
+    smoothed: tuple[SmoothedCorner, ...] = ()
+
+    @property
+    def length_m(self) -> float:
+        return float(self.s[-1])
+
+    def goal(self) -> tuple[float, float, float]:
+        return float(self.x[-1]), float(self.y[-1]), float(self.theta[-1])
+
+    def remaining_m(self, t: float) -> float:
+        """Path length ahead of the reference at time t."""
+        return float(self.s[-1] - np.interp(t, self.t, self.s))
+
+
+def validate_points(points: FloatArray, where: str = "") -> None:
+    """PathError for fewer than two points, non-finite values or duplicate consecutive points."""
+    pre = f"{where}: " if where else ""
+    if points.ndim != 2 or points.shape[1] < 2 or len(points) < 2:
+        raise PathError(-1, f"{pre}a path needs at least two points (x, y), got {len(points)}")
+    for k, row in enumerate(points):
+        if not np.all(np.isfinite(row[:2])):
+            raise PathError(k, f"{pre}non-finite coordinate ({row[0]!r}, {row[1]!r})")
+        if k and math.hypot(row[0] - points[k - 1, 0], row[1] - points[k - 1, 1]) < 1e-6:
+            raise PathError(k, f"{pre}duplicate of point {k - 1} ({row[0]:g}, {row[1]:g})")
+
+
+def _arc_radius(defl: float, avail: float, lim: PathLimits) -> tuple[float, bool]:
+    """(radius, fits) of a corner's arc fillet: the largest radius whose tangent length
+    fits ``avail``, capped so the arc passes within corner_tolerance_m of the vertex, at
+    least min_radius (``fits`` False when even that needs more than ``avail``)."""
+    half = 0.5 * abs(defl)
+    r_fit = avail / math.tan(half)
+    sag = 1.0 / math.cos(half) - 1.0
+    r_tol = lim.corner_tolerance_m / sag if sag > 0 else math.inf
+    r_min = lim.min_radius_m * RADIUS_MARGIN
+    return max(r_min, min(r_fit, r_tol)), r_fit >= r_min
+
+
+#: the arcs are laid out at min_radius_m times this: the final similarity transform that
+#: puts the curve's end on the last waypoint scales the curvature by a fraction of it
+RADIUS_MARGIN = 1.02
+
+
+def _arc_pieces(pts: FloatArray, lim: PathLimits, protected: frozenset[int]) -> tuple[
+        list[tuple[float, float]], list[int], list[tuple[int, str]]]:
+    """Pieces (length, curvature) of the polyline with an arc fillet in every corner; the
+    kept point indices; the dropped ones and why. The worst corner that cannot be rounded
+    at min_radius within half of each adjacent leg is dropped until every corner fits."""
+    keep = list(range(len(pts)))
+    dropped: list[tuple[int, str]] = []
+    while True:
+        p = pts[keep]
+        seg = np.diff(p, axis=0)
+        leg = np.hypot(seg[:, 0], seg[:, 1])
+        head = np.arctan2(seg[:, 1], seg[:, 0])
+        defl = (np.diff(head) + math.pi) % (2 * math.pi) - math.pi
+        fits: list[tuple[float, float]] = []  # (tangent length, signed curvature)
+        worst, worst_need = -1, 0.0
+        for k, d in enumerate(defl):
+            avail = 0.5 * min(leg[k], leg[k + 1])
+            if abs(d) < 1e-9:
+                fits.append((0.0, 0.0))
+                continue
+            if abs(d) > math.pi - 1e-6:
+                ok, r, need = False, lim.min_radius_m, math.inf
+            else:
+                r, ok = _arc_radius(float(d), avail, lim)
+                need = r * math.tan(0.5 * abs(d)) / avail
+            fits.append((r * math.tan(0.5 * min(abs(d), math.pi - 1e-6)), math.copysign(1.0 / r, d)))
+            if not ok and keep[k + 1] not in protected and need > worst_need:
+                worst, worst_need = k + 1, need
+        if worst < 0:
+            break
+        d_w = abs(float(defl[worst - 1]))
+        dropped.append((keep[worst], "a reversal" if worst_need == math.inf else
+                        f"a turn of {math.degrees(d_w):.0f} deg that needs a radius below min_radius_m = "
+                        f"{lim.min_radius_m:g} m within its legs"))
+        del keep[worst]
+    pieces: list[tuple[float, float]] = []
+    prev_t = 0.0
+    for k in range(len(leg)):
+        t_next = fits[k][0] if k < len(fits) else 0.0
+        straight = float(leg[k] - prev_t - t_next)
+        if straight > 1e-12:
+            pieces.append((straight, 0.0))
+        if k < len(fits) and fits[k][1] != 0.0:
+            kap = fits[k][1]
+            pieces.append((abs(float(defl[k])) / abs(kap), kap))
+        prev_t = t_next
+    return pieces, keep, dropped
+
+
+def _curve(pieces: list[tuple[float, float]], origin: tuple[float, float, float], lim: PathLimits,
+           kappa0: float | None = None) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Samples (s, x, y, theta, kappa) every ds of the arc-fillet curve with its curvature
+    averaged over transition_length (a box filter: the jumps between straights and arcs
+    become linear ramps, i.e. clothoids, and |kappa| stays within its largest value).
+    ``kappa0``: the curvature to start with (a re-plan), blended into the filtered one."""
+    ds = lim.ds_m
+    brk = np.concatenate([[0.0], np.cumsum([p[0] for p in pieces])])
+    total = float(brk[-1])
+    n = max(2, int(math.ceil(total / ds)) + 1)
+    s = np.linspace(0.0, total, n)
+    h = s[1] - s[0]
+    idx = np.clip(np.searchsorted(brk, s, side="right") - 1, 0, len(pieces) - 1)
+    raw = np.asarray([pieces[i][1] for i in idx])
+    m = max(1, int(round(lim.transition_length_m / h)))
+    if m > 1:
+        # the exact mean of the piecewise-constant curvature over [s - L/2, s + L/2] (zero
+        # beyond the ends: the curve starts and ends straight)
+        cum = np.concatenate([[0.0], np.cumsum([p[0] * p[1] for p in pieces])])
+        def integral(u: FloatArray) -> FloatArray:
+            uc = np.clip(u, 0.0, total)
+            j = np.clip(np.searchsorted(brk, uc, side="right") - 1, 0, len(pieces) - 1)
+            kap_j = np.asarray([pieces[i][1] for i in j])
+            return np.asarray(cum[j] + (uc - brk[j]) * kap_j, dtype=float)
+        half = 0.5 * lim.transition_length_m
+        kap = (integral(s + half) - integral(s - half)) / lim.transition_length_m
+    else:
+        kap = raw
+    if kappa0 is not None:
+        w = np.clip(1.0 - s / max(lim.transition_length_m, h), 0.0, 1.0)
+        kap = kap + (kappa0 - kap[0]) * w
+    th = origin[2] + np.concatenate([[0.0], np.cumsum(0.5 * (kap[1:] + kap[:-1]) * h)])
+    th_mid = th[:-1] + h * (0.75 * kap[:-1] + 0.25 * kap[1:]) * 0.5
+    dx = h / 6.0 * (np.cos(th[:-1]) + 4 * np.cos(th_mid) + np.cos(th[1:]))
+    dy = h / 6.0 * (np.sin(th[:-1]) + 4 * np.sin(th_mid) + np.sin(th[1:]))
+    x = origin[0] + np.concatenate([[0.0], np.cumsum(dx)])
+    y = origin[1] + np.concatenate([[0.0], np.cumsum(dy)])
+    return s, x, y, th, kap
+
+
+def _fit_end(s: FloatArray, x: FloatArray, y: FloatArray, th: FloatArray, kap: FloatArray,
+             end: tuple[float, float]) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The similarity transform about the start point (rotation, uniform scale) that puts
+    the curve's end on ``end``: the filter's shortcuts through the corners leave it a few
+    cm off; the curvature scales by the inverse of the (near-1) scale."""
+    x0, y0 = x[0], y[0]
+    a = complex(x[-1] - x0, y[-1] - y0)
+    bb = complex(end[0] - x0, end[1] - y0)
+    if abs(a) < 1e-9:
+        return s, x, y, th, kap
+    z = bb / a
+    scale, rot = abs(z), math.atan2(z.imag, z.real)
+    p = (np.asarray(x - x0) + 1j * np.asarray(y - y0)) * z
+    return s * scale, x0 + p.real, y0 + p.imag, th + rot, kap / scale
+
+
+def _speed_profile(s: FloatArray, kap: FloatArray, v_user: FloatArray, lim: PathLimits, b: float,
+                   v0: float) -> FloatArray:
+    ak = np.abs(kap)
+    v_lim = np.minimum(v_user, lim.speed_mps)
+    v_lim = np.minimum(v_lim, lim.track_speed_max_mps / (1.0 + ak * b / 2.0))
+    v_lim = np.minimum(v_lim, np.sqrt(lim.lateral_accel_mps2 / np.maximum(ak, 1e-12)))
+    v = v_lim.copy()
+    v[0] = v0
+    v[-1] = 0.0
+    h = np.diff(s)
+    for i in range(1, len(v)):  # forward: the acceleration limit (v dv/ds <= a)
+        v[i] = min(v[i], math.sqrt(v[i - 1] ** 2 + 2.0 * lim.accel_mps2 * h[i - 1]))
+    for i in range(len(v) - 2, 0, -1):  # backward: the deceleration limit to rest
+        v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2.0 * lim.decel_mps2 * h[i]))
+    return v
+
+
+def _time_grid(s: FloatArray, v: FloatArray, th: FloatArray, start: tuple[float, float, float], b: float,
+               dt: float, name: str) -> tuple[FloatArray, Trajectory]:
+    vm = v[1:] + v[:-1]
+    h = np.diff(s)
+    with np.errstate(divide="ignore"):
+        dti = np.where(vm > 0, 2.0 * h / np.where(vm > 0, vm, 1.0), np.inf)
+    if not np.all(np.isfinite(dti)):
+        raise PathError(-1, "the speed profile stops before the end of the path")
+    t = np.concatenate([[0.0], np.cumsum(dti)])
+    t_end = float(t[-1])
+    grid = np.arange(0.0, t_end, dt)
+    grid = np.append(grid, t_end) if t_end - grid[-1] > 1e-9 else grid
+    if len(grid) < 2:
+        grid = np.array([0.0, t_end])
+    sg = np.interp(grid, t, s)
+    thg = np.interp(grid, t, th)
+    cell = np.diff(grid)
+    vk = np.diff(sg) / cell
+    wk = np.diff(thg) / cell
+    tracks = np.column_stack([vk + 0.5 * b * wk, vk - 0.5 * b * wk])
+    poses = np.empty((len(grid), 3))
+    poses[0] = start
+    for k in range(len(cell)):
+        poses[k + 1] = unicycle_step(poses[k], float(vk[k]), float(wk[k]), float(cell[k]))
+    tracks = np.vstack([tracks, [0.0, 0.0]])
+    traj = Trajectory(dt=dt, t=grid, pose=poses, tracks=tracks, b=b, name=name,
+                      segment_index=np.zeros(len(grid), dtype=int))
+    return t, traj
+
+
+def _segment_speeds(x: FloatArray, y: FloatArray, pts: FloatArray, speeds: FloatArray) -> FloatArray:
+    """Speed at each curve sample: that of the waypoint starting the nearest leg."""
+    a, bb = pts[:-1], pts[1:]
+    d = bb - a
+    ll = np.maximum((d ** 2).sum(1), 1e-12)
+    out = np.empty(len(x))
+    for lo in range(0, len(x), 2048):
+        px, py = x[lo:lo + 2048, None], y[lo:lo + 2048, None]
+        u = np.clip(((px - a[:, 0]) * d[:, 0] + (py - a[:, 1]) * d[:, 1]) / ll, 0.0, 1.0)
+        dist = (px - a[:, 0] - u * d[:, 0]) ** 2 + (py - a[:, 1] - u * d[:, 1]) ** 2
+        out[lo:lo + 2048] = speeds[np.argmin(dist, axis=1)]
+    return out
+
+
+def distance_to_curve(px: float, py: float, x: FloatArray, y: FloatArray) -> float:
+    return float(np.min(np.hypot(x - px, y - py)))
+
+
+def plan_path(points: FloatArray, limits: PathLimits, b: float, dt: float = 0.01, *,
+              speeds: FloatArray | None = None, start: PathStart | None = None, name: str = "path",
+              protected: frozenset[int] = frozenset()) -> PathPlan:
+    """Plan the reference robot along the waypoints ``points`` (N, 2) [m], optional
+    per-point ``speeds`` (N,) [m/s, NaN: the cruise speed], from rest at the first point
+    with the first leg's heading, or from ``start`` (a re-plan: its pose, speed and
+    curvature are kept, the curvature unwound by a clothoid first)."""
+    pts = np.asarray(points, dtype=float)[:, :2]
+    validate_points(pts)
+    sp = np.full(len(pts), np.nan) if speeds is None else np.asarray(speeds, dtype=float)
+    sp = np.where(np.isfinite(sp), sp, limits.speed_mps)
+    origin: tuple[float, float, float] | None = None
+    kappa0: float | None = None
+    if start is not None:
+        # keep the start pose, speed and curvature; follow the start heading for a lead
+        # leg, then join the path at its point nearest the lead point's end and go on from
+        # the next one at least a corner's room ahead
+        ahead = max(limits.transition_length_m, 0.5) + abs(start.kappa) * limits.transition_length_m
+        lead_pt = (start.x + ahead * math.cos(start.theta), start.y + ahead * math.sin(start.theta))
+        dd = np.hypot(pts[:, 0] - lead_pt[0], pts[:, 1] - lead_pt[1])
+        j = int(np.argmin(dd))
+        while j < len(pts) - 1 and dd[j] < 2.0 * ahead:
+            j += 1
+        pts = np.vstack([[start.x, start.y], lead_pt, pts[j:]])
+        sp = np.concatenate([[sp[j]], [sp[j]], sp[j:]])
+        protected = frozenset({1})
+        validate_points(pts, "re-plan")
+        origin, kappa0 = (start.x, start.y, start.theta), start.kappa
+    pieces, keep, dropped = _arc_pieces(pts, limits, protected)
+    kp = pts[keep]
+    if origin is None:
+        origin = (float(kp[0, 0]), float(kp[0, 1]), math.atan2(kp[1, 1] - kp[0, 1], kp[1, 0] - kp[0, 0]))
+    s, x, y, th, kap = _curve(pieces, origin, limits, kappa0)
+    if start is None:
+        s, x, y, th, kap = _fit_end(s, x, y, th, kap, (float(kp[-1, 0]), float(kp[-1, 1])))
+    v_user = _segment_speeds(x, y, pts, sp)
+    v0 = 0.0 if start is None else max(0.0, start.v)
+    v = _speed_profile(s, kap, v_user, limits, b, v0)
+    t, traj = _time_grid(s, v, th, (float(x[0]), float(y[0]), float(th[0])), b, dt, name)
+    smoothed = tuple(SmoothedCorner(i, float(pts[i, 0]), float(pts[i, 1]),
+                                    distance_to_curve(float(pts[i, 0]), float(pts[i, 1]), x, y), why)
+                     for i, why in dropped)
+    return PathPlan(s=s, x=x, y=y, theta=th, kappa=kap, v=v, t=t, trajectory=traj, smoothed=smoothed)
