@@ -26,6 +26,7 @@ from .fitorobot_msgs import (
 from .geometry_msgs import (
     Point,
     Pose,
+    PoseStamped,
     PoseWithCovariance,
     Quaternion,
     Transform,
@@ -44,7 +45,7 @@ from .helpers import (
     time_from_sec,
     yaw_from_quaternion,
 )
-from .nav_msgs import Odometry
+from .nav_msgs import Odometry, Path
 from .registry import ALL_TYPES, get_type, msg_file_text, project_types, registry
 from .rihs01 import type_hash
 from .rosgraph_msgs import Clock
@@ -66,8 +67,10 @@ __all__ = [
     "LocalizerDiagnostics",
     "NodeStatus",
     "Odometry",
+    "Path",
     "Point",
     "Pose",
+    "PoseStamped",
     "PoseWithCovariance",
     "Quaternion",
     "SlipEstimate",

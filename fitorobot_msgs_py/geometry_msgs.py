@@ -49,6 +49,13 @@ class Pose(IdlStruct, typename="geometry_msgs.msg.dds_.Pose_"):
 
 @ros_message
 @dataclass
+class PoseStamped(IdlStruct, typename="geometry_msgs.msg.dds_.PoseStamped_"):
+    header: Header = field(default_factory=Header)
+    pose: Pose = field(default_factory=Pose)
+
+
+@ros_message
+@dataclass
 class PoseWithCovariance(IdlStruct, typename="geometry_msgs.msg.dds_.PoseWithCovariance_"):
     pose: Pose = field(default_factory=Pose)
     covariance: array[float64, 36] = field(default_factory=zero_covariance)

@@ -3,9 +3,10 @@
 from dataclasses import dataclass, field
 
 from cyclonedds.idl import IdlStruct
+from cyclonedds.idl.types import sequence
 
 from ._schema import ros_message
-from .geometry_msgs import PoseWithCovariance, TwistWithCovariance
+from .geometry_msgs import PoseStamped, PoseWithCovariance, TwistWithCovariance
 from .std_msgs import Header
 
 
@@ -16,3 +17,10 @@ class Odometry(IdlStruct, typename="nav_msgs.msg.dds_.Odometry_"):
     child_frame_id: str = ""
     pose: PoseWithCovariance = field(default_factory=PoseWithCovariance)
     twist: TwistWithCovariance = field(default_factory=TwistWithCovariance)
+
+
+@ros_message
+@dataclass
+class Path(IdlStruct, typename="nav_msgs.msg.dds_.Path_"):
+    header: Header = field(default_factory=Header)
+    poses: sequence[PoseStamped] = field(default_factory=list)

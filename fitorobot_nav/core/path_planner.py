@@ -26,31 +26,18 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from fitorobot_nav.core.dubins import dubins_path, tangent_polygon
 from fitorobot_nav.core.models import unicycle_step
-from fitorobot_nav.core.planning import Trajectory
+from fitorobot_nav.core.planning import PathLimits, Scenario, Trajectory
+
+__all__ = ["PathLimits", "PathError", "PathStart", "PathPlan", "plan_path", "plan_goal", "plan_scenario"]
 
 FloatArray = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class PathLimits:
-    """The planner's limits for a geometric path (``planner.path``)."""
-
-    speed_mps: float = field(default=0.5, metadata={"range": (0.01, 2.0), "doc": "cruise speed where the path gives none [m/s]"})
-    accel_mps2: float = field(default=0.5, metadata={"range": (0.01, 10.0), "doc": "acceleration limit of the reference [m/s^2] (the scripted scenarios' 0.5)"})
-    decel_mps2: float = field(default=0.5, metadata={"range": (0.01, 10.0), "doc": "deceleration limit of the reference [m/s^2]"})
-    lateral_accel_mps2: float = field(default=0.5, metadata={"range": (0.01, 10.0), "doc": "lateral acceleration limit v^2 |kappa| [m/s^2]"})
-    track_speed_max_mps: float = field(default=0.7, metadata={"range": (0.05, 2.0), "doc": "largest reference track speed v (1 + |kappa| b/2) [m/s] (0.7: the top of the tube MPC's A_v box; the track limit is robot.v_max)"})
-    min_radius_m: float = field(default=1.0, metadata={"range": (0.26, 100.0), "doc": "smallest turning radius of the curve [m]: the inner track keeps (1 - b/(2R)) / (1 + b/(2R)) of the outer's speed (0.6 at 1 m), above zero as (2.1) needs (R > b/2)"})
-    transition_length_m: float = field(default=1.0, metadata={"range": (0.01, 50.0), "doc": "length of each clothoid over which the curvature ramps between 0 and 1/R [m]"})
-    corner_tolerance_m: float = field(default=0.5, metadata={"range": (0.0, 100.0), "doc": "a corner's fillet passes at most this far inside its waypoint (unless min_radius_m needs more) [m]"})
-    ds_m: float = field(default=0.01, metadata={"range": (1e-3, 0.5), "doc": "arc-length step of the curve's samples [m]"})
-    max_goal_distance_m: float = field(default=1000.0, metadata={"range": (1.0, 1.0e6), "doc": "a goal farther than this from the start is refused as unreachable [m]"})
 
 
 class PathError(ValueError):
@@ -131,6 +118,8 @@ def _arc_radius(defl: float, avail: float, lim: PathLimits) -> tuple[float, bool
     return max(r_min, min(r_fit, r_tol)), r_fit >= r_min
 
 
+GOAL_RADIUS_FACTOR = 1.2
+
 #: the arcs are laid out at min_radius_m times this: the final similarity transform that
 #: puts the curve's end on the last waypoint scales the curvature by a fraction of it
 RADIUS_MARGIN = 1.02
@@ -140,7 +129,7 @@ def _arc_pieces(pts: FloatArray, lim: PathLimits, protected: frozenset[int]) -> 
         list[tuple[float, float]], list[int], list[tuple[int, str]]]:
     """Pieces (length, curvature) of the polyline with an arc fillet in every corner; the
     kept point indices; the dropped ones and why. The worst corner that cannot be rounded
-    at min_radius within half of each adjacent leg is dropped until every corner fits."""
+    at min_radius within its share of each adjacent leg (all of an end leg, half of another) is dropped until every corner fits."""
     keep = list(range(len(pts)))
     dropped: list[tuple[int, str]] = []
     while True:
@@ -149,21 +138,27 @@ def _arc_pieces(pts: FloatArray, lim: PathLimits, protected: frozenset[int]) -> 
         leg = np.hypot(seg[:, 0], seg[:, 1])
         head = np.arctan2(seg[:, 1], seg[:, 0])
         defl = (np.diff(head) + math.pi) % (2 * math.pi) - math.pi
+        half_d = np.minimum(0.5 * np.abs(defl), 0.5 * math.pi - 1e-6)
+        need = lim.min_radius_m * RADIUS_MARGIN * np.tan(half_d) + 1e-12
         fits: list[tuple[float, float]] = []  # (tangent length, signed curvature)
         worst, worst_need = -1, 0.0
         for k, d in enumerate(defl):
-            avail = 0.5 * min(leg[k], leg[k + 1])
+            # each leg is shared by its two corners in proportion to what they need at the
+            # smallest radius (an end leg, or one next to a straight corner, is all theirs)
+            left = leg[k] * need[k] / (need[k - 1] + need[k]) if k > 0 else leg[k]
+            right = leg[k + 1] * need[k] / (need[k] + need[k + 1]) if k + 1 < len(defl) else leg[k + 1]
+            avail = float(min(left, right))
             if abs(d) < 1e-9:
                 fits.append((0.0, 0.0))
                 continue
             if abs(d) > math.pi - 1e-6:
-                ok, r, need = False, lim.min_radius_m, math.inf
+                ok, r, ratio = False, lim.min_radius_m, math.inf
             else:
                 r, ok = _arc_radius(float(d), avail, lim)
-                need = r * math.tan(0.5 * abs(d)) / avail
+                ratio = r * math.tan(0.5 * abs(d)) / avail
             fits.append((r * math.tan(0.5 * min(abs(d), math.pi - 1e-6)), math.copysign(1.0 / r, d)))
-            if not ok and keep[k + 1] not in protected and need > worst_need:
-                worst, worst_need = k + 1, need
+            if not ok and keep[k + 1] not in protected and ratio > worst_need:
+                worst, worst_need = k + 1, ratio
         if worst < 0:
             break
         d_w = abs(float(defl[worst - 1]))
@@ -214,15 +209,55 @@ def _curve(pieces: list[tuple[float, float]], origin: tuple[float, float, float]
     else:
         kap = raw
     if kappa0 is not None:
-        w = np.clip(1.0 - s / max(lim.transition_length_m, h), 0.0, 1.0)
-        kap = kap + (kappa0 - kap[0]) * w
+        # w(0) = 1, w(L) = 0 and no net turn (the integral of (1 - u)(1 - 3u) over [0, 1] is
+        # 0): the start curvature is met without turning the rest of the path
+        u = np.clip(s / max(lim.transition_length_m, h), 0.0, 1.0)
+        kap = kap + (kappa0 - kap[0]) * (1.0 - u) * (1.0 - 3.0 * u)
+    x, y, th = _integrate(s, kap, origin)
+    return s, x, y, th, kap
+
+
+def _integrate(s: FloatArray, kap: FloatArray, origin: tuple[float, float, float]) -> tuple[
+        FloatArray, FloatArray, FloatArray]:
+    """(x, y, theta) along a curvature profile on a uniform arc-length grid: the heading
+    by the trapezoid rule (exact for piecewise-linear curvature), the position by Simpson's."""
+    h = float(s[1] - s[0])
     th = origin[2] + np.concatenate([[0.0], np.cumsum(0.5 * (kap[1:] + kap[:-1]) * h)])
     th_mid = th[:-1] + h * (0.75 * kap[:-1] + 0.25 * kap[1:]) * 0.5
     dx = h / 6.0 * (np.cos(th[:-1]) + 4 * np.cos(th_mid) + np.cos(th[1:]))
     dy = h / 6.0 * (np.sin(th[:-1]) + 4 * np.sin(th_mid) + np.sin(th[1:]))
     x = origin[0] + np.concatenate([[0.0], np.cumsum(dx)])
     y = origin[1] + np.concatenate([[0.0], np.cumsum(dy)])
-    return s, x, y, th, kap
+    return x, y, th
+
+
+def _bend_end(s: FloatArray, kap: FloatArray, origin: tuple[float, float, float],
+              end: tuple[float, float, float], lim: PathLimits) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """A re-plan keeps its start (pose, curvature): its end is put on ``end`` (x, y and
+    heading) by adding three smooth curvature terms that vanish at both ends, u(1 - u),
+    u(1 - u)(1 - 2u), u^2 (1 - u)^2 with u = s / S, their weights by Gauss-Newton. Kept
+    only if the curvature stays within 1 / min_radius."""
+    u = s / s[-1]
+    basis = np.stack([u * (1 - u), u * (1 - u) * (1 - 2 * u), (u * (1 - u)) ** 2])
+
+    def end_error(c: FloatArray) -> FloatArray:
+        x, y, th = _integrate(s, kap + c @ basis, origin)
+        return np.array([x[-1] - end[0], y[-1] - end[1], math.remainder(th[-1] - end[2], 2 * math.pi)])
+
+    c = np.zeros(3)
+    e = end_error(c)
+    for _ in range(6):
+        if math.hypot(e[0], e[1]) < 1e-4 and abs(e[2]) < 1e-5:
+            break
+        step = 1e-4 / max(float(s[-1]), 1e-3)
+        jac = np.column_stack([(end_error(c + step * np.eye(3)[i]) - e) / step for i in range(3)])
+        c = c - np.linalg.lstsq(jac, e, rcond=None)[0]
+        e = end_error(c)
+    bent = kap + c @ basis
+    if float(np.max(np.abs(bent))) > 1.0 / lim.min_radius_m or not np.all(np.isfinite(bent)):
+        bent = kap
+    x, y, th = _integrate(s, bent, origin)
+    return x, y, th, bent
 
 
 def _fit_end(s: FloatArray, x: FloatArray, y: FloatArray, th: FloatArray, kap: FloatArray,
@@ -306,13 +341,19 @@ def distance_to_curve(px: float, py: float, x: FloatArray, y: FloatArray) -> flo
     return float(np.min(np.hypot(x - px, y - py)))
 
 
+def lead_length(start: PathStart, limits: PathLimits) -> float:
+    """The straight a re-plan follows along its start heading before its first corner."""
+    return max(limits.transition_length_m, 0.5) + abs(start.kappa) * limits.transition_length_m
+
+
 def plan_path(points: FloatArray, limits: PathLimits, b: float, dt: float = 0.01, *,
               speeds: FloatArray | None = None, start: PathStart | None = None, name: str = "path",
-              protected: frozenset[int] = frozenset()) -> PathPlan:
+              protected: frozenset[int] = frozenset(), join: bool = True) -> PathPlan:
     """Plan the reference robot along the waypoints ``points`` (N, 2) [m], optional
     per-point ``speeds`` (N,) [m/s, NaN: the cruise speed], from rest at the first point
     with the first leg's heading, or from ``start`` (a re-plan: its pose, speed and
-    curvature are kept, the curvature unwound by a clothoid first)."""
+    curvature are kept; the path is joined at its point nearest one lead leg ahead, or,
+    with ``join`` False, ``points`` already start with that lead point)."""
     pts = np.asarray(points, dtype=float)[:, :2]
     validate_points(pts)
     sp = np.full(len(pts), np.nan) if speeds is None else np.asarray(speeds, dtype=float)
@@ -323,14 +364,18 @@ def plan_path(points: FloatArray, limits: PathLimits, b: float, dt: float = 0.01
         # keep the start pose, speed and curvature; follow the start heading for a lead
         # leg, then join the path at its point nearest the lead point's end and go on from
         # the next one at least a corner's room ahead
-        ahead = max(limits.transition_length_m, 0.5) + abs(start.kappa) * limits.transition_length_m
-        lead_pt = (start.x + ahead * math.cos(start.theta), start.y + ahead * math.sin(start.theta))
-        dd = np.hypot(pts[:, 0] - lead_pt[0], pts[:, 1] - lead_pt[1])
-        j = int(np.argmin(dd))
-        while j < len(pts) - 1 and dd[j] < 2.0 * ahead:
-            j += 1
-        pts = np.vstack([[start.x, start.y], lead_pt, pts[j:]])
-        sp = np.concatenate([[sp[j]], [sp[j]], sp[j:]])
+        ahead = lead_length(start, limits)
+        if join:
+            lead_pt = (start.x + ahead * math.cos(start.theta), start.y + ahead * math.sin(start.theta))
+            dd = np.hypot(pts[:, 0] - lead_pt[0], pts[:, 1] - lead_pt[1])
+            j = int(np.argmin(dd))
+            while j < len(pts) - 1 and dd[j] < 2.0 * ahead:
+                j += 1
+            pts = np.vstack([[start.x, start.y], lead_pt, pts[j:]])
+            sp = np.concatenate([[sp[j]], [sp[j]], sp[j:]])
+        else:
+            pts = np.vstack([[start.x, start.y], pts])
+            sp = np.concatenate([[sp[0]], sp])
         protected = frozenset({1})
         validate_points(pts, "re-plan")
         origin, kappa0 = (start.x, start.y, start.theta), start.kappa
@@ -341,6 +386,8 @@ def plan_path(points: FloatArray, limits: PathLimits, b: float, dt: float = 0.01
     s, x, y, th, kap = _curve(pieces, origin, limits, kappa0)
     if start is None:
         s, x, y, th, kap = _fit_end(s, x, y, th, kap, (float(kp[-1, 0]), float(kp[-1, 1])))
+    else:
+        x, y, th, kap = _bend_end(s, kap, origin, (float(kp[-1, 0]), float(kp[-1, 1]), float(th[-1])), limits)
     v_user = _segment_speeds(x, y, pts, sp)
     v0 = 0.0 if start is None else max(0.0, start.v)
     v = _speed_profile(s, kap, v_user, limits, b, v0)
@@ -349,3 +396,47 @@ def plan_path(points: FloatArray, limits: PathLimits, b: float, dt: float = 0.01
                                     distance_to_curve(float(pts[i, 0]), float(pts[i, 1]), x, y), why)
                      for i, why in dropped)
     return PathPlan(s=s, x=x, y=y, theta=th, kappa=kap, v=v, t=t, trajectory=traj, smoothed=smoothed)
+
+
+def goal_radius(limits: PathLimits) -> float:
+    """The Dubins radius: 1.2 x the curve's smallest radius, the room a re-plan's end
+    correction (:func:`_bend_end`) needs within the curvature bound."""
+    return limits.min_radius_m * GOAL_RADIUS_FACTOR
+
+
+def plan_goal(start: PathStart, goal: tuple[float, float, float], limits: PathLimits, b: float,
+              dt: float = 0.01, name: str = "goal") -> PathPlan:
+    """A feasible curve from ``start`` to the goal pose: the Dubins path at the smallest
+    radius (from a lead leg ahead when the start moves), its tangent polygon rounded like
+    any path. PathError if the goal is not finite or farther than max_goal_distance_m."""
+    if not all(math.isfinite(v) for v in goal):
+        raise PathError(-1, f"goal {goal}: not finite")
+    dist = math.hypot(goal[0] - start.x, goal[1] - start.y)
+    if dist > limits.max_goal_distance_m:
+        raise PathError(-1, f"goal ({goal[0]:g}, {goal[1]:g}) is unreachable: {dist:.1f} m from the start, "
+                            f"beyond planner.path.max_goal_distance_m = {limits.max_goal_distance_m:g} m")
+    r = goal_radius(limits)
+    moving = start.v > 1e-3 or abs(start.kappa) > 1e-9
+    if moving:
+        ahead = lead_length(start, limits)
+        q0 = (start.x + ahead * math.cos(start.theta), start.y + ahead * math.sin(start.theta), start.theta)
+    else:
+        q0 = (start.x, start.y, start.theta)
+    if math.hypot(goal[0] - q0[0], goal[1] - q0[1]) < 1e-6 and abs(math.remainder(goal[2] - q0[2], 2 * math.pi)) < 1e-6:
+        raise PathError(-1, f"goal ({goal[0]:g}, {goal[1]:g}) is where the robot already is")
+    poly = tangent_polygon(q0, dubins_path(q0, goal, r), r)
+    if len(poly) < 2:
+        raise PathError(-1, f"goal ({goal[0]:g}, {goal[1]:g}): no path")
+    if moving:
+        return plan_path(poly, limits, b, dt, start=start, name=name, join=False)
+    return plan_path(poly, limits, b, dt, name=name)
+
+
+def plan_scenario(scenario: Scenario, b: float, dt: float = 0.01) -> PathPlan:
+    """A scenario's path (its waypoints) or goal (a Dubins curve from start_pose)."""
+    lim = scenario.limits
+    if scenario.goal is not None:
+        x, y, th = scenario.start_pose
+        return plan_goal(PathStart(x, y, th), scenario.goal, lim, b, dt, scenario.name)
+    pts = np.asarray(scenario.waypoints, dtype=float)
+    return plan_path(pts[:, :2], lim, b, dt, speeds=pts[:, 2], name=scenario.name)

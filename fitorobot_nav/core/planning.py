@@ -45,16 +45,39 @@ class Segment:
 
 
 @dataclass(frozen=True)
+class PathLimits:
+    """The planner's limits for a geometric path (``planner.path``)."""
+
+    speed_mps: float = field(default=0.5, metadata={"range": (0.01, 2.0), "doc": "cruise speed where the path gives none [m/s]"})
+    accel_mps2: float = field(default=0.5, metadata={"range": (0.01, 10.0), "doc": "acceleration limit of the reference [m/s^2] (the scripted scenarios' 0.5)"})
+    decel_mps2: float = field(default=0.5, metadata={"range": (0.01, 10.0), "doc": "deceleration limit of the reference [m/s^2]"})
+    lateral_accel_mps2: float = field(default=0.5, metadata={"range": (0.01, 10.0), "doc": "lateral acceleration limit v^2 |kappa| [m/s^2]"})
+    track_speed_max_mps: float = field(default=0.7, metadata={"range": (0.05, 2.0), "doc": "largest reference track speed v (1 + |kappa| b/2) [m/s] (0.7: the top of the tube MPC's A_v box; the track limit is robot.v_max)"})
+    min_radius_m: float = field(default=1.0, metadata={"range": (0.26, 100.0), "doc": "smallest turning radius of the curve [m]: the inner track keeps (1 - b/(2R)) / (1 + b/(2R)) of the outer's speed (0.6 at 1 m), above zero as (2.1) needs (R > b/2)"})
+    transition_length_m: float = field(default=1.0, metadata={"range": (0.01, 50.0), "doc": "length of each clothoid over which the curvature ramps between 0 and 1/R [m]"})
+    corner_tolerance_m: float = field(default=0.5, metadata={"range": (0.0, 100.0), "doc": "a corner's fillet passes at most this far inside its waypoint (unless min_radius_m needs more) [m]"})
+    ds_m: float = field(default=0.01, metadata={"range": (1e-3, 0.5), "doc": "arc-length step of the curve's samples [m]"})
+    max_goal_distance_m: float = field(default=1000.0, metadata={"range": (1.0, 1.0e6), "doc": "a goal farther than this from the start is refused as unreachable [m]"})
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     segments: tuple[Segment, ...]
     accel: float = field(default=0.5, metadata={"range": (1e-3, 100.0), "doc": "acceleration limit of the reference at start/stop [m/s^2]"})
     start_pose: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata={"range": (-1.0e6, 1.0e6), "doc": "reference start pose x, y [m], theta [rad]"})
     description: str = field(default="", metadata={"doc": "free text (shown nowhere else)"})
+    # a geometric path instead of segments (docs/planning.md): waypoints (x, y, speed or NaN)
+    # planned with ``limits``, or a goal pose reached by a Dubins curve from start_pose
+    waypoints: tuple[tuple[float, float, float], ...] = ()
+    goal: tuple[float, float, float] | None = None
+    limits: PathLimits = field(default_factory=PathLimits)
+    path_source: str = ""  # where the waypoints came from (a file, a bag topic), for the summary
+    terrain_map: str = ""  # config/terrain_maps/<name>.yaml the scenario's route is laid out on
 
     def __post_init__(self) -> None:
-        if not self.segments:
-            raise ValueError(f"scenario {self.name!r} has no segments")
+        if not self.segments and not self.waypoints and self.goal is None:
+            raise ValueError(f"scenario {self.name!r} has no segments, path or goal")
         if self.accel <= 0:
             raise ValueError("accel must be > 0")
 
@@ -132,12 +155,17 @@ class Trajectory:
 
 
 def plan(scenario: Scenario, b: float, dt: float = 0.01) -> Trajectory:
-    """Time-parametrise a scenario with the acceleration limit and integrate (2.7).
+    """Time-parametrise a scenario with the acceleration limit and integrate (2.7); a
+    scenario with a path or a goal goes to the path planner (core.path_planner).
 
     Speeds of each segment are scaled by one factor s(t) <= 1 (keeping the
     curvature), s = min(1, a t / v_0, sqrt(2 a d_left) / v) so the reference starts
     and stops at rest.
     """
+    if scenario.waypoints or scenario.goal is not None:
+        from fitorobot_nav.core.path_planner import plan_scenario
+
+        return plan_scenario(scenario, b, dt).trajectory
     segs = scenario.segments
     lengths = [_segment_length(s, b) for s in segs]
     total = float(sum(lengths))
