@@ -81,6 +81,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         seed=args.seed, config=args.config, profile=args.profile,
         initial_error=(args.initial_error[0], args.initial_error[1], math.radians(args.initial_error[2])),
         slip_source=args.slip_source, ground_camera_outages=_outage_spans(args.ground_camera_outage),
+        path=args.path or "",
     )
     opts.validate()
     record = _check_record(args)
@@ -102,7 +103,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         write_json(out.path / "summary.json", result.summary)
         write_trajectory_csv(out.path / "trajectory.csv", result.table)
         print(summary_table(result.summary), flush=True)  # the summary first, then the figures
-        plots = figures.draw(result.table, out.path, f"{opts.scenario}, {opts.controller}, {opts.terrain}")
+        plots = figures.draw(result.table, out.path, f"{result.summary['scenario']}, {opts.controller}, {opts.terrain}")
         folder = out.commit()
     print(_wrote(folder, ["summary.json", "trajectory.csv", *(p.name for p in plots)]))
     _print_recording(result.summary)
@@ -231,7 +232,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
     from fitorobot_nav.app.launch import RunFailed, RunOptions, RunResult, load_config, run, run_processes
     from fitorobot_nav.reporting.output import OutputFolder, summary_table, write_json, write_trajectory_csv
 
-    opts = RunOptions(transport=args.transport, duration=args.duration, config=args.config, seed=args.seed)
+    opts = RunOptions(transport=args.transport, duration=args.duration, config=args.config, seed=args.seed,
+                      path=args.path or "")
     opts.validate()
     record = _check_record(args)
     cfg = load_config(opts.config)
@@ -400,6 +402,9 @@ def _add_run(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     r.add_argument("--profile", default=None, metavar="NAME",
                    help="overlay config/profiles/NAME.yaml under --config (book: the monograph's algorithms)")
     r.add_argument("--scenario", default="circle", choices=SCENARIOS, help="reference path (config/scenarios/)")
+    r.add_argument("--path", default=None, metavar="FILE",
+                   help="follow this path instead of the scenario's segments: waypoints x, y[, speed] in YAML or CSV, "
+                        "or BAG.mcap:TOPIC (a nav_msgs/Path); docs/planning.md")
     r.add_argument("--controller", default="mpc", choices=controller_names(), help="motion controller")
     r.add_argument("--terrain", default="gravel", choices=TERRAINS, help="soil and ground texture (config/terrains/)")
     r.add_argument("--localization", default="", choices=LOCALIZATION_METHODS,
@@ -436,6 +441,7 @@ def _add_launch(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     la.add_argument("--config", default=None, help="YAML overlay on config/default.yaml (ROS 2 parameter layout)")
     la.add_argument("--transport", default="dds", choices=transport_names())
     la.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the plan + 2 s)")
+    la.add_argument("--path", default=None, metavar="FILE", help="follow this path (YAML, CSV or BAG.mcap:TOPIC)")
     la.add_argument("--record", default=None, metavar="BAG.mcap", help="record every topic to an MCAP bag")
     la.add_argument("--out", default="out/launch")
     la.add_argument("--seed", type=int, default=0)

@@ -231,6 +231,7 @@ class RunOptions:
     # [start_s, end_s] spans blanking the ground camera (--ground-camera-outage): replace
     # plant.cameras.ground_outages; () keeps the configuration's
     ground_camera_outages: tuple[tuple[float, float], ...] = ()
+    path: str = ""  # --path FILE: waypoints (YAML, CSV) or BAG.mcap:TOPIC instead of the scenario's segments
 
     def resolved(self, cfg: StackConfig) -> RunOptions:
         """These options with the localisation method filled in from the configuration."""
@@ -298,6 +299,7 @@ class GraphPlan:
     parameters: dict[str, Any]  # every validated parameter of the run, for summary.json
     vision_localisers: frozenset[str]
     profile: str | None = None  # config/profiles/<name>.yaml of the run's configuration (--profile)
+    path_info: dict[str, Any] = field(default_factory=dict)  # a path scenario's source and smoothed corners
 
 
 @dataclass(frozen=True)
@@ -320,19 +322,49 @@ def _start_pose(trajectory: Trajectory, err: tuple[float, float, float]) -> tupl
     return float(x), float(y), float(th)
 
 
-def load_scenario(name: str) -> Scenario:
-    if name not in SCENARIOS:
-        raise ConfigError(f"unknown scenario {name!r} (allowed: {', '.join(SCENARIOS)})")
-    data = _read_yaml(config_dir() / "scenarios" / f"{name}.yaml")
+def load_scenario(name: str, path: str | None = None) -> Scenario:
+    """config/scenarios/NAME.yaml; ``path`` (``--path FILE``) instead: a path scenario of
+    that file's waypoints (app.paths). A scenario file's ``path`` key is read relative to
+    the config directory."""
+    if path:
+        from fitorobot_nav.app.paths import load_waypoints, split_bag_spec
+
+        data: dict[str, Any] = {"waypoints": load_waypoints(path).tolist(), "path_source": path}
+        name = split_bag_spec(path)[0].stem
+    else:
+        if name not in SCENARIOS:
+            raise ConfigError(f"unknown scenario {name!r} (allowed: {', '.join(SCENARIOS)})")
+        data = _read_yaml(config_dir() / "scenarios" / f"{name}.yaml")
+        if isinstance(data, dict) and "path" in data:
+            from fitorobot_nav.app.paths import load_waypoints
+
+            data = dict(data)
+            src = str(data.pop("path"))
+            full = src if Path(src).is_absolute() else str(config_dir() / src)
+            data["waypoints"], data["path_source"] = load_waypoints(full).tolist(), src
     try:
         return scenario_from_mapping(name, data)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
 
 
+def resolve_terrain_map(name: str) -> str:
+    """A terrain map's file: config/terrain_maps/NAME.yaml, or NAME as a path ("" stays "")."""
+    if not name:
+        return ""
+    p = config_dir() / "terrain_maps" / f"{name}.yaml"
+    if p.is_file():
+        return str(p)
+    if Path(name).is_file():
+        return str(Path(name).resolve())
+    known = sorted(f.stem for f in (config_dir() / "terrain_maps").glob("*.yaml"))
+    raise ConfigError(f"parameter 'plant.terrain_map' {name!r}: no such map (config/terrain_maps/: {', '.join(known)}) or file")
+
+
 def _plant_spec(cfg: StackConfig, opts: RunOptions, plant_params: PlantNodeParams, terrain: TerrainParams,
                 common: Mapping[str, Any], cameras_on: bool) -> NodeSpec:
     return NodeSpec("plant", "plant", {**common, **to_mapping(plant_params), "terrain": to_mapping(terrain),
+                                       "terrains_dir": str(config_dir() / "terrains"),
                                        "seed": int(opts.seed), "cameras_on": bool(cameras_on),
                                        "texture_cache_dir": str(cache_dir() / "textures"),
                                        "effort_timeout_s": float(cfg.track_loops.timeout_s),
@@ -365,12 +397,17 @@ def build_graph(
     extra localisers, planner, controller, track loops, evaluation.
     """
     terrain = terrain_override if terrain_override is not None else load_terrain(opts.terrain)
-    scenario = scenario_override if scenario_override is not None else load_scenario(opts.scenario)
+    scenario = scenario_override if scenario_override is not None else load_scenario(opts.scenario, opts.path or None)
+    if scenario.waypoints or scenario.goal is not None:
+        scenario = dataclasses.replace(scenario, limits=cfg.planner.path)
     try:
         trajectory = plan(scenario, cfg.robot.b, cfg.planner.grid_dt)
     except ValueError as exc:
-        raise ConfigError(str(exc)) from None
-    duration = opts.duration if opts.duration is not None else trajectory.duration + 2.0
+        where = f"path {scenario.path_source}: " if scenario.path_source else f"scenario {scenario.name}: "
+        raise ConfigError(f"{where}{exc}") from None
+    # a path or goal gets the progress checker's allowance after the plan's end to reach its goal
+    tail = 2.0 if not (scenario.waypoints or scenario.goal is not None) else cfg.planner.progress_checker.movement_time_allowance
+    duration = opts.duration if opts.duration is not None else trajectory.duration + tail
     check_duration(duration, cfg)
     start = _start_pose(trajectory, opts.initial_error)
     slip_source = resolve_slip_source(opts.slip_source, opts.localization)
@@ -378,7 +415,8 @@ def build_graph(
     if opts.ground_camera_outages:
         rig = dataclasses.replace(rig, ground_outages=opts.outage_spans())
     plant_params = dataclasses.replace(cfg.plant, plant=dataclasses.replace(cfg.plant.plant, initial_pose=start),
-                                       publish_oracle_slip=slip_source == "oracle", cameras=rig)
+                                       publish_oracle_slip=slip_source == "oracle", cameras=rig,
+                                       terrain_map=resolve_terrain_map(cfg.plant.terrain_map or scenario.terrain_map))
     loc_params = dataclasses.replace(cfg.localiser, method=opts.localization, initial_pose=start, slip_source=slip_source)
     cameras_on = rig.enabled == "on" or (rig.enabled == "auto" and opts.localization in VISION_METHODS)
     robot = to_mapping(cfg.robot)
@@ -402,12 +440,44 @@ def build_graph(
             **common, **to_mapping(cfg.evaluation), "plan_duration_s": float(trajectory.duration),
             "localiser_vision": opts.localization in VISION_METHODS, "diagnostics_topic": loc_params.diagnostics_topic,
             "extra_localisers": list(extras), "extra_odom_topics": [p.odom_topic for p in extras.values()],
-            "extra_diagnostics_topics": [p.diagnostics_topic for p in extras.values()], "output_path": output_path}),
+            "extra_diagnostics_topics": [p.diagnostics_topic for p in extras.values()], "output_path": output_path,
+            "terrain_map": plant_params.terrain_map, "terrains_dir": str(config_dir() / "terrains"),
+            "contact_length_m": float(cfg.plant.vehicle.contact_length_m), "path_topic": cfg.planner.path_topic}),
     ]
     parameters = _run_parameters(opts, cfg, plant_params, loc_params)
     vision = frozenset({"main"} if opts.localization in VISION_METHODS else set()) | frozenset(
         name for name, p in extras.items() if p.method in VISION_METHODS)
-    return GraphPlan(tuple(nodes), trajectory, float(duration), parameters, vision, cfg.profile)
+    return GraphPlan(tuple(nodes), trajectory, float(duration), parameters, vision, cfg.profile,
+                     _path_info(scenario, cfg))
+
+
+def _path_info(scenario: Scenario, cfg: StackConfig) -> dict[str, Any]:
+    """A path scenario's source, length and the corners the planner smoothed (where, how much)."""
+    if not (scenario.waypoints or scenario.goal is not None):
+        return {}
+    from fitorobot_nav.core.path_planner import plan_scenario
+
+    p = plan_scenario(scenario, cfg.robot.b, cfg.planner.grid_dt)
+    return {"path_source": scenario.path_source or None, "path_length_m": p.length_m,
+            "smoothed_corners": [{"point": c.index, "x": c.x, "y": c.y, "deviation_m": c.deviation_m,
+                                  "problem": c.problem} for c in p.smoothed]}
+
+
+def navigation_status(nav: Mapping[str, Any], status: str, reasons: list[str]) -> tuple[str, list[str]]:
+    """A run that did not reach its goal is never "ok": its status is the outcome
+    (failed_to_make_progress, timed_out; exit code 4), the reason first."""
+    outcome = nav.get("outcome")
+    if outcome in (None, "goal_reached") or status == "failed":
+        return status, reasons
+    why = {"failed_to_make_progress": "the robot did not move {r} m within {a} s (Nav2 FAILED_TO_MAKE_PROGRESS)",
+           "timed_out": "the run ended before the goal checker saw the goal reached"}[outcome]
+    pc = nav.get("progress_checker", {})
+    text = why.format(r=pc.get("required_movement_radius", 0.5), a=pc.get("movement_time_allowance", 10.0))
+    t = nav.get("outcome_time_s")
+    where = f" at t = {t:.1f} s" if t is not None else ""
+    fin = nav.get("final_position_error_m")
+    tail = f"; final position error {fin:.2f} m" if fin is not None else ""
+    return outcome, [f"{outcome}{where}: {text}{tail}", *reasons]
 
 
 def run(
@@ -582,11 +652,14 @@ def _result(opts: RunOptions, graph: GraphPlan, res: Mapping[str, Any], table: d
                           f"({dropped} non-finite messages dropped): nothing to evaluate")
     inputs = res.get("inputs", {})
     status, reasons = run_status(inputs, res.get("certificate"))
+    nav = dict(res.get("navigation") or {})
+    nav.update(graph.path_info)
+    status, reasons = navigation_status(nav, status, reasons)
     summary: dict[str, Any] = {
         # "degraded": finished, but not a measurement of the stack (reasons in status_reasons)
         "status": status, "status_reasons": reasons,
-        "scenario": opts.scenario, "controller": opts.controller, "terrain": opts.terrain,
-        "transport": opts.transport, "seed": opts.seed,
+        "scenario": graph.trajectory.name if opts.path else opts.scenario, "controller": opts.controller,
+        "terrain": opts.terrain, "path": opts.path or None, "transport": opts.transport, "seed": opts.seed,
         # the clock's last time: the planned duration, or less when a multi-process run stopped early
         "sim_time_s": float(graph.duration if sim_time is None else sim_time), "wall_time_s": float(wall),
         "distance_m": res["distance_m"],
@@ -609,6 +682,9 @@ def _result(opts: RunOptions, graph: GraphPlan, res: Mapping[str, Any], table: d
         # the tube certificate (mismatch inside W) and steps outside the certified parameter ranges
         "certificate": res.get("certificate", {}),
         "controller_diagnostics_max": res["controller_diagnostics_max"],
+        # the navigation outcome (Nav2's goal and progress checkers), the path metrics, the track
+        # energy and, on a terrain map, the slip estimate per soil (docs/planning.md)
+        "navigation": nav,
         "track_saturated_steps": res["track_saturated_steps"],
         "config_file": opts.config,
         "profile": graph.profile,  # config/profiles/<name>.yaml (--profile); None: the stack's defaults

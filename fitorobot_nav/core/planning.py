@@ -247,6 +247,8 @@ def scenario_from_mapping(name: str, data: dict[str, Any]) -> Scenario:
     where = f"scenario {name}"
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: the file must hold a mapping (segments, accel, start_pose, description)")
+    if "waypoints" in data or "goal" in data:
+        return _path_scenario(name, data, where)
     raw = data.get("segments")
     if not isinstance(raw, list) or not raw:
         raise ConfigError(f"{where}: 'segments' must be a non-empty list of segments, got {raw!r}")
@@ -255,3 +257,30 @@ def scenario_from_mapping(name: str, data: dict[str, Any]) -> Scenario:
     if "name" in rest:
         raise ConfigError(f"{where}: unknown key 'name' (the scenario's name is its file name)")
     return from_mapping(Scenario, {**rest, "name": name, "segments": segs}, where=where)
+
+
+def _path_scenario(name: str, data: dict[str, Any], where: str) -> Scenario:
+    """A scenario with waypoints (x, y, speed or NaN; the caller has read its ``path``
+    file) or a ``goal`` [x, y, yaw_deg]; the robot starts at the path's first point with
+    its first leg's heading unless ``start_pose`` is given."""
+    from fitorobot_nav.params import ConfigError, from_mapping
+
+    rest = {k: v for k, v in data.items() if k not in ("waypoints", "goal", "terrain_map", "path_source", "segments")}
+    if "segments" in data:
+        raise ConfigError(f"{where}: give segments or a path/goal, not both")
+    if "name" in rest:
+        raise ConfigError(f"{where}: unknown key 'name' (the scenario's name is its file name)")
+    base = from_mapping(Scenario, {**rest, "name": name, "segments": (Segment(0.5, 0.5, 1.0),)}, where=where)
+    wp = tuple((float(p[0]), float(p[1]), float(p[2])) for p in data.get("waypoints") or ())
+    goal = None
+    if data.get("goal") is not None:
+        g = data["goal"]
+        if not isinstance(g, (list, tuple)) or len(g) != 3:
+            raise ConfigError(f"{where}: goal must be [x_m, y_m, yaw_deg], got {g!r}")
+        goal = (float(g[0]), float(g[1]), math.radians(float(g[2])))
+    start = base.start_pose
+    if wp and "start_pose" not in data:
+        start = (wp[0][0], wp[0][1], math.atan2(wp[1][1] - wp[0][1], wp[1][0] - wp[0][0]))
+    return Scenario(name=name, segments=(), accel=base.accel, start_pose=start, description=base.description,
+                    waypoints=wp, goal=goal, path_source=str(data.get("path_source", "")),
+                    terrain_map=str(data.get("terrain_map", "")))

@@ -30,7 +30,9 @@ from fitorobot_msgs_py import (
     SlipEstimate,
     Twist,
     nanoseconds_from_time,
+    yaw_from_quaternion,
 )
+from fitorobot_msgs_py import Path as NavPath
 from fitorobot_nav.core.metrics import COV_COLUMNS, NEES_COLUMNS, nees, run_metrics
 from fitorobot_nav.core.models import RobotParams, track_speeds, tracking_error
 from fitorobot_nav.nodes.common import (
@@ -58,6 +60,21 @@ SAMPLED_COLUMNS = (
 COLUMNS = (*SAMPLED_COLUMNS, *NEES_COLUMNS)
 # the 6x6 row-major pose covariance of nav_msgs/Odometry: xx, xy, yy, yaw-yaw
 _COV_INDEX = (0, 1, 7, 35)
+
+
+#: columns trajectory.csv carries when the run has them (a terrain map)
+OPTIONAL_COLUMNS = ("soil_r", "soil_l", "soil_share_r", "soil_share_l")
+
+
+@dataclass(frozen=True)
+class NavigationInputs:
+    """What the navigation metrics need besides topics: the planner's path topic and the
+    terrain map (the evaluation, like the plant, may read it; nothing else does)."""
+
+    path_topic: str = "/planner/path"
+    terrain_map: str = ""
+    terrains_dir: str = ""
+    contact_length_m: float = 0.8
 
 
 @dataclass(frozen=True)
@@ -113,8 +130,10 @@ class EvaluationNode:
     def __init__(self, node: NodeHandle, params: EvaluationParams, robot: RobotParams,
                  extra_odom_topics: tuple[str, ...] = (), *, plan_duration_s: float = math.inf,
                  localiser_vision: bool = False, diagnostics_topic: str = "/localiser/diagnostics",
-                 extra_localisers: dict[str, str] | None = None, output_path: str = "") -> None:
+                 extra_localisers: dict[str, str] | None = None, output_path: str = "",
+                 navigation: NavigationInputs | None = None) -> None:
         self.node, self.robot = node, robot
+        self._setup_navigation(navigation or NavigationInputs())
         self.plan_duration_s, self.localiser_vision, self.output_path = plan_duration_s, localiser_vision, output_path
         # controller diagnostics (non-stale ticks) and node counters, from topics
         self.compute_ms: list[float] = []
@@ -274,6 +293,75 @@ class EvaluationNode:
     def _tick(self) -> None:
         self._ticks.append(self._now_ns())
 
+    # -- navigation: the followed path, the outcome, the soil under each track (issue 23)
+    def _setup_navigation(self, nav: NavigationInputs) -> None:
+        self.nav = nav
+        self._paths: list[tuple[float, np.ndarray]] = []
+        self.terrain_map = None
+        if nav.terrain_map:
+            from fitorobot_nav.core.sim.terrain_map import load_terrain_map
+
+            self.terrain_map, _ = load_terrain_map(nav.terrain_map, nav.terrains_dir)
+        self.node.create_subscription(NavPath, nav.path_topic, self._on_path, QOS_LATCHED_READER)
+
+    def _on_path(self, m: NavPath) -> None:
+        geo = np.asarray([[p.pose.position.x, p.pose.position.y, yaw_from_quaternion(p.pose.orientation)]
+                          for p in m.poses], dtype=float).reshape(-1, 3)
+        t = nanoseconds_from_time(m.header.stamp) / 1e9
+        self._paths = [p for p in self._paths if p[0] < t] + [(t, geo)]
+
+    def soil_columns(self, table: dict[str, np.ndarray]) -> dict[str, Any]:
+        """soil_r, soil_l (the soil with the largest share under each track) and each track's
+        share of it, from the true pose and the terrain map (none without a map)."""
+        tm = self.terrain_map
+        if tm is None or len(table["t"]) == 0:
+            return {}
+        pose = np.column_stack([table["x_true"], table["y_true"], table["th_true"]])
+        shares = np.stack([tm.track_shares(p, self.robot.b, self.nav.contact_length_m) for p in pose])
+        dom = np.argmax(shares, axis=-1)
+        names = np.asarray(tm.soil_names, dtype=object)
+        return {"soil_r": names[dom[:, 0]], "soil_l": names[dom[:, 1]],
+                "soil_share_r": shares[:, 0].max(-1), "soil_share_l": shares[:, 1].max(-1)}
+
+    def navigation(self, table: dict[str, np.ndarray]) -> dict[str, Any]:
+        """The run's navigation outcome (the planner's checkers on /node_status), the path
+        metrics from the true pose, the track energy and (with a terrain map) the slip
+        estimate per soil and its settling after each transition."""
+        from fitorobot_nav.core.navigation import OUTCOME_BY_CODE, OUTCOMES
+        from fitorobot_nav.core.path_metrics import path_following, slip_by_soil
+
+        code = self.counter("planner", "outcome")
+        outcome = OUTCOME_BY_CODE.get(code, "running")
+        if outcome == "running":
+            outcome = "timed_out"
+        t_out = self.counter("planner", "outcome_t")
+        goal = (self.counter("planner", "goal_x"), self.counter("planner", "goal_y"), self.counter("planner", "goal_theta"))
+        err, name = OUTCOMES[outcome]
+        out: dict[str, Any] = {"outcome": outcome, "nav2_error_code": err, "nav2_error_name": name,
+                               "outcome_time_s": t_out if outcome != "timed_out" else None,
+                               "time_to_goal_s": t_out if outcome == "goal_reached" else None,
+                               "goal": list(goal), "replans": int(self.counter("planner", "replans")),
+                               "refused_plans": int(self.counter("planner", "refused_plans"))}
+        n = len(table["t"])
+        if n:
+            xt, yt, tht = table["x_true"][-1], table["y_true"][-1], table["th_true"][-1]
+            out["final_position_error_m"] = float(math.hypot(xt - goal[0], yt - goal[1]))
+            out["final_heading_error_deg"] = float(abs(math.degrees(math.remainder(tht - goal[2], 2 * math.pi))))
+            pose = np.column_stack([table["x_true"], table["y_true"], table["th_true"]])
+            until = t_out if outcome == "goal_reached" else math.inf
+            pf = path_following(table["t"], pose, self._paths, until)
+            out["path"] = {k: v for k, v in pf.items() if not k.startswith("_")}
+        energy = self.node_status.get("plant")
+        out["track_energy_j"] = self.counter("plant", "track_energy_j") if energy is not None and "track_energy_j" in energy.keys else None
+        if "soil_r" in table:
+            full = np.column_stack([table["soil_share_r"] > 0.999, table["soil_share_l"] > 0.999])
+            soils = [[str(a), str(b)] for a, b in zip(table["soil_r"], table["soil_l"])]
+            true = np.column_stack([table["slip_r_true"], table["slip_l_true"]])
+            est = np.column_stack([table["slip_r_est"], table["slip_l_est"]])
+            out["terrain"] = {"map": self.nav.terrain_map,
+                              **slip_by_soil(table["t"], soils, full, true, est)}
+        return out
+
     def results(self) -> dict[str, Any]:
         """The measured blocks of summary.json (same keys and order as the summary)."""
         table = self.table()
@@ -306,6 +394,7 @@ class EvaluationNode:
             "track_saturated_steps": int(self.counter("track_loops", "saturated_steps")),
             "nodes_reporting": sorted(self.node_status),
             "localisers": {"main": self.localiser.counts(), **{n: s.counts() for n, s in self.localisers.items()}},
+            "navigation": self.navigation(table),
         }
 
     def close(self) -> None:
@@ -345,6 +434,7 @@ class EvaluationNode:
         out = {c: a[:, k] for k, c in enumerate(SAMPLED_COLUMNS)}
         true = a[:, 4:7]
         out.update(nees(true, a[:, 7:10], np.column_stack([out[c] for c in COV_COLUMNS])))
+        out.update(self.soil_columns(out))
         for tp, prow in extra.items():
             pc = np.asarray(prow, dtype=float).reshape(-1, 7)
             out[f"pose@{tp}"], out[f"cov@{tp}"] = pc[:, :3], pc[:, 3:]
@@ -359,7 +449,8 @@ def make_node(node: NodeHandle) -> EvaluationNode:
     (parallel lists, side-by-side localisers) and ``output_path``."""
     params, x = node_parameters(node, EvaluationParams, {
         "robot": RobotParams, "plan_duration_s": None, "localiser_vision": None, "diagnostics_topic": None,
-        "extra_localisers": None, "extra_odom_topics": None, "extra_diagnostics_topics": None, "output_path": None})
+        "extra_localisers": None, "extra_odom_topics": None, "extra_diagnostics_topics": None, "output_path": None,
+        "terrain_map": None, "terrains_dir": None, "contact_length_m": None, "path_topic": None})
     names = list(x["extra_localisers"] or [])
     odom = list(x["extra_odom_topics"] or [])
     diag = list(x["extra_diagnostics_topics"] or [])
@@ -371,4 +462,7 @@ def make_node(node: NodeHandle) -> EvaluationNode:
         node, params, x["robot"], tuple(odom),
         plan_duration_s=float(x["plan_duration_s"]) if x["plan_duration_s"] is not None else math.inf,
         localiser_vision=bool(x["localiser_vision"]), diagnostics_topic=str(x["diagnostics_topic"] or "/localiser/diagnostics"),
-        extra_localisers=dict(zip(names, diag)), output_path=str(x["output_path"] or ""))
+        extra_localisers=dict(zip(names, diag)), output_path=str(x["output_path"] or ""),
+        navigation=NavigationInputs(path_topic=str(x["path_topic"] or "/planner/path"),
+                                    terrain_map=str(x["terrain_map"] or ""), terrains_dir=str(x["terrains_dir"] or ""),
+                                    contact_length_m=float(x["contact_length_m"] or 0.8)))

@@ -13,8 +13,10 @@ when ``publish_oracle_slip`` is set, /slip_sensor (the true slip plus noise); wi
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -58,6 +60,7 @@ class PlantNodeParams:
     radar: RadarParams = field(default_factory=RadarParams)
     gyro: GyroParams = field(default_factory=GyroParams)
     publish_oracle_slip: bool = field(default=False, metadata={"doc": "publish /slip_sensor, the true slip plus noise (an oracle no robot has); a run sets it for --slip-source oracle"})
+    terrain_map: str = field(default="", metadata={"doc": "terrain map: config/terrain_maps/NAME.yaml or a file (docs/plant.md): a default soil and regions of other soils under each track (dynamic plant); empty: the run's --terrain everywhere"})
 
 
 class PlantNode:
@@ -82,6 +85,7 @@ class PlantNode:
         self._effort_t: float | None = None
         self.effort_timeouts = 0
         self.plant = make_plant(params.model, robot, terrain, params.plant, params.vehicle, rng)
+        self.track_energy_j = 0.0
         self.encoders = Encoders(params.plant.encoder)
         self.rng = rng
         self.effort = np.zeros(2)
@@ -140,6 +144,7 @@ class PlantNode:
         self._watchdog()
         s = self.plant.step(self.effort)
         self._k += 1
+        self._add_track_energy(s)
         if self.gyro is not None:
             self._publish_imu(s.real_velocities(self.robot.b)[1])
         if self.cameras is not None:
@@ -170,6 +175,17 @@ class PlantNode:
             self.pub_slip_sensor.publish(_slip_msg(t, measured_slip(s.slip, self.params.plant.slip_sensor, self.rng,
                                                                        0.0 if self.params.model == "kinematic" else -0.99), True))
 
+
+    def _add_track_energy(self, s: Any) -> None:
+        """Track energy, the sum of |thrust x track speed| dt (the dynamic plant's thrust
+        from its motor droop, V = V0 - v_max T / F_stall); on /node_status every 0.5 s."""
+        droop = getattr(getattr(self.plant, "body", None), "droop", None)
+        if droop is None:
+            return
+        thrust = (self.plant._v0 - s.track_speed) / droop  # type: ignore[union-attr]
+        self.track_energy_j += float(np.sum(np.abs(thrust * s.track_speed))) * self.params.plant.dt
+        if self._k % max(1, round(0.5 / self.params.plant.dt)) == 0:
+            self.status.set("track_energy_j", self.track_energy_j)
 
     def _publish_imu(self, omega: float) -> None:
         """The gyro's samples over the last physics step (Gyro.measure_step), each stamped at
@@ -222,7 +238,7 @@ def make_node(node: NodeHandle) -> PlantNode:
     params, x = node_parameters(node, PlantNodeParams, {
         "robot": RobotParams, "terrain": TerrainParams, "seed": None, "cameras_on": None,
         "ground_camera": GroundCameraGeometry, "pan_camera": PanCameraGeometry, "texture_cache_dir": None,
-        "effort_timeout_s": None})
+        "effort_timeout_s": None, "terrains_dir": None})
     seed = int(x["seed"] or 0)
     rng, cam_rng, radar_rng, gyro_rng = plant_generators(seed)
     cameras = None
@@ -237,5 +253,24 @@ def make_node(node: NodeHandle) -> PlantNode:
             raise ConfigError(f"parameters 'plant.cameras' / 'localiser.vo.ground_camera' / 'localiser.vo.pan_camera': {exc}") from None
     g = x["ground_camera"]
     timeout = x["effort_timeout_s"]
-    return PlantNode(node, params, x["robot"], x["terrain"], rng, cameras, cam_rng, radar_rng,
-                     sensor_mounts(g.offset_m, g.height_m), None if timeout is None else float(timeout), gyro_rng)
+    pn = PlantNode(node, params, x["robot"], x["terrain"], rng, cameras, cam_rng, radar_rng,
+                   sensor_mounts(g.offset_m, g.height_m), None if timeout is None else float(timeout), gyro_rng)
+    if params.terrain_map:
+        attach_terrain_map(pn.plant, params, x["robot"], x["terrain"], x["terrains_dir"])
+    return pn
+
+
+def attach_terrain_map(plant: Any, params: PlantNodeParams, robot: RobotParams, terrain: TerrainParams,
+                       terrains_dir: str | None) -> None:
+    """Give the dynamic plant each track's soil from ``params.terrain_map``."""
+    from fitorobot_nav.core.sim.terrain_map import TrackSoilMix, load_terrain_map
+
+    if params.model != "terramechanics":
+        raise ConfigError(f"parameter 'plant.terrain_map' {params.terrain_map!r}: needs plant.model terramechanics")
+    try:
+        tm, soils = load_terrain_map(params.terrain_map, str(terrains_dir or ""))
+    except ValueError as exc:
+        raise ConfigError(f"parameter 'plant.terrain_map': {exc}") from None
+    v = params.vehicle
+    load = 0.5 * v.mass_kg * 9.81 * math.cos(math.radians(terrain.soil.slope_deg))
+    plant.track_soils = TrackSoilMix(tm, soils, terrain.soil, robot.b, v.contact_length_m, v.track_width_m, load)

@@ -172,15 +172,17 @@ class OutputFolder:
 
 
 def write_trajectory_csv(path: Path, table: Mapping[str, np.ndarray]) -> Path:
-    from fitorobot_nav.nodes.evaluation_node import COLUMNS
+    from fitorobot_nav.nodes.evaluation_node import COLUMNS, OPTIONAL_COLUMNS
 
     path.parent.mkdir(parents=True, exist_ok=True)
     n = len(table["t"])
+    cols = (*COLUMNS, *(c for c in OPTIONAL_COLUMNS if c in table))
     with open(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
-        w.writerow(COLUMNS)
+        w.writerow(cols)
         for k in range(n):
-            w.writerow([f"{table[c][k]:.6g}" for c in COLUMNS])  # extra pose@ columns are experiment-only
+            # extra pose@ columns are experiment-only; the soil columns are names
+            w.writerow([v if isinstance(v := table[c][k], str) else f"{v:.6g}" for c in cols])
     return path
 
 
@@ -198,6 +200,38 @@ def certificate_rows(c: Mapping[str, Any]) -> list[tuple[str, str]]:
         rows.append(("parameters outside the certified ranges",
                      f"{clipped} of {steps} steps (reference speed {c.get('speed_clipped_steps', 0)}, "
                      f"slip {c.get('slip_clipped_steps', 0)}; clipped to the design's box)"))
+    return rows
+
+
+def navigation_rows(nav: Mapping[str, Any]) -> list[tuple[str, str]]:
+    """The navigation outcome, the path-following errors, the energy and the soils (issue 23)."""
+    if not nav.get("outcome"):
+        return []
+    t = nav.get("outcome_time_s")
+    rows = [("navigation outcome", f"{nav['outcome']} (Nav2 {nav['nav2_error_name']})"
+             + (f" at t = {t:.1f} s" if t is not None else "")
+             + (f", final error {nav['final_position_error_m']:.3f} m / {nav['final_heading_error_deg']:.1f} deg"
+                if "final_position_error_m" in nav else ""))]
+    p = nav.get("path") or {}
+    if p:
+        rows.append(("cross-track mean / p95 / max", f"{p['cross_track_mean_m']:.3f} / {p['cross_track_p95_m']:.3f} / "
+                     f"{p['cross_track_max_m']:.3f} m; heading to the path {p['heading_error_mean_deg']:.2f} / "
+                     f"{p['heading_error_p95_deg']:.2f} / {p['heading_error_max_deg']:.2f} deg"))
+    for c in nav.get("smoothed_corners") or []:
+        rows.append(("corner smoothed", f"point {c['point']} ({c['x']:.2f}, {c['y']:.2f}): {c['problem']}; "
+                     f"the curve passes {c['deviation_m']:.2f} m from it"))
+    if nav.get("track_energy_j") is not None:
+        rows.append(("track energy", f"{nav['track_energy_j'] / 1000:.2f} kJ"))
+    ter = nav.get("terrain") or {}
+    for soil, d in sorted((ter.get("per_soil") or {}).items()):
+        r, lft = d.get("right_mean_abs_error_pp"), d.get("left_mean_abs_error_pp")
+        rows.append((f"slip error on {soil} R / L", " / ".join("-" if v is None else f"{v:.2f}" for v in (r, lft)) + " pp"))
+    tr = ter.get("transitions") or []
+    if tr:
+        st = [x["settling_time_s"] for x in tr]
+        done = [v for v in st if v is not None]
+        rows.append(("soil transitions, slip settling", f"{len(tr)}; settled {len(done)}"
+                     + (f", median {sorted(done)[len(done) // 2]:.1f} s, max {max(done):.1f} s" if done else "")))
     return rows
 
 
@@ -227,6 +261,7 @@ def summary_table(s: Mapping[str, Any]) -> str:
         rej = {k: n for k, n in (vi.get("rejected_by_reason") or {}).items() if n}
         if rej:
             rows.append(("vision matches not used, by reason", ", ".join(f"{k} {n}" for k, n in rej.items())))
+    rows += navigation_rows(s.get("navigation") or {})
     pl = s.get("plant", {})
     if pl:
         rows.append(("plant, lateral skid", f"{pl['model']}: mean |v_y| {pl['mean_abs_lateral_velocity_mps']:.3f} m/s, "

@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -366,6 +367,9 @@ class TerramechanicsPlant:
         self._z_prev: FloatArray | None = None
         self._dt_prev = 0.0
         self._factors = np.ones((2, 2))
+        # a terrain map's per-track soils (core.sim.terrain_map.TrackSoilMix), set by the plant node
+        self.track_soils: Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]] | None = None
+        self.track_shares: FloatArray | None = None
         self.state = PlantState(t=0.0, pose=np.asarray(params.initial_pose, dtype=float), track_speed=np.zeros(2),
                                 sprocket_angle=np.zeros(2), slip=np.zeros(2), body_velocity=np.zeros(3))
 
@@ -387,6 +391,10 @@ class TerramechanicsPlant:
         # the soil under the tracks, refreshed every 0.1 m or so (its wavelength is metres)
         if s.t + 1e-9 >= self._next_field_t:
             self._factors = self.soil_factors(s.pose)
+            if self.track_soils is not None:  # a terrain map: each track's own soil mix
+                f, r_ground, self.track_shares = self.track_soils(s.pose)
+                self._factors = self._factors * f
+                self.body.model._mr_ground = -r_ground
             self._next_field_t += self.field_period_s
         z, it = self.body.step(z0, v0_new, dt, self._factors, float(s.pose[2]),
                                self._z_prev if self._dt_prev == dt else None)
