@@ -51,7 +51,7 @@ from fitorobot_nav.params import ConfigError, from_mapping, load_yaml, to_mappin
 from fitorobot_nav.reporting.health import run_status
 from fitorobot_nav.runtime.api import make_transport, transport_names
 
-SCENARIOS = ("circle", "u-shape", "square", "s-shape", "loc-circle", "calibration")
+SCENARIOS = ("circle", "u-shape", "square", "s-shape", "loc-circle", "calibration", "field", "bogged")
 TERRAINS = ("sand", "gravel", "grass", "pavement")
 
 # node section name in the YAML -> its parameter dataclass

@@ -52,7 +52,7 @@ class PathLimits:
     accel_mps2: float = field(default=0.5, metadata={"range": (0.01, 10.0), "doc": "acceleration limit of the reference [m/s^2] (the scripted scenarios' 0.5)"})
     decel_mps2: float = field(default=0.5, metadata={"range": (0.01, 10.0), "doc": "deceleration limit of the reference [m/s^2]"})
     lateral_accel_mps2: float = field(default=0.5, metadata={"range": (0.01, 10.0), "doc": "lateral acceleration limit v^2 |kappa| [m/s^2]"})
-    track_speed_max_mps: float = field(default=0.7, metadata={"range": (0.05, 2.0), "doc": "largest reference track speed v (1 + |kappa| b/2) [m/s] (0.7: the top of the tube MPC's A_v box; the track limit is robot.v_max)"})
+    track_speed_max_mps: float = field(default=0.9, metadata={"range": (0.05, 2.0), "doc": "largest reference track speed v (1 + |kappa| b/2) [m/s] (robot.v_max is the track limit; the LMI and tube MPC clip a reference outside their certified boxes and count it)"})
     min_radius_m: float = field(default=1.0, metadata={"range": (0.26, 100.0), "doc": "smallest turning radius of the curve [m]: the inner track keeps (1 - b/(2R)) / (1 + b/(2R)) of the outer's speed (0.6 at 1 m), above zero as (2.1) needs (R > b/2)"})
     transition_length_m: float = field(default=1.0, metadata={"range": (0.01, 50.0), "doc": "length of each clothoid over which the curvature ramps between 0 and 1/R [m]"})
     corner_tolerance_m: float = field(default=0.5, metadata={"range": (0.0, 100.0), "doc": "a corner's fillet passes at most this far inside its waypoint (unless min_radius_m needs more) [m]"})

@@ -60,6 +60,7 @@ class PlantNodeParams:
     radar: RadarParams = field(default_factory=RadarParams)
     gyro: GyroParams = field(default_factory=GyroParams)
     publish_oracle_slip: bool = field(default=False, metadata={"doc": "publish /slip_sensor, the true slip plus noise (an oracle no robot has); a run sets it for --slip-source oracle"})
+    belly_clearance_m: float = field(default=0.10, metadata={"range": (0.01, 1.0), "doc": "ground clearance of the belly [m] (assumed: the book gives none): on a terrain map soil where a track would sink deeper, the belly carries the rest of the load and drags (docs/plant.md)"})
     terrain_map: str = field(default="", metadata={"doc": "terrain map: config/terrain_maps/NAME.yaml or a file (docs/plant.md): a default soil and regions of other soils under each track (dynamic plant); empty: the run's --terrain everywhere"})
 
 
@@ -273,4 +274,5 @@ def attach_terrain_map(plant: Any, params: PlantNodeParams, robot: RobotParams, 
         raise ConfigError(f"parameter 'plant.terrain_map': {exc}") from None
     v = params.vehicle
     load = 0.5 * v.mass_kg * 9.81 * math.cos(math.radians(terrain.soil.slope_deg))
-    plant.track_soils = TrackSoilMix(tm, soils, terrain.soil, robot.b, v.contact_length_m, v.track_width_m, load)
+    plant.track_soils = TrackSoilMix(tm, soils, terrain.soil, robot.b, v.contact_length_m, v.track_width_m, load,
+                                     params.belly_clearance_m)

@@ -132,16 +132,34 @@ class TrackSoilMix:
     length: float
     width: float
     load_n: float  # per track
+    belly_clearance_m: float = 0.10
+
+    def track_load(self, soil: SoilParams) -> float:
+        """The load a track carries on ``soil``: all of it, unless it would sink deeper than
+        the belly clearance h; then the tracks sink to h (Bekker: p = k h^n) and the belly
+        carries the rest (high-centring, the way a tracked vehicle bogs on flat ground:
+        Bekker's compaction resistance W z0 / (L (n + 1)) alone needs z0 of tens of cm
+        to exceed the thrust W tan(phi))."""
+        k = 1000.0 * soil.k_c_kn / self.width + 1000.0 * soil.k_phi_kn
+        if k <= 0:
+            return self.load_n
+        return min(self.load_n, k * self.belly_clearance_m ** soil.n * self.width * self.length)
 
     def per_soil(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        p = self.load_n / (self.width * self.length)
+        """Per soil of the map: shear strength tau_max [Pa], modulus K [m] and the ground
+        resistance per track [N] (compaction, rolling and the belly's drag: the load it
+        carries times tan(phi), the soil's friction on the hull)."""
         names = self.terrain_map.soil_names
-        tau = np.array([1000.0 * self.soils[n].cohesion_kpa + p * math.tan(math.radians(self.soils[n].friction_angle_deg))
-                        for n in names])
-        k = np.array([self.soils[n].shear_modulus_m for n in names])
-        r = np.array([compaction_resistance(self.soils[n], self.load_n, self.width, self.length)
-                      + self.soils[n].rolling_resistance * self.load_n for n in names])
-        return tau, k, r
+        tau, k, r = [], [], []
+        for n in names:
+            soil = self.soils[n]
+            w_t = self.track_load(soil)
+            tan_phi = math.tan(math.radians(soil.friction_angle_deg))
+            tau.append(1000.0 * soil.cohesion_kpa + w_t / (self.width * self.length) * tan_phi)
+            k.append(soil.shear_modulus_m)
+            r.append(compaction_resistance(soil, w_t, self.width, self.length) + soil.rolling_resistance * w_t
+                     + (self.load_n - w_t) * tan_phi)
+        return np.array(tau), np.array(k), np.array(r)
 
     def __call__(self, pose: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(factors (2 fields: strength, K; 2 tracks), ground resistance (2,) [N], shares (2, soils))."""
