@@ -45,7 +45,7 @@ ROOMS: dict[str, tuple[tuple[str, ...], ...]] = {
     "fitorobot_nav.core": (
         ("fitorobot_nav.core", "fitorobot_nav.core.models", "fitorobot_nav.core.frames",
          "fitorobot_nav.core.metrics"),  # the robot's models and the plain geometry and statistics
-        ("fitorobot_nav.core.planning",),
+        ("fitorobot_nav.core.planning", "fitorobot_nav.core.path_planner", "fitorobot_nav.core.navigation"),
         ("fitorobot_nav.core.estimation", "fitorobot_nav.core.filters", "fitorobot_nav.core.fused",
          "fitorobot_nav.core.fused_localizer", "fitorobot_nav.core.slip", "fitorobot_nav.core.slip_filter",
          "fitorobot_nav.core.vision"),
@@ -53,7 +53,7 @@ ROOMS: dict[str, tuple[tuple[str, ...], ...]] = {
         ("fitorobot_nav.core.sim",),
     ),
     "fitorobot_nav.app": (
-        ("fitorobot_nav.app.config_checks",),
+        ("fitorobot_nav.app.config_checks", "fitorobot_nav.app.paths"),  # what reads the user's files
         ("fitorobot_nav.app.config",),
         ("fitorobot_nav.app.plan",),  # the run plan: below the launcher and the in-process runner
         ("fitorobot_nav.app",),  # everything else: the runners, the commands, the experiments

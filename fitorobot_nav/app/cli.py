@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import math
 import os
@@ -82,14 +83,17 @@ def cmd_run(args: argparse.Namespace) -> int:
         seed=args.seed, config=args.config, profile=args.profile,
         initial_error=(args.initial_error[0], args.initial_error[1], math.radians(args.initial_error[2])),
         slip_source=args.slip_source, ground_camera_outages=_outage_spans(args.ground_camera_outage),
+        path=args.path or "",
     )
     record = _check_record(args)  # the options are validated once, by make_plan
     from fitorobot_nav.reporting.figure_worker import BackgroundFigures
 
-    # checked before simulating; moved into place at the end. The figure helper imports
-    # matplotlib on the other core while the run simulates.
-    with OutputFolder(args.out) as out, BackgroundFigures() as figures:
+    # checked before simulating; moved into place at the end. The plan (the configuration
+    # loaded, every option checked: a bad one is one line, exit 2) is made before the figure
+    # helper starts; it imports matplotlib on the other core while the run simulates.
+    with OutputFolder(args.out) as out, contextlib.ExitStack() as helpers:
         plan = make_plan(opts, record=record, launch=LaunchSettings(rate=args.rate), out_dir=out.path)
+        figures = helpers.enter_context(BackgroundFigures())
         progress = None if args.quiet else _progress_bar(f"{opts.scenario}/{opts.controller}/{opts.terrain}")
         view = _foxglove(args)
         try:
@@ -99,14 +103,17 @@ def cmd_run(args: argparse.Namespace) -> int:
         finally:
             if view is not None:
                 view.close()
-        write_json(out.path / "summary.json", result.summary)
-        write_trajectory_csv(out.path / "trajectory.csv", result.table)
-        print(summary_table(result.summary), flush=True)  # the summary first, then the figures
-        plots = figures.draw(result.table, out.path, f"{opts.scenario}, {opts.controller}, {opts.terrain}")
+        print(summary_table(result.summary), flush=True)  # the summary first, then the files, then the figures
+        with out.writing("summary.json") as path:
+            write_json(path, result.summary)
+        with out.writing("trajectory.csv") as path:
+            write_trajectory_csv(path, result.table)
+        with out.writing("figures (trajectory.png, errors.png, track_speeds.png)"):
+            plots = figures.draw(result.table, out.path, f"{result.summary['scenario']}, {opts.controller}, {opts.terrain}")
         folder = out.commit()
     print(_wrote(folder, ["summary.json", "trajectory.csv", *(p.name for p in plots)]))
     _print_recording(result.summary)
-    return _run_status(result.summary)
+    return _recording_status(result.summary, _run_status(result.summary))
 
 
 def _outage_spans(texts: Sequence[str] | None) -> tuple[tuple[float, float], ...]:
@@ -151,10 +158,12 @@ def _keep_incomplete(out, summary: dict, table, command: str) -> int:  # type: i
     from fitorobot_nav.exitcodes import STATUS_EXIT
     from fitorobot_nav.reporting.output import write_json, write_trajectory_csv
 
-    write_json(out.path / "summary.json", summary)
+    with out.writing("summary.json") as path:
+        write_json(path, summary)
     names = ["summary.json"]
     if table is not None:
-        write_trajectory_csv(out.path / "trajectory.csv", table)
+        with out.writing("trajectory.csv") as path:
+            write_trajectory_csv(path, table)
         names.append("trajectory.csv")
     folder = out.commit_incomplete()
     if folder != out.target:
@@ -183,6 +192,15 @@ def _print_recording(summary: dict) -> None:  # type: ignore[type-arg]
 
         rec = summary["recording"]
         print(f"  recorded {rec['messages']} messages on {rec['topics']} topics to {rec['path']} ({human_bytes(rec['bytes'])})")
+        if rec.get("error"):
+            print(f"fitorobot-nav: error: the recording stopped early: {rec['error']}", file=sys.stderr)
+
+
+def _recording_status(summary: dict, rc: int) -> int:  # type: ignore[type-arg]
+    """A bag that stopped early (a full disk) makes a finished run's exit status 3 (its outputs are kept)."""
+    from fitorobot_nav.exitcodes import EXIT_DEGRADED
+
+    return EXIT_DEGRADED if rc == 0 and (summary.get("recording") or {}).get("error") else rc
 
 
 def _experiment_arguments(name: str, extra: Sequence[str]) -> dict[str, object]:
@@ -191,8 +209,9 @@ def _experiment_arguments(name: str, extra: Sequence[str]) -> dict[str, object]:
     mod = importlib.import_module(EXPERIMENTS[name].split(":")[0])
     add = getattr(mod, "add_arguments", None)
     if add is None:
-        if extra:
-            raise SystemExit(f"fitorobot-nav experiment {name}: error: unrecognized arguments: {' '.join(extra)}")
+        if extra:  # a user error: exit 2, as every other one
+            raise ConfigError(f"experiment {name}: unrecognized arguments: {' '.join(extra)} "
+                              "(it takes no options of its own; see 'fitorobot-nav experiment --help')")
         return {}
     p = argparse.ArgumentParser(prog=f"fitorobot-nav experiment {name}", add_help=False)
     add(p)
@@ -232,7 +251,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
     from fitorobot_nav.app.plan import LaunchSettings, RunOptions, make_plan
     from fitorobot_nav.reporting.output import OutputFolder, summary_table, write_json, write_trajectory_csv
 
-    opts = RunOptions(transport=args.transport, duration=args.duration, config=args.config, seed=args.seed)
+    opts = RunOptions(transport=args.transport, duration=args.duration, config=args.config, seed=args.seed,
+                      controller=args.controller, path=args.path or "")
     record = _check_record(args)
     result: launch.RunResult | None
     with OutputFolder(args.out) as out:
@@ -253,13 +273,15 @@ def cmd_launch(args: argparse.Namespace) -> int:
                 failed = launch.RunFailed(opts, outcome, result)
                 return _keep_incomplete(out, failed.summary(), None if result is None else result.table, "launch")
         assert result is not None
-        write_json(out.path / "summary.json", result.summary)
-        write_trajectory_csv(out.path / "trajectory.csv", result.table)
-        print(summary_table(result.summary))
+        print(summary_table(result.summary), flush=True)
+        with out.writing("summary.json") as path:
+            write_json(path, result.summary)
+        with out.writing("trajectory.csv") as path:
+            write_trajectory_csv(path, result.table)
         folder = out.commit()
     print(_wrote(folder, ["summary.json", "trajectory.csv"] + (["nodes/"] if args.transport != "inproc" else [])))
     _print_recording(result.summary)
-    return _run_status(result.summary)
+    return _recording_status(result.summary, _run_status(result.summary))
 
 
 def cmd_node(args: argparse.Namespace) -> int:
@@ -300,9 +322,11 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             raise ConfigError(f"experiment {args.name} has no --config")
         kwargs["config"] = args.config
     with OutputFolder(args.out) as out:
-        rc = int(fn(out_dir=out.path, seed=args.seed, quiet=args.quiet, **kwargs) or 0)
+        with out.writing("the experiment's files"):
+            rc = int(fn(out_dir=out.path, seed=args.seed, quiet=args.quiet, **kwargs) or 0)
+        names = out.written()
         folder = out.commit()
-    print(_wrote(folder, sorted(p.name for p in folder.iterdir())))
+    print(_wrote(folder, names))
     return rc
 
 
@@ -328,7 +352,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
     bad = [n for n in only if n not in PROVIDERS]
     if bad:
         raise ConfigError(f"--only: {bad[0]!r} is not a provider; allowed: {', '.join(PROVIDERS)}")
-    return int(bench_main(out_dir=Path(args.out), quick=args.quick, only=only) or 0)
+    from fitorobot_nav.reporting.output import OutputFolder
+
+    with OutputFolder(args.out) as out:  # checked before the (long) bench starts
+        with out.writing("bench.json"):
+            rc = int(bench_main(out_dir=out.path, quick=args.quick, only=only, shown_dir=out.target) or 0)
+        out.commit()
+    return rc
 
 
 def cmd_design(args: argparse.Namespace) -> int:
@@ -343,12 +373,14 @@ def cmd_design(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)  # validates every section, lmi_controller included
     params = cfg.controller_config("lmi").params  # lmi_controller.ts follows controller.period_s
     with OutputFolder(args.out) as out:  # a new design never sits beside an old figure
-        report = run_design({"lmi_controller": to_mapping(params)}, out_dir=out.path,
-                            cache_dir=None if args.no_cache else cache_dir() / "lmi")
+        with out.writing("design.json and the figures"):
+            report = run_design({"lmi_controller": to_mapping(params)}, out_dir=out.path,
+                                cache_dir=None if args.no_cache else cache_dir() / "lmi")
+        names = out.written()
         folder = out.commit()
     keys = ("status", "mu", "solve_time_s", "psi_inside", "state_constraints_ok", "min_eigenvalues")
     print(json.dumps({k: report.get(k) for k in keys}, indent=2))
-    print(_wrote(folder, sorted(p.name for p in folder.iterdir())))
+    print(_wrote(folder, names))
     if report.get("status") == "optimal":
         return 0
     print(f"fitorobot-nav: error: LMI design (4.40) not solved: status '{report.get('status')}'", file=sys.stderr)
@@ -376,12 +408,42 @@ def cmd_design_tube_mpc(args: argparse.Namespace) -> int:
 
     from fitorobot_nav.app.experiments.design_mpc import run_design
     from fitorobot_nav.app.launch import cache_dir, load_config
+    from fitorobot_nav.core.control.errors import TubeDesignError
+    from fitorobot_nav.reporting.output import OutputFolder
 
     cfg = load_config(args.config)
-    report = run_design(cfg.controller_config("mpc"), Path(args.out), None if args.no_cache else cache_dir())
+    with OutputFolder(args.out) as out:  # the same folder rules as every command
+        try:
+            with out.writing("design.json and the figures"):
+                report = run_design(cfg.controller_config("mpc"), out.path, None if args.no_cache else cache_dir())
+        except TubeDesignError:
+            out.commit()  # the failed design's report (design.json) is kept
+            raise
+        names = out.written()
+        folder = out.commit()
     keys = ("status", "N", "W_half_widths", "spectral_radius", "terminal_set", "assumption_4", "timings", "cached")
     print(json.dumps({k: report.get(k) for k in keys}, indent=2))
-    print(f"  wrote {Path(args.out) / 'design.json'}, " + ", ".join(report["figures"]))
+    print(_wrote(folder, names))
+    return 0
+
+
+def cmd_design_tube_w(args: argparse.Namespace) -> int:
+    """W of the tube MPC as a bound from MPC runs (app/experiments/design_w.py)."""
+    import json
+
+    from fitorobot_nav.app.experiments.design_w import main
+    from fitorobot_nav.app.launch import SCENARIOS, TERRAINS, load_config
+
+    for key, vals, allowed in (("--scenarios", args.scenarios, SCENARIOS), ("--terrains", args.terrains, TERRAINS)):
+        bad = [v for v in vals if v not in allowed]
+        if bad:
+            raise ConfigError(f"{key}: {bad[0]!r} is not allowed (allowed: {', '.join(allowed)})")
+    if not 1 <= args.seeds <= 1000 or not 1.0 <= args.margin <= 10.0:
+        raise ConfigError(f"--seeds {args.seeds} must be in [1, 1000] and --margin {args.margin} in [1, 10]")
+    res = main(load_config(args.config), Path(args.out), args.scenarios, args.terrains, list(range(args.seeds)),
+               args.margin)
+    print(json.dumps({k: res[k] for k in ("rule", "W", "W_rest", "design", "config_values")}, indent=2))
+    print(f"  wrote {Path(args.out) / 'w.json'}")
     return 0
 
 
@@ -400,6 +462,9 @@ def _add_run(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     r.add_argument("--profile", default=None, metavar="NAME",
                    help="overlay config/profiles/NAME.yaml under --config (book: the monograph's algorithms)")
     r.add_argument("--scenario", default="circle", choices=SCENARIOS, help="reference path (config/scenarios/)")
+    r.add_argument("--path", default=None, metavar="FILE",
+                   help="follow this path instead of the scenario's segments: waypoints x, y[, speed] in YAML or CSV, "
+                        "or BAG.mcap:TOPIC (a nav_msgs/Path); docs/planning.md")
     r.add_argument("--controller", default="mpc", choices=controller_names(), help="motion controller")
     r.add_argument("--terrain", default="gravel", choices=TERRAINS, help="soil and ground texture (config/terrains/)")
     r.add_argument("--localization", default="", choices=LOCALIZATION_METHODS,
@@ -427,6 +492,12 @@ def _add_run(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     r.set_defaults(func=cmd_run)
 
 
+def _controller_choices() -> tuple[str, ...]:
+    from fitorobot_nav.core.control.registry import controller_names
+
+    return controller_names()
+
+
 def _add_launch(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     """The ``launch`` command's options."""
     from fitorobot_nav.runtime.api import transport_names
@@ -436,9 +507,11 @@ def _add_launch(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     la.add_argument("--config", default=None, help="YAML overlay on config/default.yaml (ROS 2 parameter layout)")
     la.add_argument("--transport", default="dds", choices=transport_names())
     la.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the plan + 2 s)")
+    la.add_argument("--path", default=None, metavar="FILE", help="follow this path (YAML, CSV or BAG.mcap:TOPIC)")
     la.add_argument("--record", default=None, metavar="BAG.mcap", help="record every topic to an MCAP bag")
     la.add_argument("--out", default="out/launch")
     la.add_argument("--seed", type=int, default=0)
+    la.add_argument("--controller", default="mpc", choices=_controller_choices(), help="motion controller")
     la.add_argument("--overwrite", action="store_true", help="--record may replace an existing bag")
     la.add_argument("--rate", type=float, default=1.0, help="sim time per wall second (default 1)")
     la.add_argument("--lease", type=float, default=1.0,
@@ -519,10 +592,15 @@ def _add_design(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     d = sub.add_parser("design", help="offline controller design", formatter_class=fmt,
                        epilog="Exit status: 0 a certified design; 2 bad parameters or no design (the diagnosis is "
                               "printed and written to design.json).")
-    d.add_argument("what", choices=("lmi", "tube-mpc"))
+    d.add_argument("what", choices=("lmi", "tube-mpc", "tube-w"),
+                   help="tube-w: identify the tube MPC's W as a bound from MPC runs (docs/mpc.md)")
     d.add_argument("--config", default=None, help="YAML overlay (lmi_controller / mpc_controller sections)")
     d.add_argument("--out", default="out/design", help="output folder (replaced as a whole)")
     d.add_argument("--no-cache", action="store_true", help="solve again even if a cached design matches")
+    d.add_argument("--scenarios", nargs="+", default=["circle", "u-shape"], help="tube-w: scenarios")
+    d.add_argument("--terrains", nargs="+", default=["sand", "gravel", "grass", "pavement"], help="tube-w: terrains")
+    d.add_argument("--seeds", type=int, default=2, help="tube-w: seeds 0..N-1 per scenario and terrain")
+    d.add_argument("--margin", type=float, default=1.2, help="tube-w: W = margin x max |w|")
     d.set_defaults(func=cmd_design)
 
 
@@ -584,6 +662,8 @@ def _main(argv: Sequence[str] | None) -> int:
             args.out = f"out/{args.name}"
         if args.command == "design" and args.what == "tube-mpc":
             return cmd_design_tube_mpc(args)
+        if args.command == "design" and args.what == "tube-w":
+            return cmd_design_tube_w(args)
         return int(args.func(args))
     except KeyboardInterrupt as exc:
         # CPython marks a KeyboardInterrupt that leaves code run by exec/eval of a string (the
@@ -609,9 +689,25 @@ def _main(argv: Sequence[str] | None) -> int:
         return 2
     except Exception as exc:
         if isinstance(exc, OSError):  # a missing file, a full disk while writing the output folder
-            print(f"fitorobot-nav: error: {exc}", file=sys.stderr)
+            print(f"fitorobot-nav: error: {exc}{_cache_hint(exc)}", file=sys.stderr)
             return 2
         raise
+
+
+def _cache_hint(exc: OSError) -> str:
+    """A cache folder that cannot be written (an unwritable or read-only HOME): say where it
+    comes from and how to move it."""
+    from fitorobot_nav.app.launch import cache_dir
+
+    try:
+        cache = cache_dir().absolute()
+        name = Path(os.fsdecode(exc.filename)).absolute() if exc.filename else None
+    except (OSError, RuntimeError, TypeError):
+        return ""
+    if name is None or not (name == cache or cache in name.parents or name in cache.parents):
+        return ""
+    return (f" (the cache of offline designs and textures, {cache}, cannot be written: set FITOROBOT_NAV_CACHE "
+            "to a writable folder)")
 
 
 def command(argv: Sequence[str] | None = None) -> int:

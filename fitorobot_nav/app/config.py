@@ -31,7 +31,7 @@ from fitorobot_nav.nodes.plant_node import PlantNodeParams
 from fitorobot_nav.nodes.track_loops_node import TrackLoopsNodeParams
 from fitorobot_nav.params import ConfigError, from_mapping, load_yaml
 
-SCENARIOS = ("circle", "u-shape", "square", "s-shape", "loc-circle", "calibration")
+SCENARIOS = ("circle", "u-shape", "square", "s-shape", "loc-circle", "calibration", "field", "bogged")
 TERRAINS = ("sand", "gravel", "grass", "pavement")
 
 # node section name in the YAML -> its parameter dataclass
@@ -176,11 +176,40 @@ def load_terrain(name: str) -> TerrainParams:
     return from_mapping(TerrainParams, _read_yaml(config_dir() / "terrains" / f"{name}.yaml"), where=f"terrain {name}")
 
 
-def load_scenario(name: str) -> Scenario:
-    if name not in SCENARIOS:
-        raise ConfigError(f"unknown scenario {name!r} (allowed: {', '.join(SCENARIOS)})")
-    data = _read_yaml(config_dir() / "scenarios" / f"{name}.yaml")
+def load_scenario(name: str, path: str | None = None) -> Scenario:
+    """config/scenarios/NAME.yaml; ``path`` (``--path FILE``) instead: a path scenario of
+    that file's waypoints (app.paths). A scenario file's ``path`` key is read relative to
+    the config directory."""
+    if path:
+        from fitorobot_nav.app.paths import load_waypoints, split_bag_spec
+
+        data: dict[str, Any] = {"waypoints": load_waypoints(path).tolist(), "path_source": path}
+        name = split_bag_spec(path)[0].stem
+    else:
+        if name not in SCENARIOS:
+            raise ConfigError(f"unknown scenario {name!r} (allowed: {', '.join(SCENARIOS)})")
+        data = _read_yaml(config_dir() / "scenarios" / f"{name}.yaml")
+        if isinstance(data, dict) and "path" in data:
+            from fitorobot_nav.app.paths import load_waypoints
+
+            data = dict(data)
+            src = str(data.pop("path"))
+            full = src if Path(src).is_absolute() else str(config_dir() / src)
+            data["waypoints"], data["path_source"] = load_waypoints(full).tolist(), src
     try:
         return scenario_from_mapping(name, data)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
+
+
+def resolve_terrain_map(name: str) -> str:
+    """A terrain map's file: config/terrain_maps/NAME.yaml, or NAME as a path ("" stays "")."""
+    if not name:
+        return ""
+    p = config_dir() / "terrain_maps" / f"{name}.yaml"
+    if p.is_file():
+        return str(p)
+    if Path(name).is_file():
+        return str(Path(name).resolve())
+    known = sorted(f.stem for f in (config_dir() / "terrain_maps").glob("*.yaml"))
+    raise ConfigError(f"parameter 'plant.terrain_map' {name!r}: no such map (config/terrain_maps/: {', '.join(known)}) or file")

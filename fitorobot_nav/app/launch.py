@@ -43,9 +43,11 @@ from fitorobot_nav.app.plan import (
     RunPlan,
     make_plan,
 )
+from fitorobot_nav.app.versions import numerical_versions
 from fitorobot_nav.core.control import registry
 from fitorobot_nav.core.control.base import Controller
-from fitorobot_nav.core.planning import Scenario, Trajectory, plan
+from fitorobot_nav.core.path_planner import plan_trajectory
+from fitorobot_nav.core.planning import Scenario, Trajectory
 from fitorobot_nav.core.sim.terrain import TerrainParams
 from fitorobot_nav.nodes.localiser_node import LocaliserNodeParams
 from fitorobot_nav.params import ConfigError
@@ -69,7 +71,7 @@ def build_controller(name: str, cfg: StackConfig, trajectory: Trajectory,
 
 def load_trajectory(name: str, robot: Any, grid_dt: float = 0.01) -> Trajectory:
     try:
-        return plan(load_scenario(name), robot.b, grid_dt)
+        return plan_trajectory(load_scenario(name), robot.b, grid_dt)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
 
@@ -81,6 +83,23 @@ class RunResult:
     trajectory: Trajectory
     # name -> {frames, lost_frames, outliers} of each vision localiser ({} otherwise), from its diagnostics topic
     localisers: dict[str, dict[str, int]] = field(default_factory=dict)
+
+
+def navigation_status(nav: Mapping[str, Any], status: str, reasons: list[str]) -> tuple[str, list[str]]:
+    """A run that did not reach its goal is never "ok": its status is the outcome
+    (failed_to_make_progress, timed_out; exit code 4), the reason first."""
+    outcome = nav.get("outcome")
+    if outcome in (None, "goal_reached") or status == "failed":
+        return status, reasons
+    why = {"failed_to_make_progress": "the robot did not move {r} m within {a} s (Nav2 FAILED_TO_MAKE_PROGRESS)",
+           "timed_out": "the run ended before the goal checker saw the goal reached"}[outcome]
+    pc = nav.get("progress_checker", {})
+    text = why.format(r=pc.get("required_movement_radius", 0.5), a=pc.get("movement_time_allowance", 10.0))
+    t = nav.get("outcome_time_s")
+    where = f" at t = {t:.1f} s" if t is not None else ""
+    fin = nav.get("final_position_error_m")
+    tail = f"; final position error {fin:.2f} m" if fin is not None else ""
+    return outcome, [f"{outcome}{where}: {text}{tail}", *reasons]
 
 
 def build_graph(opts: RunOptions, cfg: StackConfig, terrain_override: TerrainParams | None = None,
@@ -173,6 +192,8 @@ def run_processes(plan: RunPlan, progress: Callable[..., None] | None = None,
         s["status"], s["status_reasons"] = outcome.status, [*outcome.reasons, *s["status_reasons"]]
     if outcome.recording is not None:
         result.summary["recording"] = outcome.recording
+    if outcome.hangs:  # --on-hang wait: the hangs the run went on through
+        result.summary["hangs"] = outcome.hangs
     return outcome, result
 
 
@@ -214,8 +235,7 @@ def _run_inproc(plan: RunPlan, progress: Callable[..., None] | None,
     recording = None
     if recorder is not None:
         bag = recorder.close()
-        recording = {"path": str(bag), "messages": recorder.messages, "bytes": bag.stat().st_size,
-                     "topics": len(recorder.topics)}
+        recording = recorder.entry(bag)
     return ev.results(), ev.table(), wall, recording
 
 
@@ -228,6 +248,17 @@ def _outages(graph: GraphPlan) -> dict[str, Any]:
             "ground_outage_kind": rig["ground_outage_kind"], "cameras_rendered": bool(plant.parameters["cameras_on"])}
 
 
+def _path_block(graph: GraphPlan, table: Mapping[str, np.ndarray], res: Mapping[str, Any]) -> dict[str, Any]:
+    """Cross-track and heading error to the geometric path, time to the goal, outcome and the
+    track energy (core.metrics.path_following_stats; docs/nav2.md)."""
+    from fitorobot_nav.core.control.path_follow import path_from_poses
+    from fitorobot_nav.core.metrics import path_following_stats
+
+    true_pose = np.column_stack([table["x_true"], table["y_true"], table["th_true"]])
+    stats = path_following_stats(table["t"], true_pose, path_from_poses(graph.trajectory.pose))
+    return {**stats, "track_energy_j": res.get("track_energy_j")}
+
+
 def _result(plan: RunPlan, res: Mapping[str, Any], table: dict[str, np.ndarray],
             wall: float, sim_time: float | None = None) -> RunResult:
     opts, graph = plan.options, plan.graph
@@ -237,16 +268,21 @@ def _result(plan: RunPlan, res: Mapping[str, Any], table: dict[str, np.ndarray],
                           f"({dropped} non-finite messages dropped): nothing to evaluate")
     inputs = res.get("inputs", {})
     status, reasons = run_status(inputs, res.get("certificate"))
+    nav = dict(res.get("navigation") or {})
+    nav.update(graph.path_info)
+    status, reasons = navigation_status(nav, status, reasons)
     summary: dict[str, Any] = {
         # "degraded": finished, but not a measurement of the stack (reasons in status_reasons)
         "status": status, "status_reasons": reasons,
-        "scenario": opts.scenario, "controller": opts.controller, "terrain": opts.terrain,
-        "transport": opts.transport, "seed": opts.seed,
+        "scenario": graph.trajectory.name if opts.path else opts.scenario, "controller": opts.controller,
+        "terrain": opts.terrain, "path_file": opts.path or None, "transport": opts.transport, "seed": opts.seed,
         # the clock's last time: the planned duration, or less when a multi-process run stopped early
         "sim_time_s": float(graph.duration if sim_time is None else sim_time), "wall_time_s": float(wall),
         "distance_m": res["distance_m"],
         "reference_length_m": graph.trajectory.length_m,
         "tracking": res["tracking"],
+        # path following from the true pose (what Nav2's followers are judged on; every controller)
+        "path": _path_block(graph, table, res),
         # the method name sits inside the block (and as localization_method): the
         # issue's schema names both the method and the metrics block "localization"
         "localization_method": opts.localization,
@@ -264,9 +300,13 @@ def _result(plan: RunPlan, res: Mapping[str, Any], table: dict[str, np.ndarray],
         # the tube certificate (mismatch inside W) and steps outside the certified parameter ranges
         "certificate": res.get("certificate", {}),
         "controller_diagnostics_max": res["controller_diagnostics_max"],
+        # the navigation outcome (Nav2's goal and progress checkers), the path metrics, the track
+        # energy and, on a terrain map, the slip estimate per soil (docs/planning.md)
+        "navigation": nav,
         "track_saturated_steps": res["track_saturated_steps"],
         "config_file": opts.config,
         "profile": graph.profile,  # config/profiles/<name>.yaml (--profile); None: the stack's defaults
+        "versions": numerical_versions(),  # app/versions.py: the numerical packages (requirements.lock)
         # every validated parameter of the run (defaults included), for reproducing it
         "parameters": graph.parameters,
     }

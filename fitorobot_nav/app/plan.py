@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,13 +33,16 @@ from fitorobot_nav.app.config import (
     TERRAINS,
     StackConfig,
     cache_dir,
+    config_dir,
     load_config,
     load_scenario,
     load_terrain,
+    resolve_terrain_map,
 )
 from fitorobot_nav.app.config_checks import check_duration
 from fitorobot_nav.core.control import registry
 from fitorobot_nav.core.control.registry import DEFAULT_CONTROLLER, ControllerConfig, controller_names
+from fitorobot_nav.core.path_planner import PathPlan, plan_scenario
 from fitorobot_nav.core.planning import Scenario, Trajectory, plan
 from fitorobot_nav.core.sim.camera_rig import normalise_spans
 from fitorobot_nav.core.sim.terrain import TerrainParams
@@ -53,7 +57,7 @@ from fitorobot_nav.nodes.localiser_node import (
     LocaliserNodeParams,
     resolve_slip_source,
 )
-from fitorobot_nav.nodes.planner_node import PlannerInputs, TrajectoryInputs
+from fitorobot_nav.nodes.planner_node import PathInputs, PlannerInputs, TrajectoryInputs
 from fitorobot_nav.nodes.plant_node import PlantInputs, PlantNodeParams
 from fitorobot_nav.nodes.track_loops_node import TrackLoopsInputs
 from fitorobot_nav.params import ConfigError, to_mapping
@@ -77,6 +81,7 @@ class RunOptions:
     # [start_s, end_s] spans blanking the ground camera (--ground-camera-outage): replace
     # plant.cameras.ground_outages; () keeps the configuration's
     ground_camera_outages: tuple[tuple[float, float], ...] = ()
+    path: str = ""  # --path FILE: waypoints (YAML, CSV) or BAG.mcap:TOPIC instead of the scenario's segments
 
     def resolved(self, cfg: StackConfig) -> RunOptions:
         """These options with the localisation method filled in from the configuration."""
@@ -170,6 +175,7 @@ class GraphPlan:
     parameters: dict[str, Any]  # every validated parameter of the run, for summary.json
     vision_localisers: frozenset[str]
     profile: str | None = None  # config/profiles/<name>.yaml of the run's configuration (--profile)
+    path_info: dict[str, Any] = field(default_factory=dict)  # a path scenario's source and smoothed corners
 
 
 @dataclass(frozen=True)
@@ -180,6 +186,7 @@ class RunPlan:
     options: RunOptions
     config: StackConfig
     trajectory: Trajectory  # planned once: the duration, the start pose and every node's reference
+    path: PathPlan | None  # a path or goal scenario's geometric path (None: a scripted scenario)
     controller: ControllerConfig  # resolved once: its period field synchronised
     graph: GraphPlan
     launch: LaunchSettings = field(default_factory=LaunchSettings)
@@ -215,18 +222,53 @@ def make_plan(opts: RunOptions, cfg: StackConfig | None = None, *, overrides: Ov
     cfg = cfg if cfg is not None else load_config(opts.config, opts.profile)
     opts = opts.resolved(cfg)
     opts.validate()  # once, with the localisation method filled in
+    _check_applicable(opts, launch)
+    scenario = overrides.scenario if overrides.scenario is not None else load_scenario(opts.scenario, opts.path or None)
+    path_plan = None
     try:
-        trajectory = plan(overrides.scenario if overrides.scenario is not None else load_scenario(opts.scenario),
-                          cfg.robot.b, cfg.planner.grid_dt)
+        if scenario.waypoints or scenario.goal is not None:  # a path or a goal: the path planner, once
+            scenario = dataclasses.replace(scenario, limits=cfg.planner.path)
+            path_plan = plan_scenario(scenario, cfg.robot.b, cfg.planner.grid_dt)
+            trajectory = path_plan.trajectory
+        else:
+            trajectory = plan(scenario, cfg.robot.b, cfg.planner.grid_dt)
     except ValueError as exc:
-        raise ConfigError(str(exc)) from None
-    duration = opts.duration if opts.duration is not None else trajectory.duration + 2.0
+        where = f"path {scenario.path_source}: " if scenario.path_source else f"scenario {scenario.name}: "
+        raise ConfigError(f"{where}{exc}") from None
+    # a path or goal gets the progress checker's allowance after the plan's end to reach its goal
+    tail = 2.0 if path_plan is None else cfg.planner.progress_checker.movement_time_allowance
+    duration = opts.duration if opts.duration is not None else trajectory.duration + tail
     check_duration(duration, cfg)
     out = Path(out_dir) if out_dir is not None else Path("out") / "run"
-    partial = RunPlan(opts, cfg, trajectory, cfg.controller_config(opts.controller),
-                      GraphPlan((), trajectory, float(duration), {}, frozenset(), cfg.profile),
+    partial = RunPlan(opts, cfg, trajectory, path_plan, cfg.controller_config(opts.controller),
+                      GraphPlan((), trajectory, float(duration), {}, frozenset(), cfg.profile, _path_info(scenario, path_plan)),
                       launch, None if record is None else Path(record), out)
-    return dataclasses.replace(partial, graph=_graph(partial, overrides))
+    return dataclasses.replace(partial, graph=_graph(partial, overrides, scenario))
+
+
+def _check_applicable(opts: RunOptions, launch: LaunchSettings) -> None:
+    """Options that cannot apply are refused (exit 2) rather than silently ignored: --rate
+    paces the multi-process transports only; an outage that starts after the run ends."""
+    if opts.transport == "inproc" and launch.rate != 1.0:
+        raise ConfigError(f"--rate {launch.rate:g}: applies to --transport dds|rclpy only (an in-process run "
+                          "is not paced: it runs as fast as it can)")
+    if opts.duration is not None:
+        for a, b in opts.ground_camera_outages:
+            if a >= opts.duration:
+                raise ConfigError(f"--ground-camera-outage {a:g}:{b:g}: starts after the run ends "
+                                  f"(--duration {opts.duration:g} s): it would have no effect")
+            if b > opts.duration:
+                print(f"fitorobot-nav: warning: --ground-camera-outage {a:g}:{b:g}: the run ends at "
+                      f"{opts.duration:g} s, before the outage does", file=sys.stderr)
+
+
+def _path_info(scenario: Scenario, p: PathPlan | None) -> dict[str, Any]:
+    """A path scenario's source, length and the corners the planner smoothed (where, how much)."""
+    if p is None:
+        return {}
+    return {"path_source": scenario.path_source or None, "path_length_m": p.length_m,
+            "smoothed_corners": [{"point": c.index, "x": c.x, "y": c.y, "deviation_m": c.deviation_m,
+                                  "problem": c.problem} for c in p.smoothed]}
 
 
 def _start_pose(trajectory: Trajectory, err: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -240,7 +282,7 @@ def _start_pose(trajectory: Trajectory, err: tuple[float, float, float]) -> tupl
     return float(x), float(y), float(th)
 
 
-def _graph(p: RunPlan, overrides: Overrides) -> GraphPlan:
+def _graph(p: RunPlan, overrides: Overrides, scenario: Scenario) -> GraphPlan:
     """Every node's name, kind and parameters (its own section and its ``Inputs``)."""
     opts, cfg = p.options, p.config
     multi = opts.transport != "inproc"
@@ -250,7 +292,8 @@ def _graph(p: RunPlan, overrides: Overrides) -> GraphPlan:
     if opts.ground_camera_outages:
         rig = dataclasses.replace(rig, ground_outages=opts.outage_spans())
     plant = dataclasses.replace(cfg.plant, plant=dataclasses.replace(cfg.plant.plant, initial_pose=start),
-                                publish_oracle_slip=slip_source == "oracle", cameras=rig)
+                                publish_oracle_slip=slip_source == "oracle", cameras=rig,
+                                terrain_map=resolve_terrain_map(cfg.plant.terrain_map or scenario.terrain_map))
     loc = dataclasses.replace(cfg.localiser, method=opts.localization, initial_pose=start, slip_source=slip_source)
     extras = {name: dataclasses.replace(q, initial_pose=start) for name, q in overrides.extra_localisers.items()}
     reference = TrajectoryInputs.of(p.trajectory)
@@ -263,7 +306,7 @@ def _graph(p: RunPlan, overrides: Overrides) -> GraphPlan:
              spec("localiser", "localiser", loc, LocaliserInputs(cfg.robot))]
     nodes += [spec(f"localiser_{name}", "localiser", q, LocaliserInputs(cfg.robot)) for name, q in extras.items()]
     nodes += [
-        spec("planner", "planner", cfg.planner, PlannerInputs(cfg.robot, reference)),
+        spec("planner", "planner", cfg.planner, PlannerInputs(cfg.robot, reference, PathInputs.of(p.path))),
         spec("controller", "controller", cfg.controller, ControllerInputs(
             cfg.robot, opts.controller, {} if p.controller.params is None else to_mapping(p.controller.params),
             reference, str(cache_dir()))),
@@ -271,7 +314,8 @@ def _graph(p: RunPlan, overrides: Overrides) -> GraphPlan:
         spec("evaluation", "evaluation", cfg.evaluation, EvaluationInputs(
             cfg.robot, float(p.trajectory.duration), opts.localization in VISION_METHODS, loc.diagnostics_topic,
             tuple(extras), tuple(q.odom_topic for q in extras.values()),
-            tuple(q.diagnostics_topic for q in extras.values()), output)),
+            tuple(q.diagnostics_topic for q in extras.values()), output, plant.terrain_map,
+            str(config_dir() / "terrains"), float(cfg.plant.vehicle.contact_length_m), cfg.planner.path_topic)),
     ]
     vision = frozenset({"main"} if opts.localization in VISION_METHODS else set()) | frozenset(
         name for name, q in extras.items() if q.method in VISION_METHODS)
@@ -287,7 +331,8 @@ def _plant_inputs(p: RunPlan, overrides: Overrides, plant: PlantNodeParams) -> P
     return PlantInputs(robot=p.config.robot, terrain=terrain, seed=int(p.options.seed), cameras_on=bool(cameras_on),
                        ground_camera=vo.ground_camera, pan_camera=vo.pan_camera,
                        texture_cache_dir=str(cache_dir() / "textures"),
-                       effort_timeout_s=float(p.config.track_loops.timeout_s))
+                       effort_timeout_s=float(p.config.track_loops.timeout_s),
+                       terrains_dir=str(config_dir() / "terrains"))
 
 
 def _run_parameters(p: RunPlan, plant: PlantNodeParams, loc: LocaliserNodeParams) -> dict[str, Any]:

@@ -57,6 +57,7 @@ previous step, with the Jacobian by finite differences evaluated in one vectoris
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -326,12 +327,16 @@ class TerramechanicsPlant:
         self._v0 = np.zeros(2)
         self.newton_iterations = 0
         self.thrust = np.zeros(2)
+        self.track_energy_j = 0.0  # sum of |track thrust x track speed| dt (issue 24's energy)
         self._state_cls = PlantState
         self.field_period_s = 0.1
         self._next_field_t = 0.0
         self._z_prev: FloatArray | None = None
         self._dt_prev = 0.0
         self._factors = np.ones((2, 2))
+        # a terrain map's per-track soils (core.sim.terrain_map.TrackSoilMix), set by the plant node
+        self.track_soils: Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]] | None = None
+        self.track_shares: FloatArray | None = None
         self.state = PlantState(t=0.0, pose=np.asarray(params.initial_pose, dtype=float), track_speed=np.zeros(2),
                                 sprocket_angle=np.zeros(2), slip=np.zeros(2), body_velocity=np.zeros(3))
 
@@ -353,6 +358,10 @@ class TerramechanicsPlant:
         # the soil under the tracks, refreshed every 0.1 m or so (its wavelength is metres)
         if s.t + 1e-9 >= self._next_field_t:
             self._factors = self.soil_factors(s.pose)
+            if self.track_soils is not None:  # a terrain map: each track's own soil mix
+                f, r_ground, self.track_shares = self.track_soils(s.pose)
+                self._factors = self._factors * f
+                self.body.model._mr_ground = -r_ground
             self._next_field_t += self.field_period_s
         z, it = self.body.step(z0, v0_new, dt, self._factors, float(s.pose[2]),
                                self._z_prev if self._dt_prev == dt else None)
@@ -362,6 +371,9 @@ class TerramechanicsPlant:
         vx, vy, w = float(zm[0]), float(zm[1]), float(zm[2])
         pose = se2_step(s.pose, vx, vy, w, dt)
         self._z, self._v0 = z, v0_new
+        # the track thrust from the motor droop V = v0 - droop T (the residual's track rows)
+        self.thrust = (v0_new - z[3:]) / self.body.droop
+        self.track_energy_j += float(np.sum(np.abs(self.thrust * z[3:]))) * dt
         hb = 0.5 * self.robot.b
         slip = np.zeros(2)
         for j, yj in enumerate((-hb, hb)):
