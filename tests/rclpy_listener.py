@@ -86,6 +86,11 @@ def main(out_path: str, seconds: float, params_of: str | None) -> None:
     rclpy.shutdown()
 
 
+def plain(v: Any) -> Any:
+    """rclpy gives arrays as array.array / sequences: JSON lists."""
+    return v if isinstance(v, (str, bytes, bool, int, float)) or v is None else list(v)
+
+
 def parameters(node: Any, target: str) -> dict[str, Any]:
     """list_parameters, get_parameters of every name, set_parameters of the first: what
     `ros2 param list / get / set` ask."""
@@ -93,7 +98,7 @@ def parameters(node: Any, target: str) -> dict[str, Any]:
     from rclpy.parameter_client import AsyncParameterClient
 
     client = AsyncParameterClient(node, target)
-    if not client.wait_for_services(timeout_sec=10.0):
+    if not client.wait_for_services(timeout_sec=30.0):
         return {"error": "services not ready"}
 
     def wait(fut: Any) -> Any:
@@ -104,7 +109,7 @@ def parameters(node: Any, target: str) -> dict[str, Any]:
 
     names = list(wait(client.list_parameters()).result.names)
     values = wait(client.get_parameters(names)).values
-    got = {n: parameter_value_to_python(v) for n, v in zip(names, values)}
+    got = {n: plain(parameter_value_to_python(v)) for n, v in zip(names, values)}
     first = next(n for n in names if n != "use_sim_time")
     res = wait(client.set_parameters([Parameter(first, value=got[first])])).results[0]
     return {"values": got, "set": {"name": first, "successful": res.successful, "reason": res.reason}}

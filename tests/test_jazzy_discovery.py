@@ -7,8 +7,9 @@ namespaces this test makes: two "hosts" joined by a veth pair (10.217.N.1 / .2),
   on A started before it, and another started 60 s after it, a laptop's default rclpy node on
   host B 60 s after, and the probe as a default Jazzy rmw_cyclonedds node on A 60 s after, all
   see it: /odom within 5 s, our seven nodes; every topic we publish is received by rclpy with its
-  type and offered QoS; rclpy's parameter client lists and gets the controller's parameters,
-  equal to its parameter file, and its set is refused with the reason;
+  type and offered QoS; then the controller, from the parameter file the launch wrote, on the
+  rclpy backend: rclpy's parameter client lists and gets its parameters, equal to the file, and
+  its set is refused with the reason;
 - ROS_STATIC_PEERS=<laptop> on the robot only, multicast off on every link: the laptop's
   default rclpy node, started 15 s later, receives /odom and lists the seven nodes;
 - ROS_AUTOMATIC_DISCOVERY_RANGE / ROS_LOCALHOST_ONLY as Jazzy documents them, for us and for a
@@ -114,7 +115,7 @@ def default_launch(messages: None, probe_or_none: Path | None, tmp_path_factory:
         launch, log, t_up = _launch(a, tmp, env, duration=26.0)  # ~85 s of wall time
         while time.monotonic() < t_up + 60.0:
             time.sleep(0.2)
-        late = [_listener(a, tmp / "late.json", 10.0, env, "--params", "controller"),
+        late = [_listener(a, tmp / "late.json", 10.0, env),
                 _listener(b, tmp / "laptop.json", 10.0, env)]
         penv = {"PATH": os.environ.get("PATH", ""), "CYCLONEDDS_URI": JAZZY_SUBNET}  # a default Jazzy rmw_cyclonedds node
         probe_out = None if probe is None else subprocess.run(
@@ -171,34 +172,47 @@ def test_a_node_started_before_us_receives_every_topic_we_publish(default_launch
     assert early["seen"]["/joint_states"]["reliability"] == 2  # BEST_EFFORT: the sensor-data profile
 
 
-def _expected_parameter(v: Any) -> Any:
-    """What ROS 2 parameters can hold of a parameter file's value (runtime/parameters.py)."""
-    if v is None:
-        return None
-    if isinstance(v, list):
-        if v and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v) and any(
-                isinstance(x, float) for x in v):
-            return [float(x) for x in v]
-        if v and (all(isinstance(x, bool) for x in v) or all(isinstance(x, str) for x in v) or all(
-                isinstance(x, int) and not isinstance(x, bool) for x in v)):
-            return v
-        return json.dumps(v)
-    return v
+def test_rclpy_parameter_client_gets_the_controllers_parameter_file(default_launch: dict[str, Any],
+                                                                    tmp_path: Path) -> None:
+    """The controller, started from the parameter file the launch wrote for it, on the rclpy
+    backend (`fitorobot-nav node controller --transport rclpy`); rclpy's parameter client lists
+    every parameter and gets each: equal to the file (None and empty lists, which ROS 2
+    parameters cannot hold, are left out), and its set is refused with the reason.
 
-
-def test_rclpy_parameter_client_gets_the_controllers_parameter_file(default_launch: dict[str, Any]) -> None:
+    Not against the DDS backend: a Fast DDS client's request carries its correlation id in the
+    RTPS inline QoS, rmw_cyclonedds' (ours) in the payload, so Cyclone cannot read it
+    ("deserialization ... ListParameters_Request_ failed", measured); Jazzy's rmw_fastrtps and
+    rmw_cyclonedds do not serve each other's service clients either. The DDS backend's services
+    are checked with an rmw_cyclonedds-format client [test_parameters.py]."""
     import yaml
 
     from fitorobot_nav.app.launcher import HEARTBEAT_PARAMETER
     from fitorobot_nav.runtime.api import flat_parameters
 
-    got = default_launch["late"]["parameters"]
     pfile = next(default_launch["run"].rglob("controller.yaml"))
     want = flat_parameters(yaml.safe_load(pfile.read_text())["controller"]["ros__parameters"])
     want.pop(HEARTBEAT_PARAMETER, None)
-    assert set(got["values"]) == set(want), set(got["values"]) ^ set(want)
+    want = {k: v for k, v in want.items() if v is not None and v != []}
+    nss = Namespaces("pc", 1, lo_multicast=True)
+    env = _default_env()
+    try:
+        node = subprocess.Popen(["ip", "netns", "exec", nss.names[0], sys.executable, "-m", "fitorobot_nav", "node",
+                                 "controller", "--params-file", str(pfile), "--transport", "rclpy"],
+                                env=env, cwd=ROOT, stdout=open(tmp_path / "controller.log", "w"), stderr=subprocess.STDOUT)
+        try:
+            client = _listener(nss.names[0], tmp_path / "params.json", 40.0, env, "--params", "controller")
+            client.wait(timeout=120)
+        finally:
+            node.send_signal(2)
+            node.wait(timeout=60)
+    finally:
+        nss.close()
+    got = json.loads((tmp_path / "params.json").read_text())["parameters"]
+    assert "values" in got, (got, (tmp_path / "controller.log").read_text()[-3000:])
+    values = {k: v for k, v in got["values"].items() if k not in ("use_sim_time", "start_type_description_service")}
+    assert set(values) == set(want), set(values) ^ set(want)
     for name, value in want.items():
-        assert got["values"][name] == _expected_parameter(value), name
+        assert values[name] == value, (name, values[name], value)
     assert got["set"]["successful"] is False and "read once when the node starts" in got["set"]["reason"]
 
 

@@ -152,6 +152,25 @@ def node_main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
+NODE_TRANSPORTS_ENV = "FITOROBOT_NAV_NODE_TRANSPORTS"
+
+
+def node_transports(env: Mapping[str, str], names: Sequence[str]) -> dict[str, str]:
+    """A mixed launch: ``FITOROBOT_NAV_NODE_TRANSPORTS=plant=rclpy,controller=rclpy`` runs those
+    nodes on another backend than ``--transport`` (dds and rclpy share the wire: ROS 2 DDS)."""
+    from fitorobot_nav.params import ConfigError
+
+    out: dict[str, str] = {}
+    for item in filter(None, (x.strip() for x in env.get(NODE_TRANSPORTS_ENV, "").split(","))):
+        name, _, kind = item.partition("=")
+        if name not in names:
+            raise ConfigError(f"{NODE_TRANSPORTS_ENV}: node {name!r} is not in the graph (allowed: {', '.join(names)})")
+        if kind not in ("dds", "rclpy"):
+            raise ConfigError(f"{NODE_TRANSPORTS_ENV}: {name}={kind!r} is not a process backend (allowed: dds, rclpy)")
+        out[name] = kind
+    return out
+
+
 def _start_heartbeat(node: Any, period_s: float) -> None:
     """A NodeStatus (name, pid) on /heartbeat every ``period_s`` of the node's clock, from the
     node's own executor: a stopped process or a stuck callback stops it."""
@@ -249,6 +268,7 @@ class Supervisor:
 
     def start(self) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
+        per_node = node_transports(os.environ, [spec.name for spec in self.graph.nodes])
         for spec in self.graph.nodes:
             params = dict(spec.parameters)
             if self.heartbeat_s is not None:
@@ -257,7 +277,7 @@ class Supervisor:
             log = self.work_dir / f"{spec.name}.log"
             log.write_text("", encoding="utf-8")
             cmd = [sys.executable, "-m", "fitorobot_nav", "node", spec.kind, "--name", spec.name,
-                   "--params-file", str(pfile), "--transport", self.transport]
+                   "--params-file", str(pfile), "--transport", per_node.get(spec.name, self.transport)]
             proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env,
                                     start_new_session=True)  # Ctrl-C reaches the launcher only
             child = _Child(spec.name, spec.kind, proc, log)
