@@ -56,11 +56,11 @@ def test_bad_ros_domain_id_is_one_line_exit_2(value: str, command: str, tmp_path
     assert not (tmp_path / "o").exists()
 
 
-def test_transport_rclpy_without_ros2_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    import importlib.util
+def test_transport_rclpy_without_ros2_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
 
-    if importlib.util.find_spec("rclpy") is not None:
-        pytest.skip("ROS 2 is installed here")
+    monkeypatch.setitem(sys.modules, "rclpy", None)  # no ROS 2, even where the ros2 extra is installed
     rc, _, err = _cli(["run", "--transport", "rclpy", "--duration", "1", "--quiet", "--out", str(tmp_path / "o")], capsys)
     assert rc == 2 and "needs ROS 2" in _one_line(err)
     from fitorobot_nav.runtime.rclpy_backend import _rclpy

@@ -209,7 +209,7 @@ def test_rclpy_parameter_client_gets_the_controllers_parameter_file(default_laun
         nss.close()
     got = json.loads((tmp_path / "params.json").read_text())["parameters"]
     assert "values" in got, (got, (tmp_path / "controller.log").read_text()[-3000:])
-    values = {k: v for k, v in got["values"].items() if k not in ("use_sim_time", "start_type_description_service")}
+    values = {k: v for k, v in got["values"].items() if k != "start_type_description_service"}  # rclpy's own
     assert set(values) == set(want), set(values) ^ set(want)
     for name, value in want.items():
         assert values[name] == value, (name, values[name], value)
