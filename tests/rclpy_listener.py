@@ -3,7 +3,10 @@ for SECONDS, subscribes to every topic it discovers with its rclpy message class
 first writer offers, and writes what it saw as JSON. With ``--params NODE``, rclpy's parameter
 client lists and gets every parameter of NODE and tries to set one (`ros2 param` does the same).
 
-    python tests/rclpy_listener.py OUT.json SECONDS [--params controller]
+    python tests/rclpy_listener.py OUT.json SECONDS [--params controller] [--until N]
+
+``--until N``: stop early once /odom has arrived and N nodes are listed (and, with --params,
+the parameters were read).
 
 Run by tests/test_jazzy_discovery.py inside network namespaces; the project is not imported
 (fitorobot_msgs / tf2_msgs come from PYTHONPATH, as built by runtime/ros2_msgs.py).
@@ -41,7 +44,7 @@ def sample(topic: str, msg: Any) -> dict[str, Any]:
     return {}
 
 
-def main(out_path: str, seconds: float, params_of: str | None) -> None:
+def main(out_path: str, seconds: float, params_of: str | None, until: int | None = None) -> None:
     rclpy.init()
     node = rclpy.create_node("jazzy_user")
     t0 = time.monotonic()
@@ -81,6 +84,9 @@ def main(out_path: str, seconds: float, params_of: str | None) -> None:
                     subscribe(topic, tnames[0])
             if params_of and params_of in nodes and not params:
                 params = parameters(node, params_of)
+            if until is not None and len(nodes - {"jazzy_user"}) >= until and (params or not params_of) and (
+                    params_of or seen.get("/odom", {}).get("count", 0) > 0):
+                break
     json.dump({"nodes": sorted(nodes - {"jazzy_user"}), "topics": types, "seen": seen, "parameters": params}, open(out_path, "w"))
     node.destroy_node()
     rclpy.shutdown()
@@ -117,9 +123,10 @@ def parameters(node: Any, target: str) -> dict[str, Any]:
 
 if __name__ == "__main__":
     argv = sys.argv[1:]
-    target = None
-    if "--params" in argv:
-        i = argv.index("--params")
-        target = argv[i + 1]
-        del argv[i:i + 2]
-    main(argv[0], float(argv[1]), target)
+    opts: dict[str, str] = {}
+    for flag in ("--params", "--until"):
+        if flag in argv:
+            i = argv.index(flag)
+            opts[flag] = argv[i + 1]
+            del argv[i:i + 2]
+    main(argv[0], float(argv[1]), opts.get("--params"), int(opts["--until"]) if "--until" in opts else None)

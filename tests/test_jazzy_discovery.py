@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -87,8 +88,11 @@ def _launch(ns: str, tmp: Path, env: dict[str, str], duration: float) -> tuple[s
 
 
 def _finish(procs: list[subprocess.Popen[bytes]], launch: subprocess.Popen[bytes]) -> None:
+    """Wait for the listeners, then stop the launch as Ctrl-C does (its nodes stop cleanly)."""
     for p in procs:
         p.wait(timeout=120)
+    if launch.poll() is None:
+        launch.send_signal(signal.SIGINT)
     launch.wait(timeout=180)
 
 
@@ -110,13 +114,13 @@ def default_launch(messages: None, probe_or_none: Path | None, tmp_path_factory:
     a, b = nss.names
     env = _default_env()
     try:
-        early = _listener(a, tmp / "early.json", 105.0, env)  # a Jazzy user's node already running
+        early = _listener(a, tmp / "early.json", 85.0, env)  # a Jazzy user's node already running
         time.sleep(3.0)
         launch, log, t_up = _launch(a, tmp, env, duration=26.0)  # ~85 s of wall time
         while time.monotonic() < t_up + 60.0:
             time.sleep(0.2)
-        late = [_listener(a, tmp / "late.json", 10.0, env),
-                _listener(b, tmp / "laptop.json", 10.0, env)]
+        late = [_listener(a, tmp / "late.json", 10.0, env, "--until", "7"),
+                _listener(b, tmp / "laptop.json", 10.0, env, "--until", "7")]
         penv = {"PATH": os.environ.get("PATH", ""), "CYCLONEDDS_URI": JAZZY_SUBNET}  # a default Jazzy rmw_cyclonedds node
         probe_out = None if probe is None else subprocess.run(
             ["ip", "netns", "exec", a, str(probe), "sub", "8"], capture_output=True, text=True, env=penv, timeout=60).stdout
@@ -200,7 +204,7 @@ def test_rclpy_parameter_client_gets_the_controllers_parameter_file(default_laun
                                  "controller", "--params-file", str(pfile), "--transport", "rclpy"],
                                 env=env, cwd=ROOT, stdout=open(tmp_path / "controller.log", "w"), stderr=subprocess.STDOUT)
         try:
-            client = _listener(nss.names[0], tmp_path / "params.json", 40.0, env, "--params", "controller")
+            client = _listener(nss.names[0], tmp_path / "params.json", 60.0, env, "--params", "controller", "--until", "1")
             client.wait(timeout=120)
         finally:
             node.send_signal(2)
@@ -229,7 +233,7 @@ def test_static_peers_on_the_robot_only_without_multicast(messages: None, tmp_pa
         launch, log, t_up = _launch(a, tmp_path, _default_env(ROS_STATIC_PEERS=f"{nss.subnet}.2"), duration=18.0)
         while time.monotonic() < t_up + 15.0:
             time.sleep(0.2)
-        lap = _listener(b, tmp_path / "laptop.json", 40.0, _default_env())
+        lap = _listener(b, tmp_path / "laptop.json", 40.0, _default_env(), "--until", "7")
         _finish([lap], launch)
     finally:
         nss.close()

@@ -17,12 +17,11 @@ def ros_main(kind: str, argv: Sequence[str] | None = None) -> int:
 
     transport = RclpyTransport(use_sim_time=None, args=list(argv if argv is not None else sys.argv))
     node = transport.create_node(kind)
-    signal.signal(signal.SIGTERM, lambda s, f: transport.stop())
+    for sig in (signal.SIGINT, signal.SIGTERM):  # the spin returns between callbacks (rclpy's handlers are off)
+        signal.signal(sig, lambda s, f: transport.stop())
     obj = node_factory(kind)(node)
     try:
         transport.spin()
-    except KeyboardInterrupt:
-        pass
     finally:
         close = getattr(obj, "close", None)
         if close is not None:
