@@ -84,8 +84,8 @@ LATE_UNMEASURED = (0.02, 1.2, 0.06)  # a new controller: x2.5 gives the original
 
 # Nav2's path followers (issue 24) follow the geometric path, not the reference robot: from
 # the same offset start they must reach the goal and hold the path. Measured on this run
-# (kinematic plant, ground truth, seed 3): RPP late max |cross-track| 0.031 m, MPPI 0.056 m.
-FOLLOWER_LATE_MEASURED = {"rpp": 0.031, "mppi": 0.056}
+# (kinematic plant, ground truth, seed 3): late max |cross-track| RPP 0.0033 m, MPPI 0.019 m.
+FOLLOWER_LATE_MEASURED = {"rpp": 0.0033, "mppi": 0.019}
 
 
 @pytest.mark.parametrize("name", [n for n in controller_names(variants=False) if n in FOLLOWER_LATE_MEASURED])
@@ -94,7 +94,7 @@ def test_path_follower_reaches_the_goal_from_offset_start(name):
                        initial_error=(0.3, 0.2, 0.15), localization="ground-truth", duration=60.0))
     s, t = r.summary["path"], r.table
     # the goal check stops the robot within 0.25 m (xy_goal_tolerance); the tracks then coast
-    # through the actuator lag: measured final error 0.251 m (rpp)
+    # through the actuator lag: measured final error 0.251 m (rpp), 0.257 m (mppi)
     assert s["goal_reached"] and s["final_position_error_m"] <= 0.4
     late = (t["t"] > 20.0) & (t["t"] < s["time_to_goal_s"])
     from fitorobot_nav.core.control.path_follow import path_from_poses

@@ -70,14 +70,19 @@ def tables(runs: Sequence[Mapping[str, str]]) -> str:
             lines.append(f"| {c} | " + " | ".join(_fmt(st[f], s, nd) for f, _, s, nd in FIGS)
                          + f" | {goals}/{len(rows)} |")
         lines += ["", ratio_table(sel), ""]
+    if len(contexts) > 1:
+        lines += ["**Pooled over the routes and terrains** (pairs: route, terrain, seed)", "",
+                  ratio_table(runs, pooled=True), ""]
     return "\n".join(lines)
 
 
-def ratio_table(sel: Sequence[Mapping[str, str]]) -> str:
-    """MPC's mean cross-track error over each follower's, and the paired interval of MPC - k x it."""
-    by: dict[str, dict[int, float]] = {}
+def ratio_table(sel: Sequence[Mapping[str, str]], pooled: bool = False) -> str:
+    """MPC's mean cross-track error over each follower's, and the paired interval of MPC - k x it
+    (pairs: the same seed; ``pooled``: the same route, terrain and seed)."""
+    by: dict[str, dict[Any, float]] = {}
     for r in sel:
-        by.setdefault(r["controller"], {})[int(r["seed"])] = _num(r.get(CT))
+        key: Any = (r["scenario"], r["terrain"], int(r["seed"])) if pooled else int(r["seed"])
+        by.setdefault(r["controller"], {})[key] = _num(r.get(CT))
     if "mpc" not in by:
         return ""
     out = ["| MPC mean cross-track vs | ratio of means | target | paired MPC - k x it [m], 95 % | met |",
@@ -86,6 +91,8 @@ def ratio_table(sel: Sequence[Mapping[str, str]]) -> str:
         if name not in by:
             continue
         seeds = sorted(set(by["mpc"]) & set(by[name]))
+        if not seeds:
+            continue
         d = [by["mpc"][s] - k * by[name][s] for s in seeds]
         st = describe_columns({"d": d})["d"]
         mm = sum(by["mpc"][s] for s in seeds) / len(seeds)
