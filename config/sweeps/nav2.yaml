@@ -4,7 +4,9 @@
 # controller. Figures from the true pose against the geometric path (summary block `path`);
 # paired comparisons of every book controller against RPP and against MPPI.
 #   fitorobot-nav sweep config/sweeps/nav2.yaml --out out/sweeps/nav2
-# The field route (issue 23) replaces the cells' scenarios when it lands: config/sweeps/field.yaml.
+# The field route (issue 23's `field` scenario) is not on this branch yet: when it lands, copy
+# this file to config/sweeps/field.yaml with the cell below in place of the two (its duration:
+# the route's length over 0.35 m/s, the slowest follower's mean speed here, plus 20 s).
 name: nav2
 description: >-
   Book controllers (OC, FL, LMI, MPC) against Nav2's RPP and MPPI (default and tuned), fused
@@ -12,6 +14,7 @@ description: >-
 cells:
   - {scenario: circle, duration: 70.0}
   - {scenario: u-shape, duration: 120.0}
+  # - {scenario: field, duration: 330.0}
 factors:
   terrain: [gravel, sand]
   controller: [oc, fl, lmi, mpc, rpp, rpp-tuned, mppi, mppi-tuned]

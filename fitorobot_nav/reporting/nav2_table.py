@@ -26,6 +26,7 @@ FIGS = (("path.mean_abs_cross_track_m", "mean cross-track [m]", 1.0, 3),
         ("path.mean_abs_heading_error_deg", "heading error [deg]", 1.0, 2),
         ("path.time_to_goal_s", "time to goal [s]", 1.0, 1),
         ("path.track_energy_j", "energy [kJ]", 1e-3, 2))
+FOLLOWERS = ("rpp", "rpp-tuned", "mppi", "mppi-tuned")
 TARGETS = (("rpp", 0.5), ("mppi", 0.7), ("rpp-tuned", 0.5), ("mppi-tuned", 0.7))
 CT = "path.mean_abs_cross_track_m"
 
@@ -56,7 +57,9 @@ def tables(runs: Sequence[Mapping[str, str]]) -> str:
     seeds = sorted({int(r["seed"]) for r in runs})
     lines = [f"Seeds {seeds[0]}-{seeds[-1]} ({len(seeds)} per cell); means with 95 % bootstrap intervals "
              "(BCa, app/sweep/stats.py); figures from the true pose against the geometric path, "
-             "until the goal (xy 0.25 m) is reached.", ""]
+             "until the goal is reached (the true position within 0.25 m of the path's end). Goals reached: "
+             "by that measure; declared: the follower's own goal check (Nav2's SimpleGoalChecker on the "
+             "estimate) stopped it.", ""]
     for scen, ter in contexts:
         sel = [r for r in runs if r["scenario"] == scen and r["terrain"] == ter]
         ctrls = [c for c in ORDER if any(r["controller"] == c for r in sel)]
@@ -67,8 +70,10 @@ def tables(runs: Sequence[Mapping[str, str]]) -> str:
             rows = [r for r in sel if r["controller"] == c]
             st = describe_columns({f: [_num(r.get(f)) for r in rows] for f, _, _, _ in FIGS})
             goals = sum(_num(r.get("path.goal_reached")) == 1.0 for r in rows)
+            declared = sum(_num(r.get("controller_status.goal_reached")) > 0 for r in rows)
+            dec = f", declared {declared}" if c in FOLLOWERS else ""
             lines.append(f"| {c} | " + " | ".join(_fmt(st[f], s, nd) for f, _, s, nd in FIGS)
-                         + f" | {goals}/{len(rows)} |")
+                         + f" | {goals}/{len(rows)}{dec} |")
         lines += ["", ratio_table(sel), ""]
     if len(contexts) > 1:
         lines += ["**Pooled over the routes and terrains** (pairs: route, terrain, seed)", "",
