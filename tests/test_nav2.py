@@ -244,3 +244,18 @@ def test_mppi_follows_a_straight_path_on_the_unicycle():
         pose = pose + np.array([v * math.cos(pose[2]), v * math.sin(pose[2]), w]) * 0.05
     # measured y 0.006 m and x 2.7 m after 6 s (seed 0)
     assert abs(pose[1]) < 0.05 and pose[0] > 2.0
+
+
+def test_headline_ratio_table_on_synthetic_runs():
+    from fitorobot_nav.reporting.nav2_table import ratio_table
+
+    rows = []
+    for seed in range(6):
+        rpp_ct = 0.03 + 0.002 * seed
+        rows += [{"scenario": "circle", "terrain": "gravel", "seed": str(seed), "controller": "rpp",
+                  "path.mean_abs_cross_track_m": str(rpp_ct)},
+                 {"scenario": "circle", "terrain": "gravel", "seed": str(seed), "controller": "mpc",
+                  "path.mean_abs_cross_track_m": str(0.4 * rpp_ct)}]
+    line = next(ln for ln in ratio_table(rows).splitlines() if ln.startswith("| rpp |"))
+    cells = [c.strip() for c in line.split("|")]
+    assert cells[2] == "0.40" and cells[3] == "<= 0.5" and cells[5] == "yes"  # MPC - 0.5 RPP < 0 on every seed
