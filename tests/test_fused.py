@@ -1,4 +1,4 @@
-"""The fused localisation filter (core/fused.py): its Kalman algebra against independent
+"""The fused localisation filter (core/estimation/fused.py): its Kalman algebra against independent
 implementations and closed forms, its measurement Jacobians against finite differences, the
 gates, the camera scale's observability, and the default run's figures."""
 
@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from fitorobot_nav.core.fused import (
+from fitorobot_nav.core.estimation.fused import (
     BETA,
     EPS,
     IL,
@@ -27,7 +27,8 @@ from fitorobot_nav.core.fused import (
     FusedParams,
     LinearGaussian,
 )
-from fitorobot_nav.core.slip_filter import SlipFilterParams
+from fitorobot_nav.core.estimation.fused_sensors import CompassAngle, GroundDisplacement, HeadingChange, RadarSpeed
+from fitorobot_nav.core.estimation.slip_filter import SlipFilterParams
 
 B, RHO, L = 0.5, 0.15, 0.6
 
@@ -107,7 +108,7 @@ def test_gate_rejects_10_sigma_keeps_1_sigma_and_counts() -> None:
     f = _filter(sources=("gyro",))
     _gyro_windows(f, [0.002] * 30, var)  # converge on the bias
     # the innovation std of the next window's mean rate
-    h, H = f._h_gyro(0.2)
+    h, H, _ = HeadingChange(0.2, np.zeros((1, 1))).h(f.kf.x)
     s = math.sqrt(float((H @ f.kf.P @ H.T)[0, 0]) + 0.04 * var / 20) / 0.2
     ups = _gyro_windows(f, [0.002 + 1.0 * s], var, t0=6.0)
     assert ups[0].used == ("gyro",) and not ups[0].rejected
@@ -151,15 +152,17 @@ def test_measurement_jacobians_match_finite_differences(seed: int) -> None:
             return model()[0]
         return h
 
-    for model in (lambda: f._h_vo(True), lambda: f._h_vo(False), lambda: f._h_compass(THK),
-                  lambda: f._h_compass(THC), lambda: f._h_radar(0.2), lambda: f._h_gyro(0.2)):
+    R1, R2 = np.eye(1), np.eye(2)
+    models = (GroundDisplacement(L, True, R2), GroundDisplacement(L, False, R1), CompassAngle(THK, R1),
+              CompassAngle(THC, R1), RadarSpeed(0.2, R1), HeadingChange(0.2, R1))
+    for model in (lambda m=m: m.h(f.kf.x)[:2] for m in models):
         f.kf.x = x.copy()
         _, H = model()
         np.testing.assert_allclose(H, _numeric_jacobian(at(model), x), atol=1e-6)
 
 
 def test_prediction_jacobian_matches_finite_differences() -> None:
-    from fitorobot_nav.core.fused import _F_ROWS
+    from fitorobot_nav.core.estimation.fused import _F_ROWS
 
     rng = np.random.default_rng(5)
     f = _filter()
@@ -275,7 +278,7 @@ def test_twist_covariance_is_the_slips_through_the_ekm() -> None:
     f.on_encoders(f.t + 0.02, f._angles + np.array([0.08, 0.06]), 0.0005)
     v, vy, w, C = f.twist()
     er, el, dt = RHO * 0.08, RHO * 0.06, 0.02
-    from fitorobot_nav.core.fused import VY as fu_VY
+    from fitorobot_nav.core.estimation.fused import VY as fu_VY
 
     def vel(xx: np.ndarray) -> np.ndarray:
         dr, dl = er * (1 - xx[IR]), el * (1 - xx[IL])

@@ -54,11 +54,11 @@ def test_vo_heading_from_the_ground_camera_is_worse_than_the_compass():
 
 
 def _known_slip_drive(rig_params):
+    from fitorobot_nav.core.estimation.vision_localizer import VisionLocalizer
     from fitorobot_nav.core.models import RobotParams
     from fitorobot_nav.core.sim.camera_rig import CameraRig, make_scene
     from fitorobot_nav.core.sim.plant import PlantState
     from fitorobot_nav.core.vision import SlipParams, VOParams
-    from fitorobot_nav.core.vision.localizer import VisionLocalizer
 
     robot, vo = RobotParams(), VOParams(method="vo-vc")
     rig = CameraRig(rig_params, vo.ground_camera, vo.pan_camera, make_scene("gravel", rig_params), robot.b)
@@ -108,12 +108,12 @@ def _skid_turn(prior: float, learn: bool = True):
     a left turn whose true yaw rate is 0.68 of what the tracks' speed difference says through
     (2.5): a skid-steered robot's turn (docs/plant.md: effective gauge 1.47 b). Perfect, level
     cameras; the encoders see the tracks."""
+    from fitorobot_nav.core.estimation.vision_localizer import VisionLocalizer
     from fitorobot_nav.core.models import RobotParams
     from fitorobot_nav.core.sim.camera_rig import CalibrationErrorParams, CameraRig, CameraRigParams, make_scene
     from fitorobot_nav.core.sim.plant import PlantState
     from fitorobot_nav.core.sim.suspension import SuspensionParams
     from fitorobot_nav.core.vision import SlipParams, VOParams
-    from fitorobot_nav.core.vision.localizer import VisionLocalizer
 
     robot = RobotParams()
     vo = dataclasses.replace(VOParams(method="vo"), prediction_turn_prior=prior, prediction_turn_learn=learn)

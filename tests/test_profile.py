@@ -53,6 +53,7 @@ def test_lmi_controller_uses_the_selected_weights():
 
 def _curve_slips(track_slip: str, mean_mode: str):
     """Vision slip on a constant curve: real track speeds v (1 +- k), both tracks slipping i."""
+    from fitorobot_nav.core.estimation.vision_localizer import VisionLocalizer
     from fitorobot_nav.core.models import RobotParams
     from fitorobot_nav.core.sim.camera_rig import (
         CalibrationErrorParams,
@@ -63,7 +64,6 @@ def _curve_slips(track_slip: str, mean_mode: str):
     from fitorobot_nav.core.sim.plant import PlantState
     from fitorobot_nav.core.sim.suspension import SuspensionParams
     from fitorobot_nav.core.vision import SlipParams, VOParams
-    from fitorobot_nav.core.vision.localizer import VisionLocalizer
 
     robot, vo = RobotParams(), VOParams(method="vo-vc")
     rp = CameraRigParams(calibration_error=CalibrationErrorParams.none(), suspension=SuspensionParams(enabled=False))

@@ -1,4 +1,4 @@
-"""Oracle tests of the signed per-track slip filter (core/slip_filter.py) and the gyro model."""
+"""Oracle tests of the signed per-track slip filter (core/estimation/slip_filter.py) and the gyro model."""
 
 from __future__ import annotations
 
@@ -7,8 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from fitorobot_nav.core.sim.imu import Gyro, GyroParams
-from fitorobot_nav.core.slip_filter import (
+from fitorobot_nav.core.estimation.slip_filter import (
     SlipFilter,
     SlipFilterEstimate,
     SlipFilterParams,
@@ -18,6 +17,7 @@ from fitorobot_nav.core.slip_filter import (
     SlipSourcesParams,
     SlipTracker,
 )
+from fitorobot_nav.core.sim.imu import Gyro, GyroParams
 
 B = 0.5
 

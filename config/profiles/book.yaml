@@ -4,7 +4,7 @@
 localiser:
   ros__parameters:
     # the book's localiser: the last visual fix propagated with the EKM (Chapter 3), not the
-    # fused filter (core/fused.py)
+    # fused filter (core/estimation/fused.py)
     method: vo-vc
     vo:
       # the visual compass matches consecutive frames (3.12)-(3.13), no keyframe
@@ -19,7 +19,7 @@ localiser:
       # the encoders' (2.5) turn predicts the next frame as it is (no learnt skid-steer turn ratio)
       prediction_turn_learn: false
     # the book's slip estimators (2.1), low-pass filtered and clipped to [0, 1), not the signed
-    # per-track filter of core/slip_filter.py; wheel odometry is the classic model (2.3)
+    # per-track filter of core/estimation/slip_filter.py; wheel odometry is the classic model (2.3)
     slip_sources: {estimator: book}
     wheel_odometry_slip: classic
     slip:

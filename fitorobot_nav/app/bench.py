@@ -311,7 +311,7 @@ def bench_mpc(quick: bool) -> tuple[Samples, Ratios]:
 def bench_slip_filter(quick: bool) -> tuple[Samples, Ratios]:
     """One update of the signed per-track slip filter with a frame's measurements (VO speed,
     compass yaw rate, gyro and radar window means): the localiser's per-frame cost of issue 15."""
-    from fitorobot_nav.core.slip_filter import SlipFilterParams, SlipSourcesParams, SlipTracker
+    from fitorobot_nav.core.estimation.slip_filter import SlipFilterParams, SlipSourcesParams, SlipTracker
 
     rng = np.random.Generator(np.random.PCG64(3))
     tr = SlipTracker(SlipFilterParams(), SlipSourcesParams(), 0.5, 0.15, timed=False)
@@ -344,7 +344,7 @@ class _FusedDrive:
     def period(self, t0: float) -> tuple[list[tuple[float, np.ndarray]], list[tuple[float, float]],
                                          list[tuple[float, float]], Any]:
         """(encoder readings, gyro samples, radar samples, camera measurement) of (t0, t0 + 0.2]."""
-        from fitorobot_nav.core.fused import CameraMeasurement
+        from fitorobot_nav.core.estimation.fused import CameraMeasurement
 
         v, w, dt, n = 0.55, 0.19 * (1 if (self.frame // 50) % 2 == 0 else -1), 0.2, 10
         i_r, i_l = 0.08, 0.12
@@ -401,13 +401,13 @@ def _fused_frames(f: Any, drive: _FusedDrive, frames: int, timed: bool) -> tuple
 
 
 def bench_fused(quick: bool) -> tuple[Samples, Ratios]:
-    """The fused localiser's filter (core/fused.py): one encoder prediction (50 Hz), one window
+    """The fused localiser's filter (core/estimation/fused.py): one encoder prediction (50 Hz), one window
     close with a frame's gyro, compass, radar and VO measurements (5 Hz), and the whole frame
     period (10 predictions, 30 gyro and radar samples, one window), measured on its own pass
     (no per-call timers inside). The frame pair's VO matching is not in it (`vo.frame_pair`:
     vo-vc and fused share it)."""
     from fitorobot_nav.app.launch import load_config
-    from fitorobot_nav.core.fused import FusedFilter
+    from fitorobot_nav.core.estimation.fused import FusedFilter
     from fitorobot_nav.core.vision import VOParams
 
     cfg = load_config().localiser

@@ -389,7 +389,7 @@ def _add_run(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     """The ``run`` command's options."""
     from fitorobot_nav.app.launch import SCENARIOS, TERRAINS
     from fitorobot_nav.core.control.registry import controller_names
-    from fitorobot_nav.core.slip import SLIP_SOURCES
+    from fitorobot_nav.core.estimation.slip import SLIP_SOURCES
     from fitorobot_nav.nodes.localiser_node import LOCALIZATION_METHODS
     from fitorobot_nav.runtime.api import transport_names
 
@@ -481,7 +481,7 @@ def _add_replay(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
 
 def _add_experiment(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     """The ``experiment`` command's options."""
-    from fitorobot_nav.core.slip import SLIP_SOURCES
+    from fitorobot_nav.core.estimation.slip import SLIP_SOURCES
 
     e = sub.add_parser("experiment", help="reproduce one of the book's experiments", formatter_class=fmt,
                        epilog="Some experiments take their own options after the name: "

@@ -31,11 +31,11 @@ from fitorobot_nav.core.control.registry import (
     ControllerSection,
     controller_names,
 )
+from fitorobot_nav.core.estimation.slip import SLIP_SOURCES
 from fitorobot_nav.core.models import RobotParams
 from fitorobot_nav.core.planning import Scenario, Trajectory, plan, scenario_from_mapping
 from fitorobot_nav.core.sim.camera_rig import normalise_spans
 from fitorobot_nav.core.sim.terrain import TerrainParams
-from fitorobot_nav.core.slip import SLIP_SOURCES
 from fitorobot_nav.nodes.controller_node import ControllerNodeParams
 from fitorobot_nav.nodes.evaluation_node import EvaluationParams
 from fitorobot_nav.nodes.localiser_node import (

@@ -3,7 +3,7 @@ calibration drive, for runs that must do without a camera (wheel odometry) or wi
 
 The drive is the ``calibration`` scenario (a figure of eight at 0.6 m/s) with the default
 sensors: VO+VC, the Doppler radar and the gyro feed the signed slip filter
-(core/slip_filter.py), exactly as in a run; no simulation truth is read. What the filter
+(core/estimation/slip_filter.py), exactly as in a run; no simulation truth is read. What the filter
 learnt is written as a configuration overlay, ``calibration.yaml``:
 - ``localiser.slip_model`` {i0, chi}: the tracks' common slip and the effective gauge ratio
   (ICRs at +-chi b / 2), least squares over the filter's valid updates

@@ -18,7 +18,7 @@ configured one (default: terramechanics). The error is the Euclidean distance be
 the dead-reckoned and the true final positions.
 
 Beyond the book, each drive also dead-reckons a third way from the same sensors: the EKM with
-the *signed per-track* slip of the online filter (core/slip_filter.py) fed by the radar and a
+the *signed per-track* slip of the online filter (core/estimation/slip_filter.py) fed by the radar and a
 MEMS gyro (core/sim/imu.py), which sees the skid-steer turn that (2.1) with a forward radar
 cannot (``ekm_signed_error_m``).
 """
@@ -33,15 +33,15 @@ from typing import Any
 
 import numpy as np
 
-from fitorobot_nav.core.filters import LowPass, WheelOdometry
+from fitorobot_nav.core.estimation.filters import LowPass, WheelOdometry
+from fitorobot_nav.core.estimation.slip import RadarSlipEstimator
+from fitorobot_nav.core.estimation.slip_filter import SlipFilterParams, SlipModel, SlipSourcesParams, SlipTracker
 from fitorobot_nav.core.models import RobotParams
 from fitorobot_nav.core.sim.imu import Gyro, GyroParams
 from fitorobot_nav.core.sim.plant import Encoders, PlantParams, make_plant, measured_slip
 from fitorobot_nav.core.sim.radar import DopplerRadar, RadarParams
 from fitorobot_nav.core.sim.terrain import TerrainParams
 from fitorobot_nav.core.sim.terramechanics import VehicleParams
-from fitorobot_nav.core.slip import RadarSlipEstimator
-from fitorobot_nav.core.slip_filter import SlipFilterParams, SlipModel, SlipSourcesParams, SlipTracker
 from fitorobot_nav.core.tracks import PIController, PIParams
 
 BOOK = {  # Table 2.1: median slip %, EKM and CKM errors [m]

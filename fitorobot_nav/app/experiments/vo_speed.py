@@ -126,10 +126,10 @@ def drive(terrain_name: str, speed: float, motion: str, seed: int, frames: int =
           cfg: Any = None, scene: Any = None, vo: Any = None, calibration: str = "perfect") -> dict[str, Any]:
     """One cell: ``frames`` frame pairs at ``speed`` along a straight line or a curve."""
     from fitorobot_nav.app.launch import load_config, load_terrain
+    from fitorobot_nav.core.estimation.vision_localizer import VisionLocalizer
     from fitorobot_nav.core.sim.camera_rig import CameraRig, make_scene
     from fitorobot_nav.core.sim.plant import PlantState
     from fitorobot_nav.core.sim.terrain import SlipProcess
-    from fitorobot_nav.core.vision.localizer import VisionLocalizer
     from fitorobot_nav.core.vision.matching import template_rect
 
     cfg = cfg if cfg is not None else load_config()

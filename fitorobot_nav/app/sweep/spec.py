@@ -123,7 +123,7 @@ class _Err:
 def _choices(key: str) -> tuple[str, ...]:
     from fitorobot_nav.app.launch import SCENARIOS, TERRAINS
     from fitorobot_nav.core.control.registry import controller_names
-    from fitorobot_nav.core.slip import SLIP_SOURCES
+    from fitorobot_nav.core.estimation.slip import SLIP_SOURCES
     from fitorobot_nav.nodes.localiser_node import LOCALIZATION_METHODS
 
     return {"scenario": SCENARIOS, "controller": tuple(controller_names()), "terrain": TERRAINS,

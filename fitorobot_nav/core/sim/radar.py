@@ -10,7 +10,7 @@ speed). Its failings, as the book reports them:
   process, std ``multipath_std``, correlation time ``multipath_tau_s``) plus white noise
   ``noise_std`` and occasional outliers;
 - the reading is low-pass filtered downstream with the book's 0.70 s (Section 2.7.2),
-  see :class:`fitorobot_nav.core.slip.RadarSlipEstimator`.
+  see :class:`fitorobot_nav.core.estimation.slip.RadarSlipEstimator`.
 """
 
 from __future__ import annotations

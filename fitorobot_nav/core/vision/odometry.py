@@ -238,7 +238,7 @@ class VOResult:
     ground_template_size: tuple[int, int] = (0, 0)  # its (width, height) [px]
     reject_counts: Mapping[str, int] = field(default_factory=dict)  # cumulative per reason, both cameras
     # What the cameras measured this frame, before any fallback (None: not measured), for a filter
-    # that takes the measurements themselves (core/fused.py): the ground camera's centre point (l, 0)
+    # that takes the measurements themselves (core/estimation/fused.py): the ground camera's centre point (l, 0)
     # displacement (3.8) in the previous robot frame, scaled by the camera's calibration, and the
     # compass's heading change (3.13) against its reference image (the keyframe, or the previous frame)
     camera_forward_m: float | None = None

@@ -37,12 +37,22 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from fitorobot_nav.core.estimation.kalman import (
+    Consider,
+    Gate,
+    GatedKalman,
+    Measurement,
+    StateLayout,
+    considered,
+    walk_covariance,
+)
 from fitorobot_nav.params import check_choices
 
 FloatArray = NDArray[np.float64]
 
 MEASUREMENT_KINDS: tuple[str, ...] = ("vo_speed", "radar_speed", "yaw_rate", "gyro_rate", "zero_rate")
-I_R, I_L, EPS, BETA = 0, 1, 2, 3
+SLIP_LAYOUT = StateLayout(("i_r", "i_l", "eps", "beta"))
+I_R, I_L, EPS, BETA = SLIP_LAYOUT.indices("i_r", "i_l", "eps", "beta")
 _ORDER = {"zero_rate": 0, "yaw_rate": 1, "gyro_rate": 2, "radar_speed": 3, "vo_speed": 4}
 # eps / beta are updated only in an update whose measurements make them observable (a radar
 # speed beside the VO speed; a camera yaw rate beside the gyro, or standing still); otherwise they
@@ -51,7 +61,47 @@ _ORDER = {"zero_rate": 0, "yaw_rate": 1, "gyro_rate": 2, "radar_speed": 3, "vo_s
 # change is split between the slip and the unobservable state by their variances, and the split
 # ratchets (a turn's rise goes to the slip, the slow fall after it partly to eps): measured, eps
 # drifted 1.5 % -> 12.5 % over the sand U-shape without radar.
-_CONSIDER = ((EPS, ("radar_speed",)), (BETA, ("yaw_rate", "zero_rate")))
+_CONSIDER = (Consider((EPS,), any_of=frozenset({"radar_speed"})),
+             Consider((BETA,), any_of=frozenset({"yaw_rate", "zero_rate"})))
+
+
+@dataclass(frozen=True)
+class TrackRates:
+    """One scalar measurement of the slip filter, linear in the state but for eps x slip
+    (2.4)-(2.6): with the interval-mean encoder track speeds V_j, v(x) = (V_r (1 - i_r) + V_l
+    (1 - i_l)) / 2 and w(x) = (V_r (1 - i_r) - V_l (1 - i_l)) / b; ``kind`` picks the row."""
+
+    kind: str
+    v_r: float
+    v_l: float
+    b: float
+    variance: float = 1.0
+    angular: bool = False
+
+    def row(self, x: FloatArray) -> tuple[FloatArray, float]:
+        v_r, v_l, b = self.v_r, self.v_l, self.b
+        v = 0.5 * (v_r * (1.0 - x[I_R]) + v_l * (1.0 - x[I_L]))
+        w = (v_r * (1.0 - x[I_R]) - v_l * (1.0 - x[I_L])) / b
+        h = np.zeros(SLIP_LAYOUT.n)
+        if self.kind == "vo_speed":  # (1 + eps) v(x)
+            g = 1.0 + x[EPS]
+            h[I_R], h[I_L], h[EPS] = -0.5 * g * v_r, -0.5 * g * v_l, v
+            return h, g * v
+        if self.kind == "radar_speed":  # v(x)
+            h[I_R], h[I_L] = -0.5 * v_r, -0.5 * v_l
+            return h, v
+        if self.kind == "yaw_rate":  # w(x)
+            h[I_R], h[I_L] = -v_r / b, v_l / b
+            return h, w
+        if self.kind == "gyro_rate":  # w(x) + beta
+            h[I_R], h[I_L], h[BETA] = -v_r / b, v_l / b, 1.0
+            return h, w + x[BETA]
+        h[BETA] = 1.0  # zero_rate: the gyro while standing still reads its bias
+        return h, float(x[BETA])
+
+    def h(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        row, pred = self.row(x)
+        return np.array([pred]), row[None, :], np.array([[self.variance]])
 
 
 @dataclass(frozen=True)
@@ -111,8 +161,28 @@ class SlipFilterEstimate:
     rejected: tuple[str, ...]  # kinds rejected by the gate in this update
 
 
+def radar_usable(mean: float, v_r: float, v_l: float, min_speed: float) -> bool:
+    """The radar's window mean is a forward speed only above the book's 0.4 m/s, and only when the
+    tracks' mean speed is too (a still robot's radar reads clutter)."""
+    return abs(mean) >= min_speed and 0.5 * abs(v_r + v_l) >= min_speed
+
+
+def slip_estimate(x: FloatArray, P: FloatArray, states: tuple[int, int, int, int], max_valid_std: float,
+                  used: int, rejected: tuple[str, ...]) -> SlipFilterEstimate:
+    """The slips, the camera scale and the gyro bias with their variances, from a filter whose
+    states (i_r, i_l, eps, beta) are at ``states``; invalid while a slip's std exceeds the bound."""
+    ir, il, eps, beta = states
+    std_max = math.sqrt(max(P[ir, ir], P[il, il]))
+    return SlipFilterEstimate(
+        i_r=float(x[ir]), i_l=float(x[il]), var_r=float(P[ir, ir]), var_l=float(P[il, il]),
+        cov_rl=float(P[ir, il]), scale_error=float(x[eps]), scale_std=math.sqrt(float(P[eps, eps])),
+        gyro_bias=float(x[beta]), gyro_bias_std=math.sqrt(float(P[beta, beta])),
+        held=used == 0, valid=std_max <= max_valid_std, used=used, rejected=rejected)
+
+
 class SlipFilter:
-    """Kalman filter on [i_r, i_l, eps, beta]; ``update`` once per measurement interval."""
+    """Kalman filter on [i_r, i_l, eps, beta] (:data:`SLIP_LAYOUT`): a 4-state instance of the
+    estimation core (:class:`GatedKalman`, ``kf``); ``update`` once per measurement interval."""
 
     def __init__(self, params: SlipFilterParams | None = None, b: float = 0.5, model: SlipModel | None = None) -> None:
         self.params = params or SlipFilterParams()
@@ -121,50 +191,47 @@ class SlipFilter:
         if not b > 0:
             raise ValueError(f"track separation b must be positive, got {b}")
         self.b = float(b)
-        self.rejected_counts: dict[str, int] = {}
         p = self.params
-        # i_r = c + d / 2, i_l = c - d / 2 with independent walks of c and d
-        qc, qd = p.slip_walk ** 2, 0.25 * p.slip_difference_walk ** 2
         self._q: FloatArray = np.diag([0.0, 0.0, p.scale_walk ** 2, p.gyro_bias_walk ** 2])
-        self._q[:2, :2] = [[qc + qd, qc - qd], [qc - qd, qc + qd]]
+        self._q[:2, :2] = walk_covariance(p.slip_walk, p.slip_difference_walk)
+        gate = p.gate_chi2
+        self._gate = Gate(lambda dof: gate, p.gate_recover, (I_R, I_L), p.initial_slip_std ** 2, reject_key="{}")
+        self.rejected_counts: dict[str, int] = {}  # rejections by kind, cumulative (kept by reset)
         self.reset()
 
     def reset(self) -> None:
+        """Back to the prior (the covariance resets after a run of rejections counted anew)."""
         p = self.params
-        self.x: FloatArray = np.array([p.initial_slip, p.initial_slip, p.scale_prior, 0.0])
-        self.P: FloatArray = np.diag([p.initial_slip_std ** 2, p.initial_slip_std ** 2,
-                                      max(p.scale_std, 1e-9) ** 2, max(p.gyro_bias_std, 1e-12) ** 2])
+        self.kf = GatedKalman(np.array([p.initial_slip, p.initial_slip, p.scale_prior, 0.0]),
+                              np.diag([p.initial_slip_std ** 2, p.initial_slip_std ** 2,
+                                       max(p.scale_std, 1e-9) ** 2, max(p.gyro_bias_std, 1e-12) ** 2]),
+                              self._gate, counts=self.rejected_counts, scalar_form=True)
         self.held_s = 0.0  # time since the last update that used a measurement
-        self._rejected_run: dict[str, int] = {}
         self._kappa: float | None = None
-        self.resets = 0  # covariance resets after a run of rejections
+
+    @property
+    def x(self) -> FloatArray:
+        return self.kf.x
+
+    @property
+    def P(self) -> FloatArray:
+        """The covariance of :attr:`x` (the core's: read it, the filter writes it)."""
+        return self.kf.P
+
+    @property
+    def resets(self) -> int:
+        """Covariance resets after a run of rejections."""
+        return self.kf.resets
 
     def predict(self, dt: float) -> None:
+        """The random walks over dt."""
         if not (dt >= 0.0 and math.isfinite(dt)):
             raise ValueError(f"dt must be finite and >= 0, got {dt}")
-        self.P = self.P + self._q * dt
+        self.kf.P = self.kf.P + self._q * dt
 
     def row(self, kind: str, v_r: float, v_l: float) -> tuple[FloatArray, float]:
         """Measurement row H (the Jacobian, exact but for eps x slip in vo_speed) and the predicted value."""
-        x, b = self.x, self.b
-        v = 0.5 * (v_r * (1.0 - x[I_R]) + v_l * (1.0 - x[I_L]))
-        w = (v_r * (1.0 - x[I_R]) - v_l * (1.0 - x[I_L])) / b
-        h = np.zeros(4)
-        if kind == "vo_speed":
-            g = 1.0 + x[EPS]
-            h[I_R], h[I_L], h[EPS] = -0.5 * g * v_r, -0.5 * g * v_l, v
-            return h, g * v
-        if kind == "radar_speed":
-            h[I_R], h[I_L] = -0.5 * v_r, -0.5 * v_l
-            return h, v
-        if kind == "yaw_rate":
-            h[I_R], h[I_L] = -v_r / b, v_l / b
-            return h, w
-        if kind == "gyro_rate":
-            h[I_R], h[I_L], h[BETA] = -v_r / b, v_l / b, 1.0
-            return h, w + x[BETA]
-        h[BETA] = 1.0  # zero_rate: the gyro while standing still reads its bias
-        return h, float(x[BETA])
+        return TrackRates(kind, v_r, v_l, self.b).row(self.x)
 
     def update(self, dt: float, v_r: float, v_l: float, measurements: Sequence[SlipMeasurement]) -> SlipFilterEstimate:
         """Predict over dt, then each measurement in turn (sequential scalar updates).
@@ -176,14 +243,12 @@ class SlipFilter:
         p = self.params
         forward = any(m.kind in ("vo_speed", "radar_speed") for m in measurements)
         if self.model is not None and dt > 0 and not forward and 0.5 * (abs(v_r) + abs(v_l)) >= p.min_track_speed_mps:
-            # Gauss-Markov about the model: x <- m + a (x - m), P <- A P A + (1 - a^2) s^2 on the slips
+            # Gauss-Markov about the model, both slips alike: x <- m + a (x - m), P <- A P A + (1 - a^2) s^2
+            # (in the core's (common, difference) coordinates: variances s^2 / 2 and 2 s^2)
             decay = math.exp(-dt / p.model_tau_s)
-            target = np.array(self.model.slips(v_r, v_l, self.b))
-            self.x[:2] = target + decay * (self.x[:2] - target)
-            dmat = np.diag([decay, decay, 1.0, 1.0])
-            self.P = dmat @ self.P @ dmat
-            self.P[0, 0] += (1.0 - decay * decay) * p.model_std ** 2
-            self.P[1, 1] += (1.0 - decay * decay) * p.model_std ** 2
+            s2 = p.model_std ** 2
+            self.kf.relax((I_R, I_L), np.array(self.model.slips(v_r, v_l, self.b)), np.array([decay, decay]),
+                          np.array([0.5 * s2, 2.0 * s2]))
         kappa = (v_r - v_l) / (abs(v_r) + abs(v_l)) if abs(v_r) + abs(v_l) > 1e-6 else 0.0
         if self._kappa is not None and p.turn_change_std > 0:
             q = (p.turn_change_std * (kappa - self._kappa)) ** 2
@@ -191,55 +256,21 @@ class SlipFilter:
             self.P[I_L, I_L] += q
         self._kappa = kappa
         standing = max(abs(v_r), abs(v_l)) < p.standstill_speed_mps
-        used, rejected = 0, []
         # the yaw rates first: they fix the slips' difference, so the forward speeds then
         # correct the common slip (and the camera's scale) with the turn already accounted for
         ordered = [SlipMeasurement("zero_rate", m.value, m.variance) if standing and m.kind == "gyro_rate" else m
                    for m in sorted(measurements, key=lambda m: _ORDER[m.kind])]
         if 0.5 * (abs(v_r) + abs(v_l)) < p.min_track_speed_mps:
             ordered = [m for m in ordered if m.kind == "zero_rate"]
-        kinds = {m.kind for m in ordered}
-        frozen = [i for i, needs in _CONSIDER if not kinds.intersection(needs)]
-        for m in ordered:
-            h, pred = self.row(m.kind, v_r, v_l)
-            ph = self.P @ h
-            s = float(h @ ph) + m.variance
-            innov = m.value - pred
-            if innov * innov > p.gate_chi2 * s:
-                run = self._rejected_run.get(m.kind, 0) + 1
-                self._rejected_run[m.kind] = run
-                if run < p.gate_recover:
-                    rejected.append(m.kind)
-                    self.rejected_counts[m.kind] = self.rejected_counts.get(m.kind, 0) + 1
-                    continue
-                self.P[:2, :] = 0.0
-                self.P[:, :2] = 0.0
-                self.P[0, 0] = self.P[1, 1] = p.initial_slip_std ** 2
-                self.resets += 1
-                ph = self.P @ h
-                s = float(h @ ph) + m.variance
-            self._rejected_run[m.kind] = 0
-            k = ph / s
-            k[frozen] = 0.0
-            self.x = self.x + k * innov
-            # Joseph form: stays symmetric positive definite whatever the rounding
-            a = np.eye(4) - np.outer(k, h)
-            self.P = a @ self.P @ a.T + m.variance * np.outer(k, k)
-            used += 1
-        lim = p.slip_limit
-        self.x[I_R] = min(lim, max(-lim, self.x[I_R]))
-        self.x[I_L] = min(lim, max(-lim, self.x[I_L]))
-        self.held_s = 0.0 if used else self.held_s + dt
-        return self.estimate(used, tuple(rejected))
+        frozen = considered(_CONSIDER, (m.kind for m in ordered))
+        res = self.kf.update_all([Measurement(np.array([m.value]), TrackRates(m.kind, v_r, v_l, self.b, m.variance))
+                                  for m in ordered], frozen)
+        self.kf.clamp((I_R, I_L), p.slip_limit)
+        self.held_s = 0.0 if res.used else self.held_s + dt
+        return self.estimate(len(res.used), res.rejected)
 
     def estimate(self, used: int = 0, rejected: tuple[str, ...] = ()) -> SlipFilterEstimate:
-        x, P = self.x, self.P
-        std_max = math.sqrt(max(P[I_R, I_R], P[I_L, I_L]))
-        return SlipFilterEstimate(
-            i_r=float(x[I_R]), i_l=float(x[I_L]), var_r=float(P[I_R, I_R]), var_l=float(P[I_L, I_L]),
-            cov_rl=float(P[I_R, I_L]), scale_error=float(x[EPS]), scale_std=math.sqrt(float(P[EPS, EPS])),
-            gyro_bias=float(x[BETA]), gyro_bias_std=math.sqrt(float(P[BETA, BETA])),
-            held=used == 0, valid=std_max <= self.params.max_valid_std, used=used, rejected=rejected)
+        return slip_estimate(self.x, self.P, (I_R, I_L, EPS, BETA), self.params.max_valid_std, used, rejected)
 
     def steady_time_constant(self, dt: float, v_r: float, v_l: float, kinds: Sequence[str],
                              variances: Sequence[float]) -> float:
@@ -265,7 +296,7 @@ SLIP_ESTIMATORS: tuple[str, ...] = ("filter", "book")
 class SlipSourcesParams:
     """Which measurements reach the slip filter, and their noise where no message carries it."""
 
-    estimator: str = field(default="filter", metadata={"choices": SLIP_ESTIMATORS, "doc": "filter: the signed per-track Kalman filter (core/slip_filter.py); book: (2.1) low-pass filtered, clipped to [0, max) (Section 2.7.2)"})
+    estimator: str = field(default="filter", metadata={"choices": SLIP_ESTIMATORS, "doc": "filter: the signed per-track Kalman filter (core/estimation/slip_filter.py); book: (2.1) low-pass filtered, clipped to [0, max) (Section 2.7.2)"})
     use_gyro: bool = field(default=True, metadata={"doc": "use the gyro's yaw rate (/imu)"})
     use_radar: bool = field(default=True, metadata={"doc": "use the Doppler radar's forward speed (/radar/velocity); with a camera it also makes the camera's scale observable"})
     vo_speed_std_mps: float = field(default=0.004, metadata={"range": (1e-6, 1.0), "doc": "std of the VO forward speed over one frame [m/s], plus vo_speed_rel_std of the speed"})
@@ -364,7 +395,7 @@ class SlipTracker:
             meas.append(SlipMeasurement("gyro_rate", g[0] / g[2], max(g[1] / g[2] ** 2, 1e-12)))
         if r[2] > 0:
             mean = r[0] / r[2]
-            if abs(mean) >= sp.radar_min_speed_mps and 0.5 * abs(v_r + v_l) >= sp.radar_min_speed_mps:
+            if radar_usable(mean, v_r, v_l, sp.radar_min_speed_mps):
                 rc = math.exp(-dt / sp.radar_correlation_s) if sp.radar_correlation_s > 0 else 0.0
                 meas.append(SlipMeasurement("radar_speed", mean, max(r[1] / r[2], 1e-12) * (1.0 + rc) / (1.0 - rc)))
         self._gyro[:] = 0.0

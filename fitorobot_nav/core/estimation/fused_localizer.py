@@ -1,5 +1,5 @@
 """The fused localiser (``localiser.method: fused``): the visual odometry's per-frame
-measurements, the encoders, the gyro and the radar into :class:`~fitorobot_nav.core.fused.FusedFilter`.
+measurements, the encoders, the gyro and the radar into :class:`~fitorobot_nav.core.estimation.fused.FusedFilter`.
 
 Plain core code: the localiser node converts messages and calls it. The VO keeps its own
 matching and integrity checks (score, second peak, encoder gate, threshold filter): a match
@@ -17,9 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from fitorobot_nav.core.fused import CameraMeasurement, FusedFilter, FusedParams, FusedUpdate
+from fitorobot_nav.core.estimation.fused import CameraMeasurement, FusedFilter, FusedParams, FusedUpdate
+from fitorobot_nav.core.estimation.slip_filter import SlipFilterParams, SlipModel
 from fitorobot_nav.core.models import RobotParams
-from fitorobot_nav.core.slip_filter import SlipFilterParams, SlipModel
 from fitorobot_nav.core.vision.odometry import VisualOdometry, VOParams, VOResult
 
 FloatArray = NDArray[np.float64]

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from fitorobot_nav.core.estimation.slip_filter import SlipFilterEstimate, SlipTracker
 from fitorobot_nav.core.models import RobotParams, unicycle_step
-from fitorobot_nav.core.slip_filter import SlipFilterEstimate, SlipTracker
 from fitorobot_nav.core.vision.odometry import VisualOdometry, VOParams, VOResult
 from fitorobot_nav.core.vision.slip import SlipEstimator, SlipParams
 
