@@ -84,6 +84,48 @@ def chi2_ppf(p: float, dof: int) -> float:
     raise ValueError(f"dof must be 1 or 2, got {dof}")
 
 
+def chi2_quantile(p: float, dof: int) -> float:
+    """Quantile of the chi-square distribution of any dof: 1 and 2 by :func:`chi2_ppf`; from 30 on
+    Wilson and Hilferty's cube-root normal approximation (relative error below 1e-3 there, below
+    2e-6 from 1000 on: a run's ANEES interval has N x dof degrees of freedom); in between scipy's
+    inverse incomplete gamma function. Tests check it against scipy.stats.chi2.ppf; importing
+    scipy.special (~0.8 s) for every run would cost more than the run's evaluation."""
+    if not (isinstance(dof, int) and dof >= 1):
+        raise ValueError(f"dof must be a whole number >= 1, got {dof}")
+    if dof <= 2:
+        return chi2_ppf(p, dof)
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"p must be in (0, 1), got {p}")
+    if dof >= 30:
+        a = 2.0 / (9.0 * dof)
+        return dof * (1.0 - a + NormalDist().inv_cdf(p) * math.sqrt(a)) ** 3
+    from scipy.special import gammaincinv  # a few dof only (tiny runs): not on a run's usual path
+
+    return 2.0 * float(gammaincinv(0.5 * dof, p))
+
+
+def anees_test(nees: NDArray[np.float64], dof: int) -> dict[str, Any]:
+    """Bar-Shalom's consistency tests of ``dof``-dimensional NEES samples (Bar-Shalom, Li and
+    Kirubarajan 2001, Section 5.4.2):
+
+    - ANEES: the average NEES over the N samples and its two-sided 95 % interval
+      [chi2.ppf(0.025, N dof), chi2.ppf(0.975, N dof)] / N (the interval assumes independent
+      samples: a run's samples are correlated in time, so it is narrower than their spread
+      warrants, a strict test);
+    - the per-sample one-sided share: the share [%] of samples with NEES <= chi2.ppf(0.95, dof)
+      (95 % expected; an over-confident filter has fewer, an under-confident one more);
+    - the median NEES (chi2.ppf(0.5, dof) expected: 1.386 for 2 dof, 0.455 for 1), robust to a
+      few large outliers that dominate the average."""
+    x = np.asarray(nees, dtype=float)
+    n = int(x.size)
+    if n == 0:
+        return {"anees": None, "anees_interval_95": None, "anees_inside": None, "one_sided_95_pct": None, "median": None}
+    lo, hi = chi2_quantile(0.025, n * dof) / n, chi2_quantile(0.975, n * dof) / n
+    mean = float(np.mean(x))
+    return {"anees": mean, "anees_interval_95": [lo, hi], "anees_inside": bool(lo <= mean <= hi),
+            "one_sided_95_pct": float(100.0 * np.mean(x <= chi2_ppf(0.95, dof))), "median": float(np.median(x))}
+
+
 def chi2_interval_95(dof: int) -> tuple[float, float]:
     """The two-sided 95 % interval [chi2.ppf(0.025), chi2.ppf(0.975)] of ``dof`` degrees of freedom."""
     return chi2_ppf(0.025, dof), chi2_ppf(0.975, dof)
@@ -115,26 +157,40 @@ def nees(true_pose: NDArray[np.float64], est_pose: NDArray[np.float64],
 
 
 def nees_stats(nees_position: NDArray[np.float64], nees_heading: NDArray[np.float64],
-               has_estimate: NDArray[np.bool_] | None = None) -> dict[str, float | int | None]:
+               has_estimate: NDArray[np.bool_] | None = None) -> dict[str, Any]:
     """Summary of the per-sample NEES: means, the share [%] inside the two-sided 95 %
     chi-square intervals (2 and 1 degrees of freedom) and the share whose true position error
-    is inside the 2-sigma ellipse. Counted: samples with both a position and a heading NEES
+    is inside the 2-sigma ellipse; then Bar-Shalom's tests (:func:`anees_test`) for position and
+    heading: ``nees_X_anees_interval_95`` (the two-sided 95 % interval of the average NEES,
+    ``nees_X_mean``, for the run's sample count) and ``nees_X_anees_inside``, the per-sample
+    one-sided share ``nees_X_one_sided_95_pct`` and ``nees_X_median``. Counted: samples with both a position and a heading NEES
     (``nees_samples``); ``nees_skipped``: samples with an estimate (``has_estimate``; default
     all) but a missing, zero, singular or non-finite covariance. None without counted samples."""
     npos, nh = np.asarray(nees_position, dtype=float), np.asarray(nees_heading, dtype=float)
     has = np.ones(len(npos), dtype=bool) if has_estimate is None else np.asarray(has_estimate, dtype=bool)
     ok = has & np.isfinite(npos) & np.isfinite(nh)
     n = int(np.sum(ok))
-    out: dict[str, float | int | None] = {"nees_samples": n, "nees_skipped": int(np.sum(has & ~ok))}
+    out: dict[str, Any] = {"nees_samples": n, "nees_skipped": int(np.sum(has & ~ok))}
     if n == 0:
         return {**out, "nees_position_mean": None, "nees_heading_mean": None, "nees_position_inside_95_pct": None,
-                "nees_heading_inside_95_pct": None, "position_error_within_2sigma_pct": None}
+                "nees_heading_inside_95_pct": None, "position_error_within_2sigma_pct": None,
+                **_bar_shalom(np.zeros(0), np.zeros(0))}
     p, h = npos[ok], nh[ok]
     (p_lo, p_hi), (h_lo, h_hi) = chi2_interval_95(2), chi2_interval_95(1)
     return {**out, "nees_position_mean": float(np.mean(p)), "nees_heading_mean": float(np.mean(h)),
             "nees_position_inside_95_pct": float(100.0 * np.mean((p >= p_lo) & (p <= p_hi))),
             "nees_heading_inside_95_pct": float(100.0 * np.mean((h >= h_lo) & (h <= h_hi))),
-            "position_error_within_2sigma_pct": float(100.0 * np.mean(p <= TWO_SIGMA_NEES_POSITION))}
+            "position_error_within_2sigma_pct": float(100.0 * np.mean(p <= TWO_SIGMA_NEES_POSITION)),
+            **_bar_shalom(p, h)}
+
+
+def _bar_shalom(p: NDArray[np.float64], h: NDArray[np.float64]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name, x, dof in (("position", p, 2), ("heading", h, 1)):
+        t = anees_test(x, dof)
+        out.update({f"nees_{name}_anees_interval_95": t["anees_interval_95"], f"nees_{name}_anees_inside": t["anees_inside"],
+                    f"nees_{name}_one_sided_95_pct": t["one_sided_95_pct"], f"nees_{name}_median": t["median"]})
+    return out
 
 
 def leg_relative_error(true_xy: np.ndarray, est_xy: np.ndarray, legs: np.ndarray) -> dict[str, object]:

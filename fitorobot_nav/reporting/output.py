@@ -218,6 +218,8 @@ def summary_table(s: Mapping[str, Any]) -> str:
                      f"mean {lo['nees_position_mean']:.2f} / {lo['nees_heading_mean']:.2f}, inside 95 % bounds "
                      f"{lo['nees_position_inside_95_pct']:.1f} % / {lo['nees_heading_inside_95_pct']:.1f} %, "
                      f"inside 2 sigma {lo['position_error_within_2sigma_pct']:.1f} %"))
+        if lo.get("nees_position_anees_interval_95") is not None:
+            rows.append(("NEES tests, position / heading", _nees_tests(lo)))
     elif "nees_samples" in lo:
         rows.append(("NEES position / heading (vs truth)", f"no covariance published ({lo['nees_skipped']} samples skipped)"))
     vi = s.get("vision") or {}
@@ -258,3 +260,14 @@ def summary_table(s: Mapping[str, Any]) -> str:
         rows.append(("STATUS", f"{str(s['status']).upper()}: " + "; ".join(s.get("status_reasons", []))))
     w = max(len(r[0]) for r in rows)
     return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
+
+
+def _nees_tests(lo: dict[str, Any]) -> str:
+    """Bar-Shalom's tests (core.metrics.anees_test): the ANEES against its two-sided 95 % interval
+    for the run's sample count, the per-sample one-sided 0.95 share, the median against chi2's."""
+    def one(k: str, median_expected: float) -> str:
+        a, (i0, i1) = lo[f"nees_{k}_mean"], lo[f"nees_{k}_anees_interval_95"]
+        ok = "inside" if lo[f"nees_{k}_anees_inside"] else "OUTSIDE"
+        return (f"ANEES {a:.2f} {ok} [{i0:.2f}, {i1:.2f}], one-sided 95 % {lo[f'nees_{k}_one_sided_95_pct']:.1f} %, "
+                f"median {lo[f'nees_{k}_median']:.2f} ({median_expected})")
+    return f"{one('position', 1.39)} / {one('heading', 0.45)}"

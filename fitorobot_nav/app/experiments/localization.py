@@ -173,6 +173,17 @@ def main(out_dir: Path, seed: int = 0, quiet: bool = False,
     return 0
 
 
+def _nees_cells(r_: dict[str, Any]) -> str:
+    """The NEES columns of a row: inside 95 % (per sample, two-sided), ANEES (* outside its
+    interval), one-sided 95 % share; position / heading."""
+    if r_.get("nees_position_inside_95_pct") is None:
+        return "- | - | -"
+    star = {k: "" if r_.get(f"nees_{k}_anees_inside") else "*" for k in ("position", "heading")}
+    return (f"{r_['nees_position_inside_95_pct']:.0f} / {r_['nees_heading_inside_95_pct']:.0f} | "
+            f"{r_['nees_position_mean']:.2f}{star['position']} / {r_['nees_heading_mean']:.2f}{star['heading']} | "
+            f"{r_['nees_position_one_sided_95_pct']:.0f} / {r_['nees_heading_one_sided_95_pct']:.0f}")
+
+
 def _report(runs: list[dict[str, Any]], sweep: list[dict[str, Any]], base: StackConfig, seed: int) -> list[str]:
     """The experiment's results.md lines: the trajectories' table and the speed sweep's."""
     cams = base.plant.cameras
@@ -184,20 +195,22 @@ def _report(runs: list[dict[str, Any]], sweep: list[dict[str, Any]], base: Stack
              f"{'on' if cams.suspension.enabled else 'off'} (roughness {1000 * cams.suspension.roughness_std_m:.0f} mm). "
              f"Gravel with {100 * GRAVEL_SLIP_CH3:.0f} % median slip, 0.45 m/s, Ts = 0.2 s, seed {seed}. "
              "Relative error: the book's per-part method (displacement error of each part, summed, over the distance).", "",
-             "NEES: the share of samples inside the two-sided 95 % chi-square bounds, position / heading "
-             "(against the ground-truth oracle; - : the localiser gives no covariance). fused-*: the fused filter "
+             "NEES (against the ground-truth oracle; - : the localiser gives no covariance), position / heading: "
+             "'inside 95 %' the share of samples inside the per-sample two-sided 95 % chi-square bounds; 'ANEES' "
+             "the average NEES (expected 2 / 1), * when outside Bar-Shalom's two-sided 95 % interval for the run's "
+             "sample count (a strict test: it takes the samples as independent); 'one-sided' the share of samples "
+             "with NEES <= chi2.ppf(0.95) (95 % expected). fused-*: the fused filter "
              "(docs/localisation.md) on the sources named: fused = vo, vc, gyro, radar; -no-X without X; "
              "-cameras = vo, vc; -no-camera = gyro, radar; -encoders = none (the slip model).", "",
-             "| trajectory | shadows | method | distance m | relative error % | final error % | mean abs heading error deg | NEES inside 95 % (pos / head) | lost / outlier frames | book rel. % / heading deg |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| trajectory | shadows | method | distance m | relative error % | final error % | mean abs heading error deg | NEES inside 95 % (pos / head) | ANEES (pos / head) | one-sided 95 % (pos / head) | lost / outlier frames | book rel. % / heading deg |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r_ in runs:
         book = BOOK.get((r_["trajectory"], r_["method"]))
         bs = "" if book is None else f"{'' if book[0] is None else book[0]} / {book[1]}"
         lf = "" if r_["lost_frames"] is None else f"{r_['lost_frames']} / {r_['outliers']}"
-        ne = ("-" if r_.get("nees_position_inside_95_pct") is None else
-              f"{r_['nees_position_inside_95_pct']:.0f} / {r_['nees_heading_inside_95_pct']:.0f}")
         lines.append(f"| {r_['trajectory']} | {r_['shadows']} | {r_['method']} | {r_['distance_m']:.1f} | "
-                     f"{r_['relative_error_pct']:.2f} | {r_['final_error_pct']:.2f} | {r_['mean_abs_heading_error_deg']:.2f} | {ne} | {lf} | {bs} |")
+                     f"{r_['relative_error_pct']:.2f} | {r_['final_error_pct']:.2f} | {r_['mean_abs_heading_error_deg']:.2f} | "
+                     f"{_nees_cells(r_)} | {lf} | {bs} |")
     lines += ["", "## Speed sweep (straight line, no shadows, VO+VC, terrain slip as configured)", "",
               "| terrain | speed m/s | frames | lost frames | lost fraction | final error % |", "|---|---|---|---|---|---|"]
     for s in sweep:
