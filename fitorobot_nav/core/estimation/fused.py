@@ -9,7 +9,7 @@ through the model at 50 Hz. Why one filter (not a pose filter beside the slip fi
 issue 15): the same camera frame informs the slips and the pose; two filters would use it
 twice and their covariances would claim independence that is not there.
 
-State (14): the pose [x, y, theta] in world; the signed track slips [i_r, i_l] (2.1), so the
+State (15): the pose [x, y, theta] in world; the signed track slips [i_r, i_l] (2.1), so the
 body's forward speed and yaw rate are the EKM's (2.4)-(2.6) functions of the slips and the
 encoder input, v = (V_r (1 - i_r) + V_l (1 - i_l)) / 2, w = (V_r (1 - i_r) - V_l (1 - i_l)) / b;
 the lateral skid velocity v_y, which (2.5) leaves out (a first-order Gauss-Markov process);
@@ -18,7 +18,8 @@ and focal error together); the gyro's yaw-rate bias beta; the compass's scale er
 (its focal calibration: it reads atan((1 + kappa) tan(dtheta))); the radar's multipath error
 m (relative, first-order Gauss-Markov: consecutive windows share it); and three clones (stochastic
 cloning): the pose [x_c, y_c, theta_c] at the start of the current measurement window and the
-heading theta_k at the compass's keyframe, so that relative measurements (VO displacement over
+heading theta_k at the compass's keyframe; and b_k, the error every compass match against that
+keyframe shares (reset at each renewal), so that relative measurements (VO displacement over
 a frame, the compass against its keyframe, the gyro's integral over a window) are exact
 functions of the state.
 
@@ -50,6 +51,7 @@ from numpy.typing import NDArray
 
 from fitorobot_nav.core.estimation.fused_sensors import (
     BETA,
+    BK,
     CLONE,
     EPS,
     FUSED_CONSIDER,
@@ -92,7 +94,7 @@ from fitorobot_nav.core.metrics import chi2_ppf
 FloatArray = NDArray[np.float64]
 
 _F_ROWS = (X, Y, TH, VY, MP)  # the prediction's Jacobian is the identity elsewhere
-__all__ = ["BETA", "CLONE", "EPS", "FUSED_LAYOUT", "FUSED_SOURCES", "IL", "IR", "KAP", "MP", "N_STATE", "POSE",
+__all__ = ["BETA", "BK", "CLONE", "EPS", "FUSED_LAYOUT", "FUSED_SOURCES", "IL", "IR", "KAP", "MP", "N_STATE", "POSE",
            "STATE_NAMES", "TH", "THC", "THK", "VY", "XC", "YC", "CameraMeasurement", "FusedFilter", "FusedParams",
            "FusedUpdate", "LinearGaussian", "X", "Y"]
 
@@ -109,7 +111,7 @@ class FusedUpdate:
 
 
 class FusedFilter:
-    """The 14-state EKF (:data:`FUSED_LAYOUT`). Feed it encoder readings (:meth:`on_encoders`),
+    """The 15-state EKF (:data:`FUSED_LAYOUT`). Feed it encoder readings (:meth:`on_encoders`),
     gyro and radar samples (:meth:`add_sample`), and close a window at each camera frame
     (:meth:`close_window`) or every ``window_s``."""
 
@@ -304,6 +306,8 @@ class FusedFilter:
         self.kf.clone(CLONE, POSE)
         if camera is not None and camera.compass_key_renewed:
             self.kf.clone((THK,), (TH,))
+            self.kf.x[BK] = 0.0  # a new keyframe, a new shared error
+            self.kf.reset_block((BK,), camera.compass_key_sigma_rad ** 2)
         self.t_clone = t
         self.last = self._slip_estimate(bool(res.used), res.rejected)
         return FusedUpdate(t=t, used=res.used, rejected=res.rejected, nis=res.nis, slip=self.last)
@@ -338,7 +342,7 @@ class FusedFilter:
             rs.append(float(R[0, 0]))
         # the clones' own uncertainty relative to each other (both are past headings)
         P = self.kf.P
-        rel = P[THC, THC] + P[THK, THK] - 2.0 * P[THC, THK]
+        rel = P[THC, THC] + P[THK, THK] - 2.0 * P[THC, THK] + P[BK, BK]
         agree = (nus[0] - nus[1]) ** 2 <= self._gate[1] * (rs[0] + rs[1] + max(rel, 0.0))
         return frozenset({"gyro", "compass"}) if agree else frozenset()
 

@@ -85,7 +85,8 @@ class FusedLocalizer:
         if self._t_frame is None or t <= self._t_frame or angles is None:
             r0 = self.vo.update(ground, pan, 1.0)  # the first frame: the reference images
             self._t_frame = t
-            cam = CameraMeasurement(compass_key_renewed=r0.compass_key_renewed)
+            cam = CameraMeasurement(compass_key_renewed=r0.compass_key_renewed,
+                                    compass_key_sigma_rad=self.params.compass_key_sigma_px / self.vo_params.pan_camera.fx)
             f.close_window(t, cam)
             return None
         dt = t - self._t_frame
@@ -99,7 +100,8 @@ class FusedLocalizer:
             forward_m=r.camera_forward_m, lateral_m=r.camera_lateral_m,
             sigma_forward_m=sf * g.metres_per_px_u, sigma_lateral_m=sl * g.metres_per_px_v,
             compass_dtheta=r.compass_dtheta if self.uses_compass else None, compass_keyed=r.compass_keyed,
-            compass_sigma_rad=self.params.compass_sigma_px / pg.fx, compass_key_renewed=r.compass_key_renewed)
+            compass_sigma_rad=self.params.compass_sigma_px / pg.fx, compass_key_renewed=r.compass_key_renewed,
+            compass_key_sigma_rad=self.params.compass_key_sigma_px / pg.fx)
         self.frames += 1
         return FusedFrame(vo=r, update=f.close_window(t, cam), camera=cam, dt=dt)
 

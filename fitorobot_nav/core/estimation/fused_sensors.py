@@ -7,7 +7,7 @@ own topic, its name in :data:`SAMPLED_SOURCES`).
 
 The models (the filter, :mod:`fitorobot_nav.core.estimation.fused`, documents the state):
     gyro      integral of the gyro over the window   theta - theta_c + beta dt
-    compass   (3.13) against the keyframe            atan((1 + kappa) tan(theta - theta_k))
+    compass   (3.13) against the keyframe            atan((1 + kappa) tan(theta - theta_k)) + b_k
     straight  the slip model's turn on a straight    theta - theta_c (no compass; gyro)
     radar     window mean forward speed              (1 + m) [R(-theta_c) (p - p_c)]_x / dt
     vo        the ground point (l, 0)'s displacement (1 + eps) * (what the rigid motion
@@ -30,8 +30,8 @@ FloatArray = NDArray[np.float64]
 Sample = tuple[float, float, float]  # (stamp, value, variance)
 
 FUSED_LAYOUT = StateLayout(("x", "y", "theta", "i_r", "i_l", "v_y", "eps", "beta", "kappa", "m_radar",
-                            "x_c", "y_c", "theta_c", "theta_k"), angles=("theta", "theta_c", "theta_k"))
-X, Y, TH, IR, IL, VY, EPS, BETA, KAP, MP, XC, YC, THC, THK = range(FUSED_LAYOUT.n)
+                            "x_c", "y_c", "theta_c", "theta_k", "b_k"), angles=("theta", "theta_c", "theta_k"))
+X, Y, TH, IR, IL, VY, EPS, BETA, KAP, MP, XC, YC, THC, THK, BK = range(FUSED_LAYOUT.n)
 N_STATE = FUSED_LAYOUT.n
 STATE_NAMES: tuple[str, ...] = FUSED_LAYOUT.names
 POSE, CLONE = (X, Y, TH), (XC, YC, THC)
@@ -50,6 +50,7 @@ class CameraMeasurement:
     compass_keyed: bool = False
     compass_sigma_rad: float = 0.002
     compass_key_renewed: bool = False  # the frame's pan image is the next keyframe
+    compass_key_sigma_rad: float = 0.0  # std of the error shared by the matches against the new keyframe
 
 
 @dataclass(frozen=True)
@@ -125,13 +126,16 @@ def straight_turn(w: Window) -> Measurement | str | None:
 @dataclass(frozen=True)
 class CompassAngle:
     """(3.13) against the keyframe's heading (``ref`` = theta_k) or the window's (theta_c):
-    atan((1 + kappa) tan(theta - theta_ref)), kappa the pan camera's focal error."""
+    atan((1 + kappa) tan(theta - theta_ref)), kappa the pan camera's focal error; against the
+    keyframe plus b_k, the error every match against that keyframe shares (the keyframe image's
+    own: consecutive matches against one keyframe are not independent, so they cannot average it
+    down; a state reset at each renewal)."""
 
     ref: int
     R: FloatArray
     kind: str = "compass"
     angular: bool = True
-    observes: tuple[int, ...] = (TH, THC, THK, KAP)
+    observes: tuple[int, ...] = (TH, THC, THK, KAP, BK)
 
     def h(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         ref = self.ref
@@ -144,6 +148,9 @@ class CompassAngle:
         H[0, TH] = k * g * (1.0 + tn * tn)
         H[0, ref] = -H[0, TH]
         H[0, KAP] = k * tn
+        if ref == THK:
+            H[0, BK] = 1.0
+            val += x[BK]
         return np.array([val]), H, self.R
 
 
@@ -296,6 +303,7 @@ class FusedParams:
     vo_scale_noise: float = field(default=0.0065, metadata={"range": (0.0, 1.0), "doc": "relative per-frame error of the forward displacement beside the match's: the ground camera's height above the ground it sees changes with the bumps (0.24 px of a 37 px step on the square, 0.31 of 45 on the circle, measured against the oracle)"})
     vo_sigma_second_ratio: float = field(default=4.0, metadata={"range": (0.0, 100.0), "doc": "the std also grows by this times the second-peak ratio above 0.6 (a second peak close to the first: repetitive texture)"})
     vo_sigma_max_px: float = field(default=5.0, metadata={"range": (1e-3, 100.0), "doc": "cap of the match std [px]"})
+    compass_key_sigma_px: float = field(default=0.3, metadata={"range": (0.0, 100.0), "doc": "std of the error every compass match against one keyframe shares [px] (the state b_k, reset at each renewal: consecutive matches against one keyframe are not independent, and treating them so made the heading over-confident, docs/localisation.md \"Consistency\"); 0: matches taken as independent"})
     compass_sigma_px: float = field(default=0.2, metadata={"range": (1e-3, 100.0), "doc": "std of a compass match against its keyframe [px] (0.47-0.65 mrad at f = 300 px measured against the oracle on the square and the circle)"})
     radar_min_speed_mps: float = field(default=0.4, metadata={"range": (0.0, 10.0), "doc": "the radar is used only when its window mean and the encoders' speed exceed this (the book: unusable below 0.4 m/s)"})
     radar_multipath_std: float = field(default=0.03, metadata={"range": (0.0, 1.0), "doc": "relative std of the radar's multipath error (a state: consecutive windows share it); the rest of the message's variance is taken as white"})
