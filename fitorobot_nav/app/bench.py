@@ -256,6 +256,31 @@ def _mpc_config(cfg: Any, n: int) -> Any:
     return dataclasses.replace(cc, params=prm)
 
 
+def _bench_mpc_online_w(design: Any, traj: Any, rng: np.random.Generator, n_steps: int, samples: Samples) -> None:
+    """Issue 25: the N = 10 step with the online W (the filter's pose covariance fed each step, the
+    state tightenings shifted) beside the same step with the fixed W (w_online off)."""
+    import dataclasses
+
+    from fitorobot_nav.core.control.base import SlipEstimate
+    from fitorobot_nav.core.control.tube_mpc import TubeMpcController
+
+    times = 3.0 + (0.35 * np.arange(n_steps + 40)) % (traj.duration - 3.0 - 0.35 * 12)
+    refs = [traj.state(float(t)) for t in times]
+    errs = rng.normal(0, [0.03, 0.02, 0.02], (len(times), 3))
+    sig = np.abs(rng.normal(0.01, 0.003, (len(times), 3)))  # position / heading sigmas of the filter's size
+    for name, online in (("online_w", True), ("fixed_w", False)):
+        d = dataclasses.replace(design, params=dataclasses.replace(design.params, w_online=online))
+        ctrl = TubeMpcController(d, traj.preview)
+        k = itertools.count()
+
+        def step(c: TubeMpcController = ctrl, k: itertools.count[int] = k) -> object:  # type: ignore[type-arg]
+            j = next(k) % len(refs)
+            c.set_localisation_covariance(np.diag(sig[j, :2] ** 2), float(sig[j, 2] ** 2 / 25), float(refs[j].theta))
+            return c.step(errs[j], refs[j], SlipEstimate(0.1, 0.1))
+
+        samples[f"controller.mpc.step.n10.{name}"] = time_calls(step, n_steps)
+
+
 def bench_mpc(quick: bool) -> tuple[Samples, Ratios]:
     """The tube MPC's whole online step (linearisation update from the preview, OSQP QP,
     certificate) at N = 10 and 20, against rebuilding the same QP in cvxpy every step."""
@@ -297,6 +322,7 @@ def bench_mpc(quick: bool) -> tuple[Samples, Ratios]:
             cpu.append((time.thread_time_ns() - c0) / 1e6)
         samples[f"controller.mpc.step.n{n}.thread_cpu"] = cpu
         fallbacks[n] = sum(v for key, v in ctrl.counters.items() if key not in ("osqp", "mismatch_outside_W"))
+    _bench_mpc_online_w(designs[10], traj, rng, n_steps, samples)
     d10 = designs[10]
     v_ref = np.tile([0.6, 0.5], (10, 1))
     errs10 = rng.normal(0, [0.03, 0.02, 0.02], (64, 3))

@@ -396,10 +396,11 @@ def cmd_design_tube_w(args: argparse.Namespace) -> int:
         bad = [v for v in vals if v not in allowed]
         if bad:
             raise ConfigError(f"{key}: {bad[0]!r} is not allowed (allowed: {', '.join(allowed)})")
-    if not 1 <= args.seeds <= 1000 or not 1.0 <= args.margin <= 10.0:
-        raise ConfigError(f"--seeds {args.seeds} must be in [1, 1000] and --margin {args.margin} in [1, 10]")
-    res = main(load_config(args.config), Path(args.out), args.scenarios, args.terrains, list(range(args.seeds)),
-               args.margin)
+    if not 1 <= args.seeds <= 1000 or not 1.0 <= args.margin <= 10.0 or not 0 <= args.first_seed < 2**31:
+        raise ConfigError(f"--seeds {args.seeds} must be in [1, 1000], --first-seed {args.first_seed} in [0, 2^31) "
+                          f"and --margin {args.margin} in [1, 10]")
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    res = main(load_config(args.config), Path(args.out), args.scenarios, args.terrains, seeds, args.margin)
     print(json.dumps({k: res[k] for k in ("rule", "W", "W_rest", "design", "config_values")}, indent=2))
     print(f"  wrote {Path(args.out) / 'w.json'}")
     return 0
@@ -546,7 +547,9 @@ def _add_design(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     d.add_argument("--no-cache", action="store_true", help="solve again even if a cached design matches")
     d.add_argument("--scenarios", nargs="+", default=["circle", "u-shape"], help="tube-w: scenarios")
     d.add_argument("--terrains", nargs="+", default=["sand", "gravel", "grass", "pavement"], help="tube-w: terrains")
-    d.add_argument("--seeds", type=int, default=2, help="tube-w: seeds 0..N-1 per scenario and terrain")
+    d.add_argument("--seeds", type=int, default=2, help="tube-w: N seeds per scenario and terrain")
+    d.add_argument("--first-seed", type=int, default=100, help="tube-w: seeds first..first+N-1 (apart from the "
+                   "acceptance sweeps' 0..19)")
     d.add_argument("--margin", type=float, default=1.2, help="tube-w: W = margin x max |w|")
     d.set_defaults(func=cmd_design)
 

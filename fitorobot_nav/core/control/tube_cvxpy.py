@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fitorobot_nav.core.control.tube_design import TubeDesign, input_bounds, input_rows
+from fitorobot_nav.core.control.tube_design import TubeDesign, input_bounds, input_rows, response_of
 
 FloatArray = NDArray[np.float64]
 
@@ -28,7 +28,7 @@ def _problem(design: TubeDesign, e0: Any, a01: Any, a12: Any, lo: Any, hi: Any, 
     x = cp.Variable((n + 1, 3))
     c = input_rows(design.b)
     q, r = np.diag(prm.q_m), np.diag(prm.r_m)
-    resp = list(prm.track_response)
+    resp = response_of(prm)  # (M, 2) per channel (v, omega)
 
     def commanded(j: int) -> Any:
         """V_j, the body velocity commanded for interval j: R_j - g_j in the horizon, else the past."""
@@ -40,7 +40,7 @@ def _problem(design: TubeDesign, e0: Any, a01: Any, a12: Any, lo: Any, hi: Any, 
         # the tracks' response: applied V~_i = V_i + sum_m c_m (V_{i-m} - V_{i-m-1}); u~_i = R_i - V~_i
         applied = commanded(i)
         for m, cm in enumerate(resp):
-            applied = applied + cm * (commanded(i - m) - commanded(i - m - 1))
+            applied = applied + cp.multiply(cm, commanded(i - m) - commanded(i - m - 1))
         ua = r_body[i] - applied
         cons += [
             x[i + 1, 0] == x[i, 0] + a01[i] * x[i, 1] + ts * ua[0],
@@ -66,7 +66,7 @@ def _data(design: TubeDesign, v_ref: FloatArray) -> tuple[FloatArray, FloatArray
 
 
 def _past(design: TubeDesign, past: FloatArray | None) -> FloatArray:
-    m = len(design.params.track_response) + 1
+    m = len(response_of(design.params)) + 1
     out = np.zeros((m, 2))
     if past is not None:
         k = min(m, len(past))
@@ -98,7 +98,7 @@ class ParametrisedQp:
         self.lo = cp.Parameter((n, 2))
         self.hi = cp.Parameter((n, 2))
         self.r_body = cp.Parameter((n, 2))
-        self.past = cp.Parameter((len(design.params.track_response) + 1, 2))
+        self.past = cp.Parameter((len(response_of(design.params)) + 1, 2))
         self.prob, self.g, self.x = _problem(design, self.e0, self.a01, self.a12, self.lo, self.hi, self.r_body, self.past)
 
     def solve(self, e0: FloatArray, v_ref: FloatArray, past: FloatArray | None = None) -> tuple[FloatArray | None, str]:

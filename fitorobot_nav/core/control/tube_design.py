@@ -68,27 +68,29 @@ class MpcParams:
     rpi_max_iter: int = field(default=100, metadata={"range": (1, 10000), "doc": "pre-set iterations allowed for the terminal set (5.21)"})
     solver_eps: float = field(default=1e-6, metadata={"range": (1e-12, 1e-3), "doc": "OSQP eps_abs = eps_rel (well below the smallest tightening margin)"})
     solver_max_iter: int = field(default=20000, metadata={"range": (10, 10**6), "doc": "OSQP iteration limit"})
-    track_response: tuple[float, ...] = field(default=(-0.08, 0.12, 0.013), metadata={
-        "range": (-1.0, 1.0), "doc": "closed track-speed loops in the prediction: c_m, the interval mean of the tracks' "
-                                     "response to a command step, minus 1, m intervals after the step (per unit step); "
-                                     "[] = the book's instantaneous input (2.28). Fitted on commanded against measured "
-                                     "track speeds (`design tube-lag`; docs/mpc.md)"})
+    track_response: tuple[float, ...] = field(default=(-0.09, 0.125, 0.02), metadata={
+        "range": (-1.0, 1.0), "doc": "closed track-speed loops in the prediction, body speed v: c_m, the interval mean "
+                                     "of the response to a commanded step, minus 1, m intervals after it (per unit "
+                                     "step); [] = the book's instantaneous input (2.28). Least squares on commanded "
+                                     "against measured track speeds (encoders) of circle and U-shape runs (docs/mpc.md)"})
+    track_response_omega: tuple[float, ...] = field(default=(-0.44, -0.04, -0.01), metadata={
+        "range": (-1.0, 1.0), "doc": "the same for the turn rate omega: the tracks under the turning resistance reach "
+                                     "a new differential slowly (first interval 56 %, about a 0.2 s lag)"})
     w_rest: tuple[float, float, float] = field(default=(0.028, 0.0024, 1.0), metadata={
         "range": (0.0, 10.0), "doc": "W at rest [m, m, deg]: the one-step mismatch while the reference and the hold "
-                                     "(zero track speeds) keep the robot still (estimate jitter, the tracks coasting "
-                                     "down); the stopping mode's certificate (docs/mpc.md)"})
+                                     "(zero track speeds) keep the robot still (the estimate settling, the tracks "
+                                     "coasting down); the stopping mode's certificate (docs/mpc.md)"})
     w_online: bool = field(default=True, metadata={"doc": (
-        "W online from the localiser (the book's Section 6.2): each step the state tightenings E - R_i and the "
-        "terminal set Omega - R_N shrink by the box L_k the fused filter's pose covariance gives at "
-        "w_loc_confidence (the true error = the measured one - the localisation error); robust for W, "
-        "probabilistic at that level for L_k (docs/mpc.md)")})
+        "W online from the localiser (the book's Section 6.2): each step the state tightenings E - R_i shrink by "
+        "the box L_k the fused filter's pose covariance gives at w_loc_confidence (the true error = the measured "
+        "one - the localisation error); robust for W, probabilistic at that level for L_k (docs/mpc.md)")})
     w_loc_confidence: float = field(default=0.95, metadata={"range": (0.5, 0.9999), "doc": (
         "joint confidence of the localisation box L_k: per component z sigma with z = Phi^-1((1 + p^(1/3)) / 2) "
         "(Sidak: the box holds a Gaussian error with probability >= p)")})
     stop_steps: int = field(default=10, metadata={"range": (0, 10000), "doc": (
-        "terminal stopping mode (docs/mpc.md): while the horizon's reference leaves v_ref_range below (the start "
-        "and the final stop, down to rest) the tube's ancillary law (5.14) acts alone; its certificate is the "
-        "finite tube over this many steps (speeds in [0, v_ref_range[1]]); 0: no stopping mode")})
+        "terminal stopping mode (docs/mpc.md): while the period's reference is below v_ref_range (the start and the "
+        "final stop, down to rest) u = K_s e (e_x, e_theta) moving and the hold u = 0 at rest; its certificate is "
+        "the finite tube over this many steps from an entry box alpha E; 0: no stopping mode")})
     fallback_solver: str = field(default="clarabel", metadata={"choices": ("clarabel", "piqp"), "doc": "second solver of the defensive chain"})
 
     def __post_init__(self) -> None:
@@ -117,14 +119,25 @@ class MpcParams:
         return np.array([self.w_rest[0], self.w_rest[1], math.radians(self.w_rest[2])])
 
 
-def lag_weights(c: tuple[float, ...] | list[float]) -> FloatArray:
-    """w_0..w_M of the applied input: V~_i = sum_m w_m V_{i-m} for the interval means of the tracks'
-    response c_m (V: commanded body velocities); w_0 = 1 + c_0, w_m = c_m - c_{m-1}, w_M = -c_{M-1}
-    (the weights sum to 1: a held command is applied as it is)."""
-    cc = np.asarray(tuple(c), dtype=float)
-    if cc.size == 0:
-        return np.ones(1)
-    return np.concatenate([[1.0 + cc[0]], np.diff(cc), [-cc[-1]]])
+def lag_weights(c: Any, c_omega: Any = None) -> FloatArray:
+    """(M+1, 2) weights w_m of the applied input per channel (v, omega): V~_i = sum_m w_m V_{i-m}
+    for the interval means of the tracks' response c_m (V: commanded body velocities);
+    w_0 = 1 + c_0, w_m = c_m - c_{m-1}, w_M = -c_{M-1} (each channel's weights sum to 1: a held
+    command is applied as it is). ``c_omega`` None: the same response for both channels."""
+    cv = np.asarray(tuple(c), dtype=float)
+    cw = cv if c_omega is None else np.asarray(tuple(c_omega), dtype=float)
+    m = max(cv.size, cw.size)
+    cc = np.zeros((m, 2))
+    cc[:cv.size, 0], cc[:cw.size, 1] = cv, cw
+    if m == 0:
+        return np.ones((1, 2))
+    return np.vstack([1.0 + cc[:1], np.diff(cc, axis=0), -cc[-1:]])
+
+
+def response_of(params: MpcParams) -> FloatArray:
+    """(M, 2) the tracks' response c_m per channel (v, omega), zero-padded."""
+    w = lag_weights(params.track_response, params.track_response_omega)
+    return np.cumsum(w, axis=0)[:-1] - 1.0
 
 
 def b_matrix(ts: float) -> FloatArray:
@@ -482,4 +495,4 @@ def with_period(params: MpcParams, ts: float) -> MpcParams:
 
 
 __all__ = ["FORMULATION_VERSION", "MpcParams", "TubeDesign", "TubeDesignError", "design_tube_mpc", "input_bounds",
-           "input_rows", "lag_weights", "local_gains", "reachable_sets", "stop_certificate", "stop_gains", "terminal_lmi", "vertex_matrices"]
+           "input_rows", "lag_weights", "local_gains", "response_of", "reachable_sets", "stop_certificate", "stop_gains", "terminal_lmi", "vertex_matrices"]

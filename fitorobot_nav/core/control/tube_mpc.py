@@ -103,7 +103,7 @@ def build_qp(design: TubeDesign) -> QpData:
         vals.append(v)
 
     varying: list[tuple[int, int]] = []
-    wts = lag_weights(prm.track_response)
+    wts = lag_weights(prm.track_response, prm.track_response_omega)
     row = 0
     # x_{i+1} - A_i x_i - B sum_m w_m g_{i-m} = A_0 e0 + B o_0 (i = 0), B o_i (i > 0): the closed track
     # loops apply each interval's command with their step response (track_response; lag_weights)
@@ -112,7 +112,7 @@ def build_qp(design: TubeDesign) -> QpData:
             put(row + a, qd.xi(i + 1) + a, 1.0)
             for c in range(2):
                 if bd[a, c] != 0:
-                    for m, wm in enumerate(wts):
+                    for m, wm in enumerate(wts[:, c]):
                         if i - m >= 0 and wm != 0.0:
                             put(row + a, qd.gi(i - m) + c, -wm * bd[a, c])
         if i > 0:
@@ -197,7 +197,7 @@ def update_qp(qd: QpData, design: TubeDesign, e0: FloatArray, v_ref: FloatArray,
     a0[0, 1], a0[1, 0], a0[1, 2] = ent[0]
     lb, u = qd.lb.copy(), qd.u.copy()
     rhs = a0 @ e0
-    wts = lag_weights(prm.track_response)
+    wts = lag_weights(prm.track_response, prm.track_response_omega)
     if len(wts) > 1:
         off = lag_offsets(wts, body_input(v_ref, design.b), past) @ b_matrix(prm.ts).T  # (N, 3)
         rhs = rhs + off[0]
@@ -386,7 +386,7 @@ class StopMode:
         self.design = design
         self.k = np.asarray(design.stop_gain, dtype=float)
         self.entry = np.asarray(design.stop_entry, dtype=float)
-        self.weights = lag_weights(design.params.track_response)
+        self.weights = lag_weights(design.params.track_response, design.params.track_response_omega)
 
     def step(self, e: FloatArray, v_ref0: FloatArray, past: FloatArray, entering: bool
              ) -> tuple[FloatArray, FloatArray, float | None]:
@@ -446,7 +446,7 @@ class TubeMpcController:
         self._last_slip = tuple(self.prm.nominal_slip)
         # the body velocities this controller commanded (latest first), for the track loops'
         # response in the prediction (track_response); the robot starts at rest
-        self._past = np.zeros((max(len(self.prm.track_response), 1), 2))
+        self._past = np.zeros((max(len(self.prm.track_response), len(self.prm.track_response_omega), 1), 2))
         self._was_stop = False
         self._loc_box: FloatArray | None = None
         self._prev_rest = False
