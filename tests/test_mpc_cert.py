@@ -217,3 +217,29 @@ def test_lmi_design_json_verifies_independently(tmp_path: Path):
     assert worst <= 1e-6  # measured: see docs/lmi.md
     e = np.array(cd["E_half_widths"])
     assert np.all(np.diagonal(s, axis1=1, axis2=2) <= e**2 + 1e-9)
+
+
+# --------------------------------------------------------------------------- what degraded means
+
+
+def test_degraded_means_a_failed_certificate_not_a_statistical_accident():
+    """W a bound: one step outside fails the certificate, named by time, component and size. W a
+    99 % set: 2 of 13 steps outside is not improbable (binomial tail 0.0072 > 1e-3: ok), nor 5 of
+    101 (0.0036); 8 of 101 is (8.8e-6: degraded), and 25 of 1000 (4.2e-5); one rule for every length."""
+    from fitorobot_nav.reporting.health import binomial_tail, certificate_reasons
+
+    worst = {"t_s": 30.45, "step": 88, "component": "x", "ratio_to_W": 1.13, "stop_mode": False}
+
+    def cert(n: int, k: int, level: float) -> dict:
+        return {"mismatch_checked_steps": n, "mismatch_outside_W_steps": k, "W_coverage_level": level,
+                "worst_exceedance": worst if k else None}
+
+    assert binomial_tail(1, 10, 0.1) == pytest.approx(1 - 0.9**10)  # closed form
+    assert binomial_tail(2, 13, 0.01) == pytest.approx(1 - 0.99**13 - 13 * 0.01 * 0.99**12)
+    bound = certificate_reasons(cert(101, 1, 1.0))
+    assert len(bound) == 1 and "t = 30.45 s" in bound[0] and "x 1.13 x W" in bound[0] and "bound" in bound[0]
+    assert certificate_reasons(cert(101, 0, 1.0)) == []
+    assert certificate_reasons(cert(13, 2, 0.99)) == []  # the 5 s run of the issue: 2 of 13
+    assert certificate_reasons(cert(101, 5, 0.99)) == []
+    assert len(certificate_reasons(cert(101, 8, 0.99))) == 1
+    assert len(certificate_reasons(cert(1000, 25, 0.99))) == 1  # 2.5 % outside a 99 % set over a long run

@@ -277,5 +277,10 @@ def test_a_run_reports_its_certificate_and_a_broken_one_degrades_it() -> None:
     assert c["mismatch_inside_W_fraction"] >= 0.90  # measured 0.970 (98 of 101)
     assert c["slip_clipped_steps"] == 0  # the signed box covers the plant's slips
     assert s["status"] == "ok", s["status_reasons"]
+    # a short run is judged by the same rule as a long one (issue 25): degraded only when its steps
+    # outside W break the stated W (a bound: any; a coverage set: improbably many), never for being short
+    from fitorobot_nav.reporting.health import certificate_reasons
+
     short = run(RunOptions(localization="ground-truth", slip_source="oracle", duration=3.0)).summary
-    assert short["status"] == "degraded" and "left W" in short["status_reasons"][-1]
+    expected = "degraded" if certificate_reasons(short["certificate"]) else "ok"
+    assert short["status"] == expected, short["status_reasons"]

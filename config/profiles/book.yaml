@@ -41,3 +41,7 @@ lmi_controller:
 mpc_controller:
   ros__parameters:
     slip_range: [0.0, 0.25]  # the book's slips in [0, 1)
+    # the book's model (2.28): the tracks apply a command at once; W fixed offline (no online part)
+    track_response: []
+    track_response_omega: []
+    w_online: false

@@ -401,7 +401,7 @@ def cmd_design_tube_w(args: argparse.Namespace) -> int:
                           f"and --margin {args.margin} in [1, 10]")
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     res = main(load_config(args.config), Path(args.out), args.scenarios, args.terrains, seeds, args.margin)
-    print(json.dumps({k: res[k] for k in ("rule", "W", "W_rest", "design", "config_values")}, indent=2))
+    print(json.dumps({k: res[k] for k in ("rule", "W", "W_stop", "W_rest", "design", "config_values")}, indent=2))
     print(f"  wrote {Path(args.out) / 'w.json'}")
     return 0
 

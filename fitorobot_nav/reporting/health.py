@@ -1,8 +1,9 @@
 """Is a finished run trustworthy? The run's status from what the evaluation received.
 
 A run whose controller idled on stale or missing inputs (reference, estimate) for most of
-its ticks, or acted on a stale slip estimate most of the time, or whose tube MPC left its
-certificate (the one-step mismatch outside W in more than 10 % of its steps), finishes without error
+its ticks, or acted on a stale slip estimate most of the time, or whose tube MPC's certificate
+failed (W a bound: one step outside; W a coverage set: improbably many steps outside at its level,
+issue 25), finishes without error
 but is not a measurement of the stack: it is marked ``"status": "degraded"`` in
 summary.json with the reasons, the CLI prints them as warnings and exits with status 3.
 """

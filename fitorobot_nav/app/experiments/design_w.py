@@ -29,7 +29,7 @@ from fitorobot_nav.core.control.tube_design import MpcParams, TubeDesignError, d
 from fitorobot_nav.core.models import RobotParams
 
 #: columns of :func:`controller_residuals`' array
-COLUMNS = ("t", "w_x", "w_y", "w_theta", "stop_mode", "from_rest")
+COLUMNS = ("t", "w_x", "w_y", "w_theta", "from_stop", "from_rest")
 
 
 def identify_bound(residuals: np.ndarray, margin: float) -> dict[str, Any]:
@@ -60,7 +60,7 @@ class _Tap:
         if "mismatch_x" not in d:
             return
         self.rows.append((nanoseconds_from_time(m.header.stamp) * 1e-9, float(d["mismatch_x"]), float(d["mismatch_y"]),
-                          float(d["mismatch_t"]), float(d.get("stop_mode", 0.0)), float(d.get("mismatch_from_rest", 0.0))))
+                          float(d["mismatch_t"]), float(d.get("mismatch_from_stop", 0.0)), float(d.get("mismatch_from_rest", 0.0))))
 
 
 def controller_residuals(cfg: Any, scenario: str, terrain: str, seed: int, transport: str = "inproc"
@@ -98,6 +98,26 @@ def design_with(mpc: MpcParams, robot: RobotParams, w: Sequence[float], w_rest: 
             "stop_mode_alpha": rep.get("stop_mode", {}).get("alpha")}
 
 
+def e_scale_needed(mpc: MpcParams, robot: RobotParams, w: Sequence[float], w_rest: Sequence[float] | None,
+                   hi: float = 4.0, tol: float = 0.02) -> float | None:
+    """The smallest factor on E (e_max and e_theta_max together) at which the tube design is feasible
+    with W (bisection; None if not even at ``hi``). 1.0: feasible at the configured E."""
+    def ok(scale: float) -> bool:
+        prm = dataclasses.replace(mpc, e_max=(mpc.e_max[0] * scale, mpc.e_max[1] * scale),
+                                  e_theta_max_deg=mpc.e_theta_max_deg * scale)
+        return design_with(prm, robot, w, w_rest)["status"] == "ok"
+
+    if ok(1.0):
+        return 1.0
+    if not ok(hi):
+        return None
+    lo = 1.0
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if ok(mid) else (mid, hi)
+    return hi
+
+
 def main(cfg: Any, out_dir: Path, scenarios: Sequence[str], terrains: Sequence[str], seeds: Sequence[int],
          margin: float, quiet: bool = False) -> dict[str, Any]:
     from tqdm import tqdm
@@ -105,31 +125,45 @@ def main(cfg: Any, out_dir: Path, scenarios: Sequence[str], terrains: Sequence[s
     mpc = cfg.controller_config("mpc").params
     assert isinstance(mpc, MpcParams)
     runs: list[dict[str, Any]] = []
-    moving, rest = [], []
+    parts: dict[str, list[np.ndarray]] = {"mpc": [], "stop": [], "rest": []}
+    all_rows = []
     jobs = [(sc, te, s) for sc in scenarios for te in terrains for s in seeds]
     for sc, te, s in tqdm(jobs, desc="tube-w", disable=quiet or None):
         rows, summary = controller_residuals(cfg, sc, te, s)
-        mv, rs = rows[rows[:, 5] < 0.5, 1:4], rows[rows[:, 5] >= 0.5, 1:4]
-        moving.append(mv)
-        rest.append(rs)
-        runs.append({"scenario": sc, "terrain": te, "seed": s, "steps": int(len(rows)),
-                     "max_abs_w": np.abs(mv).max(axis=0).tolist() if len(mv) else None,
-                     "max_abs_w_rest": np.abs(rs).max(axis=0).tolist() if len(rs) else None,
-                     "inside_configured_W": (summary.get("certificate") or {}).get("mismatch_inside_W_fraction")})
-    w = identify_bound(np.vstack(moving), margin)
-    w_r = identify_bound(np.vstack(rest), margin) if sum(len(r) for r in rest) else None
-    feas = design_with(mpc, cfg.robot, w["bound"], w_r["bound"] if w_r else None)
+        all_rows.append(rows)
+        sel = {"rest": rows[:, 5] >= 0.5, "stop": (rows[:, 4] >= 0.5) & (rows[:, 5] < 0.5),
+               "mpc": (rows[:, 4] < 0.5) & (rows[:, 5] < 0.5)}
+        entry: dict[str, Any] = {"scenario": sc, "terrain": te, "seed": s, "steps": int(len(rows)),
+                                 "inside_configured_W": (summary.get("certificate") or {}).get("mismatch_inside_W_fraction")}
+        for k, m in sel.items():
+            parts[k].append(rows[m, 1:4])
+            entry[f"max_abs_w_{k}"] = np.abs(rows[m, 1:4]).max(axis=0).tolist() if m.any() else None
+        runs.append(entry)
+    ident = {k: identify_bound(np.vstack(v), margin) if sum(len(x) for x in v) else None for k, v in parts.items()}
+    w, w_s, w_r = ident["mpc"], ident["stop"], ident["rest"]
+    assert w is not None
+    mpc2 = mpc
+    if w_s is not None:
+        mpc2 = dataclasses.replace(mpc, w_stop=(w_s["bound"][0], w_s["bound"][1], math.degrees(w_s["bound"][2])))
+    feas = design_with(mpc2, cfg.robot, w["bound"], w_r["bound"] if w_r else None)
+    feas["E_scale_needed"] = e_scale_needed(mpc2, cfg.robot, w["bound"], w_r["bound"] if w_r else None)
+
+    def deg(x: dict[str, Any] | None) -> list[float] | None:
+        return None if x is None else [x["bound"][0], x["bound"][1], math.degrees(x["bound"][2])]
+
     res = {"rule": f"W = {margin:g} x max |w| per component of the MPC's own one-step mismatch (its prediction, "
-                   "default localisation); W_rest from the steps predicted at rest",
+                   "default localisation), per mode of the predicting step: the MPC (w_max), the stopping mode "
+                   "moving (w_stop), at rest (w_rest)",
            "scenarios": list(scenarios), "terrains": list(terrains), "seeds": list(seeds),
-           "W": w, "W_rest": w_r, "design": feas, "runs": runs,
-           "config_values": {"w_max": [w["bound"][0], w["bound"][1], math.degrees(w["bound"][2])],
-                             "w_rest": None if w_r is None else [w_r["bound"][0], w_r["bound"][1],
-                                                                 math.degrees(w_r["bound"][2])]}}
+           "W": w, "W_stop": w_s, "W_rest": w_r, "design": feas, "runs": runs,
+           "config_values": {"w_max": deg(w), "w_stop": deg(w_s), "w_rest": deg(w_r)}}
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "w.json").write_text(json.dumps(res, indent=1) + "\n")
+    np.savez_compressed(out_dir / "residuals.npz", columns=np.array(COLUMNS), rows=np.vstack(all_rows),
+                        runs=np.array([f"{r['scenario']}/{r['terrain']}/{r['seed']}" for r in runs]),
+                        counts=np.array([len(r) for r in all_rows]))
     return res
 
 
-__all__ = ["COLUMNS", "controller_residuals", "design_with", "identify_bound", "main"]
+__all__ = ["COLUMNS", "controller_residuals", "design_with", "e_scale_needed", "identify_bound", "main"]

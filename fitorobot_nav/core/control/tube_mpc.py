@@ -432,6 +432,7 @@ class TubeMpcController:
         self._c_rows = input_rows(design.b)
         self._w_box = design.params.w_box
         self._w_rest_box = design.params.w_rest_box
+        self._w_stop_box = design.params.w_stop_box
         # the chain's solver levels, in order (tests replace one to force the next)
         self.solvers: list[QpSolver] = [_Osqp(self, warm=True), _Osqp(self, warm=False),
                                         DenseSecondSolver(self.prm.fallback_solver)]
@@ -450,6 +451,7 @@ class TubeMpcController:
         self._was_stop = False
         self._loc_box: FloatArray | None = None
         self._prev_rest = False
+        self._prev_stop = False
         self._stop_count = 0
 
     # ------------------------------------------------------------------ pieces
@@ -624,8 +626,10 @@ class TubeMpcController:
             diag["loc_confidence"] = float(self.prm.w_loc_confidence)
         if self._prev_x1 is not None:
             mis = e - self._prev_x1
-            w_chk = self._w_rest_box if self._prev_rest else self._w_box  # the W of the step that predicted
+            # the W of the step that predicted: the MPC's, the stopping mode's moving, or at rest
+            w_chk = self._w_rest_box if self._prev_rest else (self._w_stop_box if self._prev_stop else self._w_box)
             diag["mismatch_from_rest"] = 1.0 if self._prev_rest else 0.0
+            diag["mismatch_from_stop"] = 1.0 if self._prev_stop else 0.0
             mm = float(np.min(w_chk - np.abs(mis)))
             diag["mismatch_margin"] = mm
             # the residual itself, per component and relative to W (the summary names the worst)
@@ -637,6 +641,7 @@ class TubeMpcController:
                 flags.append("mismatch_outside_W")
         self._prev_x1 = x1 if stop else (None if x is None else x[0].copy())
         self._prev_rest = bool(stop and diag.get("at_rest", 0.0) > 0.5)
+        self._prev_stop = bool(stop)
         for key in ("input", "state", "terminal"):  # the summary keeps maxima: a violation's size
             diag[f"violation_{key}"] = max(0.0, -diag.get(f"margin_{key}", 0.0))
         diag["violation_mismatch"] = max(0.0, -diag.get("mismatch_margin", 0.0))
