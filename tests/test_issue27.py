@@ -238,10 +238,16 @@ def test_rows5_9_10_sigterm_and_ctrl_c_brake_first_and_keep_every_output(sig: st
     import signal
     import time
 
+    from test_foxglove import Client
     from test_supervision import _Launch
 
-    launch = _Launch(tmp_path, 30.0, *(["--on-hang", "wait"] if sig == "SIGTERM" else []))
+    launch = _Launch(tmp_path, 30.0, *(["--on-hang", "wait"] if sig == "SIGTERM" else ["--foxglove", "0"]))
     pid = launch.pid("controller")
+    client = None
+    if sig == "SIGINT":  # row 25: the view of launch --foxglove on the simulated clock
+        url = launch.wait_for(r"live view on (ws://\S+)")[1].group(1)
+        client = Client(url, ("/odom", "/cmd_vel"), {"/odom": 10**6})
+        client.start()
     launch.wait_for(r"all 6 nodes up")
     try:
         if sig == "SIGTERM":
@@ -267,12 +273,28 @@ def test_rows5_9_10_sigterm_and_ctrl_c_brake_first_and_keep_every_output(sig: st
     assert s["status"] == ("terminated" if sig == "SIGTERM" else "interrupted"), s["status_reasons"]
     assert 3.0 < s["sim_time_s"] < 12.0, s["sim_time_s"]
     tr = _trajectory(launch.out)
-    assert tr["t"][-1] == pytest.approx(s["sim_time_s"], abs=0.5)
+    assert s["sim_time_s"] - 1.0 < tr["t"][-1] <= s["sim_time_s"] + 0.05, (tr["t"][-1], s["sim_time_s"])  # to the end
     assert abs(tr["v_x_true"][-1]) < 0.05, tr["v_x_true"][-20:]  # braked before the nodes stopped
     assert (launch.out / "nodes" / "controller.log").is_file() and (launch.out / "nodes" / "plant.log").is_file()
     if sig == "SIGTERM":
         (hang,) = s["hangs"]
         assert hang["node"] == "controller" and hang["resumed"] and hang["longest_silence_s"] > 1.0, hang
+    else:
+        from rosbags.typesys import Stores, get_typestore
+
+        assert client is not None
+        client.done.set()
+        client.join(10)
+        # the server closes with the run: a clean close is no error
+        assert client.error is None or type(client.error).__name__ == "ConnectionClosedOK", client.error
+        store = get_typestore(Stores.ROS2_JAZZY)
+        odom = [(t, store.deserialize_cdr(b, "nav_msgs/msg/Odometry").header.stamp) for t, b in client.got["/odom"]]
+        assert len(odom) > 50, (len(odom), sorted(client.channels), {k: len(v) for k, v in client.got.items()})
+        worst = max(abs(t - (st.sec * 10**9 + st.nanosec)) for t, st in odom)
+        assert worst <= 1_000_000, worst  # log time within 1 ms of the header stamp (was 1.8e9 s off)
+        # no stamp: the launcher's simulated clock (a loaded machine may deliver none before the stop)
+        cmd = [t for t, _ in client.got["/cmd_vel"]]
+        assert all(0 < t <= s["sim_time_s"] * 1e9 + 1e8 for t in cmd), (cmd[:5], sorted(client.channels))
 
 
 def test_row6_a_killed_localiser_never_speeds_the_robot_up_and_it_stops(tmp_path: Path) -> None:
@@ -606,3 +628,44 @@ def test_row23_an_unwritable_home_hints_at_fitorobot_nav_cache(tmp_path: Path, c
                        "--out", str(tmp_path / "o")], capsys)
     assert rc == 2, err
     assert "set FITOROBOT_NAV_CACHE to a writable folder" in err and str(tmp_path / "afile" / "home" / ".cache") in err
+
+
+# ---------------------------------------------------------------- rows 24-26: ROS 2 details
+
+def test_row24_a_foxglove_client_joining_10_s_into_a_run_gets_tf_static() -> None:
+    """Row 24: /tf_static is published once, at the start; the view dropped messages while nobody
+    subscribed, so a client connecting later never got the sensor frames (3D panel)."""
+    import threading
+
+    from rosbags.typesys import Stores, get_typestore
+    from test_foxglove import Client
+
+    from fitorobot_nav.app.launch import RunOptions, run
+    from fitorobot_nav.reporting.foxglove_view import FoxgloveView
+
+    view = FoxgloveView(port=0)
+    client = Client(view.url, ("/tf_static",), {"/tf_static": 2})  # two publishers: the plant, the localiser
+    joined = threading.Event()
+
+    def late_joiner(bus: Any) -> None:
+        node = bus.create_node("late_joiner")
+
+        def at_10_s() -> None:  # the run waits here (in process: one thread) for the late client
+            if not joined.is_set():
+                joined.set()
+                client.start()
+                client.done.wait(30)
+
+        node.create_timer(10.0, at_10_s)
+
+    try:
+        run(RunOptions(duration=11.0, localization="ground-truth", controller="fl"),
+            bus_hooks=[view.attach, late_joiner])
+    finally:
+        view.close()
+    assert joined.is_set() and client.error is None, client.error
+    store = get_typestore(Stores.ROS2_JAZZY)
+    frames = {t.child_frame_id for _, data in client.got["/tf_static"]
+              for t in store.deserialize_cdr(data, "tf2_msgs/msg/TFMessage").transforms}
+    assert {"groundcam", "pancam", "odom"} <= frames, frames
+    assert all(log_time < 1e9 for log_time, _ in client.got["/tf_static"])  # stamped at the start, sent at 10 s

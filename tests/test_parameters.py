@@ -198,13 +198,16 @@ def test_list_get_describe_and_set_as_ros2_param_does(served: tuple[object, obje
     assert other.call(bus, prefixes=["robot"], depth=0).guid == 0x9999
 
     get = Client(dp, "planner", "get_parameters", GetParameters_Request_, GetParameters_Response_, 0x42)
-    r = get.call(bus, names=["rate_hz", "robot.b", "use_sim_time", "mode", "ticks", "q_l", "names", "nope"])
+    r = get.call(bus, names=["rate_hz", "robot.b", "use_sim_time", "mode", "ticks", "q_l", "names"])
     v = r.values
     assert (v[0].type, v[0].double_value) == (DOUBLE, 20.0) and (v[1].type, v[1].double_value) == (DOUBLE, 0.5)
     assert (v[2].type, v[2].bool_value) == (BOOL, True) and (v[3].type, v[3].string_value) == (STRING, "circle")
     assert (v[4].type, v[4].integer_value) == (INTEGER, 7)
     assert (v[5].type, list(v[5].double_array_value)) == (DOUBLE_ARRAY, [1.0, 1.0, 0.1])
-    assert (v[6].type, list(v[6].string_array_value)) == (STRING_ARRAY, ["a", "b"]) and v[7].type == 0  # not set
+    assert (v[6].type, list(v[6].string_array_value)) == (STRING_ARRAY, ["a", "b"])
+    # an undeclared name: rclpy's ParameterService (Jazzy) answers the whole request with no
+    # values (its callback returns node.get_parameters([])), not one NOT_SET value (issue 27 row 26)
+    assert get.call(bus, names=["rate_hz", "nope"]).values == []
 
     desc = Client(dp, "planner", "describe_parameters", DescribeParameters_Request_, DescribeParameters_Response_, 0x43)
     d = desc.call(bus, names=["grid_dt"]).descriptors[0]
@@ -250,3 +253,44 @@ def test_service_message_hashes_equal_rosbags() -> None:
     # the value rosidl generates for GetParameterTypes_Request (rcl_interfaces, Jazzy definitions)
     assert type_hash(rcl.GetParameterTypes_Request) == \
         "RIHS01_87d7ec5ef545d4daa289d500025d31fb2437bc8b8365ca367161c4dac4be33fd"
+
+
+def test_the_heartbeat_period_of_a_launched_node_is_a_listed_parameter(tmp_path: object) -> None:
+    """Issue 27 row 26: heartbeat_period_s is in every node's parameter file (the launcher writes
+    it) but was not a listed parameter: the node runner took it before building the node."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from cyclonedds.domain import DomainParticipant
+
+    from fitorobot_nav.app.launch import RunOptions, build_graph, load_config
+    from fitorobot_nav.app.launcher import HEARTBEAT_PARAMETER, write_parameter_file
+    from fitorobot_nav.runtime.dds import DdsTransport, free_domain
+
+    cfg = load_config()
+    graph = build_graph(RunOptions(transport="dds").resolved(cfg), cfg, use_sim_time=True)
+    spec = next(s for s in graph.nodes if s.kind == "planner")
+    pfile = write_parameter_file(Path(str(tmp_path)) / "planner.yaml", spec.name,
+                                 {**spec.parameters, HEARTBEAT_PARAMETER: 0.25})
+    did = free_domain(seed=2727)
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, ROS_DOMAIN_ID=str(did), PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    node = subprocess.Popen([sys.executable, "-m", "fitorobot_nav", "node", "planner", "--name", spec.name,
+                             "--params-file", str(pfile), "--transport", "dds"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    bus = DdsTransport(domain_id=did, echo_logs=False)  # spun by the client while it waits
+    dp = DomainParticipant(did)
+    try:
+        lst = Client(dp, spec.name, "list_parameters", ListParameters_Request_, ListParameters_Response_, 0x77)
+        names = list(lst.call(bus, prefixes=[], depth=0).result.names)
+        assert HEARTBEAT_PARAMETER in names and "rate_hz" in names, names
+        get = Client(dp, spec.name, "get_parameters", GetParameters_Request_, GetParameters_Response_, 0x78)
+        (v,) = get.call(bus, names=[HEARTBEAT_PARAMETER]).values
+        assert (v.type, v.double_value) == (DOUBLE, 0.25)
+    finally:
+        node.terminate()
+        node.wait(timeout=30)
+        bus.shutdown()
+        dp.__del__()

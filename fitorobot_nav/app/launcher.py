@@ -128,6 +128,9 @@ def node_main(argv: Sequence[str] | None = None) -> int:
     beat = params.pop(HEARTBEAT_PARAMETER, None)
     transport = make_process_transport(args.transport, use_sim_time=bool(params.get("use_sim_time", False)))
     node = transport.create_node(name, params)
+    services = getattr(node, "parameter_services", None)
+    if beat is not None and services is not None:  # in the node's parameter file: listed like the rest
+        services.declare(HEARTBEAT_PARAMETER, float(beat))
     stop = transport.stop
 
     def on_signal(signum: int, frame: Any) -> None:
@@ -405,7 +408,7 @@ class Launch:
             # log times on the simulated clock the launcher drives (as record --use-sim-time)
             self.recorder = _start_recorder(self.bus, self.record, self.run_info, self.say, lambda: self.t_ns)
         for hook in self.bus_hooks:  # e.g. the Foxglove view, on the discovered graph
-            hook(self.bus)
+            _call_hook(hook, self.bus, lambda: self.t_ns)
         return True
 
     def run(self) -> None:
@@ -644,6 +647,21 @@ class Launch:
             # the command timeout, then about 0.6 s (tau 0.25 s) for the brake to bring the tracks to rest
             self.stop_at_ns = min(self.stop_at_ns, self.t_ns + round((timeout + DRAIN_AFTER_TIMEOUT_S) * 1e9))
             self.say(f"[launcher] keeping the clock for the command timeout ({timeout:.2f} s), then stopping the rest")
+
+
+def _call_hook(hook: Callable[..., Any], bus: Any, clock_ns: Callable[[], int]) -> None:
+    """A bus hook; one that takes ``clock_ns`` (the Foxglove view) gets the launcher's simulated
+    clock, which its bus (on the wall clock: it drives /clock) cannot give (issue 27 row 25)."""
+    import inspect
+
+    try:
+        takes = "clock_ns" in inspect.signature(hook).parameters
+    except (TypeError, ValueError):
+        takes = False
+    if takes:
+        hook(bus, clock_ns=clock_ns)
+    else:
+        hook(bus)
 
 
 def run_graph(graph: Any, transport: str, work_dir: Path, record: str | Path | None = None,

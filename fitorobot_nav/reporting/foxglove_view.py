@@ -5,8 +5,12 @@ panels (Image, 3D with /tf, Plot, Raw Messages) show it as they would a ROS 2 ro
 
 The bridge is an ordinary node subscribing to every topic of the graph, like the recorder; it
 only reads, so the run's numbers are unchanged (tests/test_foxglove.py). A message is
-serialised only while a client subscribes to its channel. Log times are the bus clock (the
-simulated time).
+serialised only while a client subscribes to its channel, except on a latched topic (offered
+transient_local, e.g. /tf_static): its last message is kept and sent to each client that
+subscribes later, as a transient-local DDS reader would get it. Log times are the message's
+header stamp (the simulated time it was made: in-process it is the delivery time, across
+processes the stamp is what the launcher's clock cannot give to the millisecond), else the
+bus clock or the ``clock_ns`` the launcher gives (its simulated /clock).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from fitorobot_nav.bags.recorder import graph_topics
 from fitorobot_nav.runtime.api import QoS
 
 DEFAULT_PORT = 8765
+LATCHED_PER_TOPIC = 64  # publishers of one latched topic whose last message is kept
 
 
 class FoxgloveView:
@@ -33,8 +38,12 @@ class FoxgloveView:
             raise ValueError(f"--foxglove port {port} is outside 0..65535")
         self._fg = foxglove
         self.context = foxglove.Context()
+        #: latched channel id -> {publisher: (its last payload, log time)}, sent again to a client
+        #: that subscribes later (as a transient-local reader gets each writer's last sample)
+        self.latched: dict[int, dict[Any, tuple[bytes, int]]] = {}
+        self._by_id: dict[int, Any] = {}
         self.server = foxglove.start_server(name="fitorobot-nav", host=host, port=int(port), context=self.context,
-                                            server_listener=server_listener)
+                                            server_listener=_Listener(self, server_listener))
         self.port: int = int(self.server.port)
         self.host = host
         self.channels: dict[str, Any] = {}
@@ -62,15 +71,64 @@ class FoxgloveView:
             ch = self._fg.Channel(topic, schema=self._fg.Schema(name=name, encoding=encoding, data=data),
                                   message_encoding=ros2.MESSAGE_ENCODING, context=self.context)
             self.channels[topic] = ch
-            node.create_subscription(cls, topic, partial(self._on_message, ch, now), ros2.subscription_qos(offered))
+            self._by_id[ch.id()] = ch
+            latched = any(q.durability == "transient_local" for q in offered)
+            node.create_subscription(cls, topic, partial(self._on_message, ch, now, latched),
+                                     ros2.subscription_qos(offered))
 
-    def _on_message(self, channel: Any, now: Callable[[], int], msg: Any) -> None:
-        if channel.has_sinks():  # a client subscribed
-            channel.log(fm.serialize(msg), log_time=int(now()))
+    def _on_message(self, channel: Any, now: Callable[[], int], latched: bool, msg: Any) -> None:
+        subscribed = channel.has_sinks()
+        if not (subscribed or latched):
+            return
+        stamp = ros2.header_stamp_ns(msg)
+        data, t = fm.serialize(msg), int(now()) if stamp is None else stamp
+        if latched:
+            kept = self.latched.setdefault(channel.id(), {})
+            kept[_publisher(msg)] = (data, t)
+            while len(kept) > LATCHED_PER_TOPIC:
+                kept.pop(next(iter(kept)))
+        if subscribed:  # a client subscribed
+            channel.log(data, log_time=t)
+            self.sent += 1
+
+    def _on_subscribe(self, channel_id: int) -> None:
+        """A client subscribed: a latched channel's last message goes out again (the clients
+        subscribed before get it once more, as after a transient-local writer's re-publish)."""
+        ch = self._by_id.get(channel_id)
+        for data, t in list(self.latched.get(channel_id, {}).values()) if ch is not None else []:
+            ch.log(data, log_time=t)
             self.sent += 1
 
     def close(self) -> None:
         self.server.stop()
+
+
+class _Listener:
+    """The server's callbacks: latched channels on subscribe, then the caller's listener (if any)."""
+
+    def __init__(self, view: FoxgloveView, user: Any) -> None:
+        self._view, self._user = view, user
+
+    def on_subscribe(self, client: Any, channel: Any) -> None:
+        if self._user is not None and hasattr(self._user, "on_subscribe"):
+            self._user.on_subscribe(client, channel)
+        self._view._on_subscribe(int(channel.id))
+
+    def __getattr__(self, name: str) -> Any:  # every other callback: the caller's, or nothing
+        if not name.startswith("on_"):
+            raise AttributeError(name)
+        return getattr(self._user, name, None) or (lambda *a, **k: None)
+
+
+def _publisher(msg: Any) -> Any:
+    """Which publisher a latched message stands for: the DDS writer where the sample says so;
+    in process, for /tf_static (one message per node), its child frames."""
+    info = getattr(msg, "sample_info", None)
+    handle = getattr(info, "publication_handle", None)
+    if handle is not None:
+        return handle
+    transforms = getattr(msg, "transforms", None)
+    return tuple(sorted(t.child_frame_id for t in transforms)) if transforms is not None else None
 
 
 def bag_topics(path: Any) -> dict[str, tuple[type, list[QoS]]]:

@@ -157,17 +157,32 @@ class ParameterServices:
         names, prefixes = list_names(list(self.values), list(req.prefixes), int(req.depth))
         return rcl.ListParameters_Response(result=rcl.ListParametersResult(names=names, prefixes=prefixes))
 
+    def declare(self, name: str, value: Any) -> None:
+        """One more (read-only) parameter: one the node runner takes before the node is built
+        (``heartbeat_period_s``), listed like the others."""
+        self.values = dict(sorted({**self.values, name: value}.items()))
+
+    def _declared(self, names: Any) -> list[str] | None:
+        """The names, or None if one is not declared: then rclpy's ParameterService (Jazzy,
+        rclpy/parameter_service.py) answers get, get_types and describe with an empty list
+        (its Node.get_parameter raises ParameterNotDeclaredException; the callback returns
+        ``node.get_parameters([])``), not one NOT_SET value per name."""
+        names = [str(n) for n in names]
+        return names if all(n in self.values for n in names) else None
+
     def _get(self, req: Any) -> rcl.GetParameters_Response:
-        return rcl.GetParameters_Response(values=[parameter_value(self.values.get(n)) for n in req.names])
+        names = self._declared(req.names) or []
+        return rcl.GetParameters_Response(values=[parameter_value(self.values[n]) for n in names])
 
     def _types(self, req: Any) -> rcl.GetParameterTypes_Response:
-        return rcl.GetParameterTypes_Response(types=[parameter_value(self.values.get(n)).type for n in req.names])
+        names = self._declared(req.names) or []
+        return rcl.GetParameterTypes_Response(types=[parameter_value(self.values[n]).type for n in names])
 
     def _describe(self, req: Any) -> rcl.DescribeParameters_Response:
+        names = self._declared(req.names) or []
         return rcl.DescribeParameters_Response(descriptors=[
-            rcl.ParameterDescriptor(name=n, type=parameter_value(self.values.get(n)).type, read_only=n in self.values,
-                                    description="" if n in self.values else "not declared")
-            for n in req.names])
+            rcl.ParameterDescriptor(name=n, type=parameter_value(self.values[n]).type, read_only=True)
+            for n in names])
 
     def _set(self, req: Any) -> rcl.SetParameters_Response:
         return rcl.SetParameters_Response(results=[
