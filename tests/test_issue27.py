@@ -669,3 +669,64 @@ def test_row24_a_foxglove_client_joining_10_s_into_a_run_gets_tf_static() -> Non
               for t in store.deserialize_cdr(data, "tf2_msgs/msg/TFMessage").transforms}
     assert {"groundcam", "pancam", "odom"} <= frames, frames
     assert all(log_time < 1e9 for log_time, _ in client.got["/tf_static"])  # stamped at the start, sent at 10 s
+
+
+# ---------------------------------------------------------------- row 27: help and docs
+
+def _sub_help(name: str) -> str:
+    import argparse
+
+    p = cli.build_parser()
+    sub = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+    return " ".join(sub.choices[name].format_help().split())
+
+
+def test_row27_help_texts_and_the_readme_synopsis() -> None:
+    import re
+
+    from fitorobot_nav.app.launch import SCENARIOS
+
+    launch = _sub_help("launch")
+    for opt in ("--transport", "--out", "--seed"):  # each with a help text and its default
+        m = re.search(rf"{opt} \S+ (.*?)\(default: ", launch)
+        assert m and len(m.group(1)) > 10, (opt, launch)
+    run = _sub_help("run")
+    assert "(default: ...) (default: )" not in run and "--profile book) (default" not in run, run
+    top = " ".join(cli.build_parser().format_help().split())
+    assert "143" in top and "keeps its summary" in top, top
+    for name in ("run", "launch", "sweep", "design"):
+        text = _sub_help(name)
+        assert "143" in text, name
+        assert "refused with exit 2" in text, name  # --out's warning
+    readme = (ROOT / "README.md").read_text()
+    synopsis = readme[readme.index("## Command line"):readme.index("`fitorobot-nav COMMAND --help`")]
+    for cmd in ("run", "replay", "launch"):
+        line = synopsis[synopsis.index(f"fitorobot-nav {cmd} "):].split("fitorobot-nav ", 2)[1]
+        assert "--foxglove" in line, cmd
+    assert all(s in synopsis for s in SCENARIOS), [s for s in SCENARIOS if s not in synopsis]
+    assert "foxglove.websocket.v1" in _sub_help("run")  # the refused subprotocol is named
+
+
+def test_row27_design_lmi_says_cached_and_bench_shows_progress(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    import fitorobot_nav.reporting.lmi_plots as lmi_plots
+    from fitorobot_nav.app import bench
+
+    def no_figure(design: Any, path: Path) -> Path:  # the figure is not what is tested
+        path.write_bytes(b"")
+        return path
+
+    monkeypatch.setattr(lmi_plots, "plot_lmi_design", no_figure)
+    monkeypatch.setenv("FITOROBOT_NAV_CACHE", str(tmp_path / "cache"))
+    cfg = tmp_path / "common.yaml"  # the common-S design: feasible and solved in about 3 s
+    cfg.write_text("lmi_controller:\n  ros__parameters:\n    lyapunov: common\n    slip_range: [0.0, 0.25]\n")
+    shown = []
+    for k in range(2):
+        rc, out, err = _cli(["design", "lmi", "--config", str(cfg), "--out", str(tmp_path / f"d{k}")], capsys)
+        assert rc == 0, err
+        assert "solving (4.40)" in err
+        shown.append(json.loads(out[:out.rindex("}") + 1]))
+    assert shown[0]["cached"] is False and shown[1]["cached"] is True, shown
+    assert shown[1]["solve_time_s"] == shown[0]["solve_time_s"]  # the original solve's, and said to be cached
+    bench.collect(quick=True, only=("linear",))
+    assert "bench: linear (1/1, 0 s so far)" in capsys.readouterr().err

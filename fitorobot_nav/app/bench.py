@@ -8,12 +8,15 @@ Timings are wall-clock on a shared machine: compare ratios within one run.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import importlib
+import io
 import itertools
 import json
 import math
 import platform
+import sys
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -135,7 +138,8 @@ def bench_experiment_parallel(quick: bool) -> tuple[Samples, Ratios]:
     with tempfile.TemporaryDirectory() as tmp:
         for jobs in (1, n):
             t0 = time.perf_counter()
-            controllers.main(out_dir=Path(tmp) / f"j{jobs}", jobs=jobs, **kw)
+            with contextlib.redirect_stdout(io.StringIO()):  # its table is not the bench's output
+                controllers.main(out_dir=Path(tmp) / f"j{jobs}", jobs=jobs, **kw)
             walls[jobs] = 1000.0 * (time.perf_counter() - t0)
     return ({"experiment.controllers.jobs1.wall": [walls[1]], "experiment.controllers.jobsN.wall": [walls[n]]},
             {"experiment.parallel_speedup": walls[1] / walls[n], "experiment.parallel_jobs": float(n)})
@@ -498,10 +502,13 @@ def collect(quick: bool = False, only: tuple[str, ...] = ()) -> dict:
     """Every provider's entries and ratios (``only``: those providers, by PROVIDERS name)."""
     entries: dict[str, dict[str, float]] = {}
     ratios: dict[str, float] = {}
-    for name, target in PROVIDERS.items():
-        if only and name not in only:
-            continue
-        mod, attr = target.split(":")
+    chosen = [n for n in PROVIDERS if not only or n in only]
+    t0 = time.perf_counter()
+    for k, name in enumerate(chosen):
+        # progress on stderr: the whole bench takes minutes (--quick about 80 s on 2 cores)
+        print(f"bench: {name} ({k + 1}/{len(chosen)}, {time.perf_counter() - t0:.0f} s so far)",
+              file=sys.stderr, flush=True)
+        mod, attr = PROVIDERS[name].split(":")
         samples, rat = getattr(importlib.import_module(mod), attr)(quick)
         for key, vals in samples.items():
             a = np.asarray(vals)

@@ -68,7 +68,9 @@ def _foxglove(args: argparse.Namespace) -> Any:
 
 def _foxglove_arg(p: argparse.ArgumentParser, what: str = "serve every topic live") -> None:
     p.add_argument("--foxglove", type=int, nargs="?", const=8765, default=None, metavar="PORT",
-                   help=f"{what} to Foxglove over WebSocket on localhost (default port 8765)")
+                   help=f"{what} to Foxglove over WebSocket on localhost (default port 8765; 0: any free port). "
+                        "The server speaks the WebSocket subprotocol foxglove.sdk.v1 (Foxglove app 2.x); a "
+                        "client offering only foxglove.websocket.v1 (older clients) is refused")
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -390,12 +392,15 @@ def cmd_design(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)  # validates every section, lmi_controller included
     params = cfg.controller_config("lmi").params  # lmi_controller.ts follows controller.period_s
     with OutputFolder(args.out) as out:  # a new design never sits beside an old figure
+        print("design lmi: solving (4.40) with Clarabel unless the cache holds this design (about 20 s on "
+              "2 cores when it does not)", file=sys.stderr, flush=True)
         with out.writing("design.json and the figures"):
             report = run_design({"lmi_controller": to_mapping(params)}, out_dir=out.path,
                                 cache_dir=None if args.no_cache else cache_dir() / "lmi")
         names = out.written()
         folder = out.commit()
-    keys = ("status", "mu", "solve_time_s", "psi_inside", "state_constraints_ok", "min_eigenvalues")
+    keys = ("status", "cached", "mu", "solve_time_s", "wall_time_s", "psi_inside", "state_constraints_ok",
+            "min_eigenvalues")
     print(json.dumps({k: report.get(k) for k in keys}, indent=2))
     print(_wrote(folder, names))
     if report.get("status") == "optimal":
@@ -413,11 +418,25 @@ def cmd_design(args: argparse.Namespace) -> int:
 
 EXIT_EPILOG = ("Exit status (fitorobot_nav/exitcodes.py): 0 ok; 1 failed (a node died, hung or was duplicated: "
                "summary.json 'status' failed); 2 bad option, parameter or environment; 3 the run finished but is "
-               "marked degraded (its inputs were stale most of the time); 130 interrupted.")
+               "marked degraded (its inputs were stale most of the time) or its bag stopped early; 130 interrupted "
+               "(Ctrl-C); 143 terminated (SIGTERM). launch, and run on dds/rclpy, brake the robot on Ctrl-C or "
+               "SIGTERM and keep summary.json, trajectory.csv and the node logs (status interrupted / terminated); "
+               "an in-process run writes nothing then.")
+OUT_HELP = ("output folder: replaced as a whole when the command finishes, so only a new or empty folder, or one an "
+            "earlier run of ours wrote (it holds a .fitorobot-nav-output marker), is accepted; anything else (., '', "
+            "/, home, a mount point, a git checkout, a folder with other files) is refused with exit 2 before "
+            "anything runs")
 
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """--help shows every option's default (choices are listed by argparse itself)."""
+    """--help shows every option's default (choices are listed by argparse itself), unless
+    the help text already says what the default is."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if "(default" in text or "default:" in text:
+            return text
+        return super()._get_help_string(action)
 
 
 def cmd_design_tube_mpc(args: argparse.Namespace) -> int:
@@ -430,6 +449,8 @@ def cmd_design_tube_mpc(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     with OutputFolder(args.out) as out:  # the same folder rules as every command
+        print("design tube-mpc: designing (W, the terminal set) unless the cache holds this design",
+              file=sys.stderr, flush=True)
         try:
             with out.writing("design.json and the figures"):
                 report = run_design(cfg.controller_config("mpc"), out.path, None if args.no_cache else cache_dir())
@@ -476,12 +497,13 @@ def _add_run(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
                    help="blank the ground camera from START to END s of simulation time (a covered lens; "
                         "plant.cameras.ground_outage_kind: covered|featureless); repeatable, 0 <= START < END; "
                         "sets plant.cameras.ground_outages")
-    r.add_argument("--out", default="out/run", help="output folder (replaced as a whole when the run finishes)")
+    r.add_argument("--out", default="out/run", help=OUT_HELP)
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--record", default=None, metavar="BAG.mcap",
                    help="record every topic to a ROS 2 (rosbag2 MCAP) bag; written as BAG.mcap.part until the run ends")
     r.add_argument("--overwrite", action="store_true", help="--record may replace an existing bag")
-    r.add_argument("--rate", type=float, default=1.0, help="dds/rclpy: sim time per wall second (default 1)")
+    r.add_argument("--rate", type=float, default=1.0,
+                   help="dds/rclpy only: sim time per wall second (refused in-process, which is not paced)")
     _foxglove_arg(r)
     r.set_defaults(func=cmd_run)
 
@@ -491,15 +513,17 @@ def _add_launch(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     from fitorobot_nav.runtime.api import transport_names
 
     la = sub.add_parser("launch", help="start the configured nodes, one process each, with their parameters",
-                        epilog=EXIT_EPILOG)
+                        epilog=EXIT_EPILOG, formatter_class=fmt)
     la.add_argument("--config", default=None, help="YAML overlay on config/default.yaml (ROS 2 parameter layout)")
-    la.add_argument("--transport", default="dds", choices=transport_names())
+    la.add_argument("--transport", default="dds", choices=transport_names(),
+                    help="message transport: dds (Cyclone DDS, one process per node), rclpy (ROS 2), or inproc "
+                         "(every node in this process)")
     la.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the plan + 2 s)")
     la.add_argument("--record", default=None, metavar="BAG.mcap", help="record every topic to an MCAP bag")
-    la.add_argument("--out", default="out/launch")
-    la.add_argument("--seed", type=int, default=0)
+    la.add_argument("--out", default="out/launch", help=OUT_HELP + "; the node logs go to OUT/nodes/")
+    la.add_argument("--seed", type=int, default=0, help="random seed, in [0, 2^32)")
     la.add_argument("--overwrite", action="store_true", help="--record may replace an existing bag")
-    la.add_argument("--rate", type=float, default=1.0, help="sim time per wall second (default 1)")
+    la.add_argument("--rate", type=float, default=1.0, help="sim time per wall second")
     la.add_argument("--lease", type=float, default=1.0,
                     help="a node without a heartbeat for this long (sim s, in [0.1, 60]) is hung")
     la.add_argument("--on-hang", default="fail", choices=("fail", "wait"),
@@ -529,7 +553,7 @@ def _add_replay(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
                     help="localiser method (None: the recorded run's)")
     rp.add_argument("--controller", action="store_true",
                     help="also feed the recorded /reference, /odom and /slip into the recorded run's controller")
-    rp.add_argument("--out", default="out/replay", help="output folder")
+    rp.add_argument("--out", default="out/replay", help=OUT_HELP)
     rp.add_argument("--quiet", action="store_true", help="no progress bar")
     rp.add_argument("--record", default=None, metavar="OUT.mcap",
                     help="record the replayed estimate (/replay/odom, /replay/slip; /cmd_vel with --controller) to a bag")
@@ -546,7 +570,7 @@ def _add_experiment(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
                        epilog="Some experiments take their own options after the name: "
                               "vo-speed [--terrain T ...] [--speeds V ...] [--frames N].")
     e.add_argument("name", choices=tuple(EXPERIMENTS))
-    e.add_argument("--out", default=None, help="output folder (None: out/NAME)")
+    e.add_argument("--out", default=None, help=OUT_HELP + " (default: out/NAME)")
     e.add_argument("--seed", type=int, default=0, help="first random seed, in [0, 2^32)")
     e.add_argument("--jobs", type=int, default=None,
                    help="worker processes for the independent runs, >= 1 (None: the number of cores); "
@@ -565,7 +589,7 @@ def _add_experiment(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
 def _add_bench(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     """The ``bench`` command's options."""
     b = sub.add_parser("bench", help="time the per-step work and whole runs; writes bench.json", formatter_class=fmt)
-    b.add_argument("--out", default="out/bench", help="output folder")
+    b.add_argument("--out", default="out/bench", help=OUT_HELP)
     b.add_argument("--quick", action="store_true", help="fewer repetitions (smoke test)")
     b.add_argument("--only", nargs="+", metavar="PROVIDER", default=None,
                    help="run only these providers (transport linear lmi mpc slip vo fused run cli experiment "
@@ -577,10 +601,12 @@ def _add_design(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     """The ``design`` command's options."""
     d = sub.add_parser("design", help="offline controller design", formatter_class=fmt,
                        epilog="Exit status: 0 a certified design; 2 bad parameters or no design (the diagnosis is "
-                              "printed and written to design.json).")
+                              "printed and written to design.json); 130 interrupted, 143 terminated (nothing written). "
+                              "A design read from the cache says so ('cached': true; solve_time_s is the original "
+                              "solve's).")
     d.add_argument("what", choices=("lmi", "tube-mpc"))
     d.add_argument("--config", default=None, help="YAML overlay (lmi_controller / mpc_controller sections)")
-    d.add_argument("--out", default="out/design", help="output folder (replaced as a whole)")
+    d.add_argument("--out", default="out/design", help=OUT_HELP)
     d.add_argument("--no-cache", action="store_true", help="solve again even if a cached design matches")
     d.set_defaults(func=cmd_design)
 
@@ -588,8 +614,12 @@ def _add_design(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
 def build_parser() -> argparse.ArgumentParser:
     fmt = _HelpFormatter
     p = argparse.ArgumentParser(prog="fitorobot-nav", description="Slip-compensating navigation stack for tracked robots",
-                                epilog="Errors in options or parameters exit with status 2 and a message; "
-                                       "Ctrl-C exits with 130 and writes nothing.", formatter_class=fmt)
+                                epilog="Errors in options or parameters exit with status 2 and a message. "
+                                       "Ctrl-C exits with 130, SIGTERM with 143: an in-process command writes "
+                                       "nothing then and leaves --out as it was; launch (and run on dds/rclpy) "
+                                       "brakes the robot and keeps its summary, trajectory and node logs "
+                                       "(beside a complete earlier output, as OUT.incomplete).",
+                                formatter_class=fmt)
     sub = p.add_subparsers(dest="command", required=True)
     _add_run(sub, fmt)
     _add_launch(sub, fmt)

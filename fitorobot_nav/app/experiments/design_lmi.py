@@ -125,6 +125,9 @@ def run_design(config: Mapping[str, Any] | None, out_dir: Path, cache_dir: Path 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     outcome: LmiSolveOutcome
+    import time
+
+    t0 = time.perf_counter()
     if cache_dir is not None:
         try:
             design = load_or_synthesize(params, box, robot, Path(cache_dir))
@@ -134,10 +137,13 @@ def run_design(config: Mapping[str, Any] | None, out_dir: Path, cache_dir: Path 
             outcome = err.outcome
     else:
         outcome = solve_lmi_design(params, box, robot, diagnose=True)
+    wall = time.perf_counter() - t0
     result: dict[str, Any] = {
         "status": outcome.status,
         "solver": "CLARABEL",
-        "solve_time_s": outcome.solve_time_s,
+        "solve_time_s": outcome.solve_time_s,  # of the solve that made the design (a cached one: the original's)
+        "wall_time_s": wall,
+        "cached": bool(cache_dir is not None and outcome.design is not None and wall < 0.5 * outcome.solve_time_s),
         "params": to_mapping(params),
         "box": {"lo": list(box.lo), "hi": list(box.hi),
                 "order": ["v_r_rf", "v_l_rf", "i_r", "i_l"]},

@@ -14,10 +14,14 @@ def add_sweep_parser(sub: Any, fmt: type[argparse.HelpFormatter]) -> argparse.Ar
                                    "bootstrap intervals and paired comparisons. See docs/sweeps.md; shipped specs "
                                    "are in config/sweeps/.",
                        epilog="Exit status: 0 ok; 2 bad spec or option; 3 finished, but some runs failed (their "
-                              "errors are in the tables); 130 interrupted (finished runs stay in the store: "
-                              "rerun with --resume).")
+                              "errors are in the tables; runs.csv 'reason' says why a run failed or is degraded); "
+                              "130 interrupted, 143 terminated (finished runs stay in the store: rerun with --resume; "
+                              "the worker processes end with the command).")
     s.add_argument("spec", metavar="SPEC.yaml", help="the sweep spec (docs/sweeps.md)")
-    s.add_argument("--out", default="out/sweep", help="output folder (replaced as a whole when the sweep ends)")
+    s.add_argument("--out", default="out/sweep",
+                   help="output folder, replaced as a whole when the sweep ends: only a new or empty folder, or one "
+                        "an earlier run of ours wrote (its .fitorobot-nav-output marker), is accepted; anything else "
+                        "is refused with exit 2 before any run")
     s.add_argument("--jobs", type=int, default=None,
                    help="worker processes, >= 1 (None: every core); with --scheduler local: the LocalCluster's "
                         "workers. Results are identical whatever the executor")
