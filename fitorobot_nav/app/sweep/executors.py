@@ -27,6 +27,23 @@ OnResult = Callable[[Any, dict[str, Any]], None]
 # the same single-threaded BLAS/OpenMP in every worker as a Dask nanny gives its workers
 # (distributed.nanny.pre-spawn-environ), so no executor runs different numeric kernels
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+# A LocalCluster's workers (issue 29: the cluster was 40 % slower than the pool of as many
+# processes; measured in CPU seconds, since this machine's wall clock is shared):
+# - they are forked from this process, which has the stack and Dask imported, rather than
+#   spawned (each spawned worker imported Dask and then the stack: 4-5 s of start-up against
+#   0.6 s); on platforms without fork they are spawned as before. A forked worker keeps this
+#   process's BLAS thread pool, so _SingleThreadedBlas limits it to one thread (threadpoolctl),
+#   as pre-spawn-environ does for spawned ones;
+# - they run without the statistical profiler, which samples the running task's stack every
+#   10 ms from another thread of the worker and only feeds a dashboard (its GIL hand-overs and
+#   stack walks made every run about 30 % dearer: 0.35-0.45 s of CPU per 1.2 s run), and with
+#   the event-loop health check and the system monitor at a slower pace (20 ms and 0.5 s by default).
+LOCAL_WORKER_CONFIG = {
+    "distributed.worker.multiprocessing-method": "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn",
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "500ms",
+    "distributed.admin.system-monitor.interval": "2s",
+}
 
 
 @dataclass
@@ -91,6 +108,21 @@ def _pool(fn: Callable[[Any], dict[str, Any]], tasks: Sequence[Any], on_result: 
     return ExecStats("local", n)
 
 
+def _single_threaded_blas() -> Any:
+    """A Dask worker plugin: BLAS / OpenMP on one thread in the worker (see LOCAL_WORKER_CONFIG)."""
+    from distributed import WorkerPlugin
+
+    class SingleThreadedBlas(WorkerPlugin):
+        name = "fitorobot-single-threaded-blas"
+
+        def setup(self, worker: Any) -> None:
+            from threadpoolctl import threadpool_limits
+
+            self._limits = threadpool_limits(limits=1)  # kept for the worker's life
+
+    return SingleThreadedBlas()
+
+
 def _suspicious_counts(keys: list[str]) -> Callable[..., dict[str, int]]:
     def count(dask_scheduler: Any) -> dict[str, int]:  # runs on the scheduler (cloudpickled by value)
         out = {}
@@ -109,15 +141,21 @@ def _dask(fn: Callable[[Any], dict[str, Any]], tasks: Sequence[Any], on_result: 
 
     from distributed import Client, LocalCluster, as_completed
 
+    import dask
+
     t0 = time.perf_counter()
     cluster = None
     if scheduler == "local":
         n = jobs or default_jobs()
-        # loopback only: the scheduler, the workers and their nannies listen on 127.0.0.1, no dashboard
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address=None, worker_dashboard_address=None, protocol="tcp",
-                               silence_logs=logging.ERROR)
+        # loopback only: the scheduler, the workers and their nannies listen on 127.0.0.1, no dashboard;
+        # the workers without what only a dashboard shows (LOCAL_WORKER_CONFIG, handed to them by
+        # their nannies)
+        with dask.config.set(LOCAL_WORKER_CONFIG):
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   dashboard_address=None, worker_dashboard_address=None, protocol="tcp",
+                                   silence_logs=logging.ERROR)
         client = Client(cluster)
+        client.register_plugin(_single_threaded_blas())
     else:
         try:
             client = Client(scheduler, timeout=30)

@@ -200,6 +200,7 @@ class TrackSoilModel:
         self._x3 = self.x[None, None, :]
         self._mr_ground, self._mr_internal = -self.r_ground, -self.r_internal
         self._cache: tuple[tuple[float, ...], PatchConstants] | None = None
+        self._work: dict[int, tuple[FloatArray, ...]] = {}  # forces' work arrays, by batch size
 
     def prepare(self, sign: FloatArray, factors: FloatArray, theta: float) -> PatchConstants:
         """Per-step constants: the direction each track moves (``sign`` (2,), +1 forward),
@@ -226,14 +227,30 @@ class TrackSoilModel:
         Returns (F, T): F (B, 3) = (F_x, F_y, M_z) on the body, T (B, 2) the ground's
         longitudinal thrust on each track (the motor's load); ``c`` from :meth:`prepare`.
         """
+        # Every value is computed by the same numpy operation, on the same operands and in the
+        # same order as the plain expressions in the comments, so the results are bit for bit
+        # theirs; the work arrays are reused (out=) and the elementwise kernels see one
+        # contiguous broadcast at a time (the step calls this with 6 states, 50-100 times per
+        # simulated second: allocation and broadcasting were a third of its cost).
         veh = self.vehicle
         d, dq, coef, invK = c.d, c.dq, c.coef, c.invK
+        nb = z.shape[0]
+        wk = self._work.get(nb)
+        if wk is None:
+            wk = self._work[nb] = tuple(np.empty((nb, 2, self.x.size)) for _ in range(5))
+        big1, big2, big3, big4, big5 = wk
         zz = z[:, :, None]
         vx, vy, w, V = zz[:, 0:1], zz[:, 1:2], zz[:, 2:3], zz[:, 3:5]
         inv = 1.0 / np.hypot(V, veh.v_cap_mps)
         ux = (vx - V) - w * self._y3  # slip velocity of each element (B, 2, N)
         uy = vy + w * self._x3
-        r = np.hypot(ux * inv * d, (vy * d + w * dq) * inv)  # |j|, the shear displacement
+        # r = hypot(ux * inv * d, (vy * d + w * dq) * inv): |j|, the shear displacement
+        np.multiply(ux * inv, d, out=big1)
+        np.multiply(vy, d, out=big2)
+        np.multiply(w, dq, out=big3)
+        np.add(big2, big3, out=big2)
+        np.multiply(big2, inv, out=big2)
+        r = np.hypot(big1, big2, out=big1)
         # |tau| from the shear displacement; its direction against the slip velocity (Wong &
         # Chiang), averaged exactly over each element: u_y varies linearly along it by
         # omega h while u_x is constant, and the lateral direction flips where u_y = 0, so
@@ -243,9 +260,26 @@ class TrackSoilModel:
         inv_dy = 1.0 / dy
         half = 0.5 * dy
         a, b = uy - half, uy + half
-        g = coef * np.expm1(-r * invK) * inv_dy  # -|tau| dA, over the cell's u_y range
-        ty = g * (np.hypot(m, b) - np.hypot(m, a))  # mean of u_y / |u| over the cell
-        T = (g * ux * (np.arcsinh(b / m) - np.arcsinh(a / m))).sum(-1)  # (B, 2), mean of u_x / |u|
+        # g = coef * expm1(-r * invK) * inv_dy: -|tau| dA, over the cell's u_y range
+        np.negative(r, out=big2)
+        np.multiply(big2, invK, out=big2)
+        np.expm1(big2, out=big2)
+        np.multiply(coef, big2, out=big2)
+        g = np.multiply(big2, inv_dy, out=big2)
+        # ty = g * (hypot(m, b) - hypot(m, a)): the mean of u_y / |u| over the cell
+        np.hypot(m, b, out=big3)
+        np.hypot(m, a, out=big4)
+        np.subtract(big3, big4, out=big3)
+        ty = np.multiply(g, big3, out=big3)
+        # T = (g * ux * (arcsinh(b / m) - arcsinh(a / m))).sum(-1): the mean of u_x / |u|
+        np.divide(b, m, out=big4)
+        np.arcsinh(big4, out=big4)
+        np.divide(a, m, out=big5)
+        np.arcsinh(big5, out=big5)
+        np.subtract(big4, big5, out=big4)
+        np.multiply(g, ux, out=big5)
+        np.multiply(big5, big4, out=big5)
+        T = big5.sum(-1)  # (B, 2)
         Ty = ty.sum(-1)
         # motion resistances: ground (compaction, rolling) against the track's ground
         # speed, internal against the track speed; a smooth sign over resistance_eps
@@ -253,7 +287,7 @@ class TrackSoilModel:
         Vt = z[:, 3:5]
         e = veh.resistance_eps_mps
         TR = T + self._mr_ground * vg / np.hypot(vg, e) + self._mr_internal * Vt / np.hypot(Vt, e)
-        out = np.empty((z.shape[0], 3))
+        out = np.empty((nb, 3))
         sx, sy = c.slope
         out[:, 0] = TR.sum(-1) + sx
         out[:, 1] = Ty.sum(-1) + sy
@@ -312,7 +346,7 @@ class TerramechanicsBody:
         for it in range(1, veh.newton_max_iter + 1):
             J = (R[1:] - r).T * self._inv_h
             dz = np.linalg.solve(J, -r)
-            size = float(np.max(np.abs(dz)))
+            size = float(np.abs(dz).max())
             if size < veh.linear_step_mps:
                 # a small update: the linearly implicit step is accurate (halving the
                 # physics step confirms it); no further residual evaluation
@@ -320,12 +354,12 @@ class TerramechanicsBody:
             # damped Newton: halve the update until the residual decreases (the shear
             # force saturates within mm/s of slip near zero track speed, where a full
             # Newton step overshoots and cycles)
-            n0 = float(np.max(np.abs(r)))
+            n0 = float(np.abs(r).max())
             lam = 1.0
             while True:
                 zt = z + lam * dz
                 Rt = self.residual(zt[None, :] + self._probe, base, gain, v0_new, c)
-                if float(np.max(np.abs(Rt[0]))) < (1.0 - 0.5 * lam) * n0 + 1e-15 or lam < 1.0 / 256:
+                if float(np.abs(Rt[0]).max()) < (1.0 - 0.5 * lam) * n0 + 1e-15 or lam < 1.0 / 256:
                     break
                 lam *= 0.5
             z, R, r = zt, Rt, Rt[0]
@@ -378,8 +412,10 @@ class TerramechanicsPlant:
     def step(self, effort: FloatArray, dt: float | None = None) -> PlantState:
         dt = self.params.dt if dt is None else dt
         s = self.state
-        e = np.clip(np.asarray(effort, dtype=float), -1.0, 1.0)
-        e[~np.isfinite(e)] = 0.0
+        # the effort clipped to [-1, 1] (an infinite one to its bound), a NaN 0: np.clip's
+        # values, in plain floats (this runs every physics step)
+        e = np.array([0.0 if v != v else min(max(v, -1.0), 1.0)
+                      for v in np.asarray(effort, dtype=float).tolist()])
         a = math.exp(-dt / self.params.actuator.tau_s)
         target = self.robot.v_max * e
         v0_new = target + (self._v0 - target) * a
@@ -393,15 +429,17 @@ class TerramechanicsPlant:
         self._z_prev, self._dt_prev = z0, dt
         self.newton_iterations = it
         zm = 0.5 * (z0 + z)  # velocities held over the step (trapezoid)
-        vx, vy, w = float(zm[0]), float(zm[1]), float(zm[2])
+        vx, vy, w = zm[:3].tolist()
         pose = se2_step(s.pose, vx, vy, w, dt)
         self._z, self._v0 = z, v0_new
         hb = 0.5 * self.robot.b
-        slip = np.zeros(2)
+        zl = z.tolist()
+        sl = [0.0, 0.0]
         for j, yj in enumerate((-hb, hb)):
-            V = float(z[3 + j])
+            V = zl[3 + j]
             if abs(V) > 0.05:
-                slip[j] = 1.0 - (float(z[0]) - float(z[2]) * yj) / V
+                sl[j] = 1.0 - (zl[0] - zl[2] * yj) / V
+        slip = np.array(sl)
         self.state = self._state_cls(
             t=s.t + dt, pose=pose, track_speed=z[3:].copy(),
             sprocket_angle=s.sprocket_angle + zm[3:] * (dt / self.robot.rho),
@@ -412,7 +450,7 @@ class TerramechanicsPlant:
 
 def se2_step(q: FloatArray, vx: float, vy: float, w: float, dt: float) -> FloatArray:
     """Exact pose after dt for constant body velocities (v_x, v_y, omega)."""
-    x, y, th = (float(v) for v in q)
+    x, y, th = np.asarray(q, dtype=float).tolist()
     a = w * dt
     if abs(a) < 1e-9:
         dx, dy = vx * dt, vy * dt
