@@ -189,3 +189,34 @@ def test_motion_blur_smooths_along_the_motion(gravel):
     assert gu < 0.4 * gv  # blur length 1.0 * 0.05 * 200 / 0.49 = 20 px along the columns
 
 # Render speed is measured by `fitorobot-nav bench` (vision.frame), not asserted here.
+
+
+def test_warp_inside_the_tile_is_bit_identical_to_the_wrapping_warp(gravel):
+    """The ground render's fast path (cameras._border: BORDER_CONSTANT, IPP off, when the whole
+    footprint lies inside the tile) gives the very pixels of the periodic BORDER_WRAP warp, for
+    the level (affine) and the moving (perspective) camera; both paths are exercised."""
+    from fitorobot_nav.core.sim.cameras import CameraAttitude, _border, _ipp
+
+    cam = GroundCamera(GEO, gravel, CameraEffects.none())
+    rng = np.random.default_rng(7)
+    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    used = {cv2.BORDER_CONSTANT: 0, cv2.BORDER_WRAP: 0}
+    for k in range(120):
+        pose = np.array([rng.uniform(-60, 60), rng.uniform(-60, 60), rng.uniform(-7, 7)])
+        margin = int(rng.integers(0, 9))
+        w, h = GEO.width + 2 * margin, GEO.height + 2 * margin
+        if k % 2:
+            att = CameraAttitude(rng.normal(0, 0.005), rng.normal(0, 0.01), rng.normal(0, 0.01))
+            m = cam.homography(pose, att, margin)
+            warp = cv2.warpPerspective
+        else:
+            m = np.vstack([cam.affine(pose, margin), [0.0, 0.0, 1.0]])
+            warp = cv2.warpAffine
+        border = _border(cam._tile.shape, m, w, h)
+        used[border] += 1
+        mm = m if warp is cv2.warpPerspective else m[:2]
+        ref = warp(cam._tile, mm, (w, h), flags=flags, borderMode=cv2.BORDER_WRAP)
+        with _ipp(border == cv2.BORDER_WRAP):
+            fast = warp(cam._tile, mm, (w, h), flags=flags, borderMode=border)
+        assert np.array_equal(fast, ref), (k, border)
+    assert min(used.values()) >= 20, used  # measured: about 60 % of the views inside the 2048 px tile

@@ -30,7 +30,9 @@ Randomness comes only from the ``numpy.random.Generator`` passed to ``render``.
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from statistics import NormalDist
 
@@ -178,6 +180,38 @@ def _antialiased(tile: U8, ratio: float) -> U8:
     return res
 
 
+def _border(shape: tuple[int, ...], m: NDArray[np.float64], w: int, h: int) -> int:
+    """The border mode for warping a w x h image from the periodic tile by the inverse map ``m``
+    (3x3): BORDER_CONSTANT when the whole footprint lies 2 px inside the tile, else BORDER_WRAP.
+
+    The footprint of the output rectangle is the convex hull of its corners' images (w > 0:
+    the ground is in front of the camera). Inside the tile OpenCV's bilinear warp never reads a
+    border pixel, so both modes give the same image; its own BORDER_CONSTANT path (IPP off, see
+    _ipp) is 3x quicker than its BORDER_WRAP path (0.21 against 0.63 ms of CPU for the ground
+    camera's 330 x 250 view); IPP's constant-border warp rounds differently (off by 1 grey level
+    in some pixels), so it is not used. tests/test_cameras.py checks the identity."""
+    c = np.array([[0.0, 0.0, 1.0], [w - 1.0, 0.0, 1.0], [0.0, h - 1.0, 1.0], [w - 1.0, h - 1.0, 1.0]]) @ m.T
+    if not np.all(c[:, 2] > 0):
+        return int(cv2.BORDER_WRAP)
+    xy = c[:, :2] / c[:, 2:]
+    inside = xy.min() >= 2.0 and xy[:, 0].max() <= shape[1] - 3.0 and xy[:, 1].max() <= shape[0] - 3.0
+    return int(cv2.BORDER_CONSTANT if inside else cv2.BORDER_WRAP)
+
+
+@contextlib.contextmanager
+def _ipp(on: bool) -> Iterator[None]:
+    """OpenCV's IPP dispatch on or off for this thread (cv2.ipp.setUseIPP is thread-local), restored after."""
+    before = cv2.ipp.useIPP()
+    if before == on:
+        yield
+        return
+    cv2.ipp.setUseIPP(on)
+    try:
+        yield
+    finally:
+        cv2.ipp.setUseIPP(before)
+
+
 def _soft_step(x: NDArray[np.float64], soft: float) -> NDArray[np.float64]:
     return np.clip(0.5 + x / soft, 0.0, 1.0)
 
@@ -322,11 +356,17 @@ class GroundCamera:
         margin = int(math.ceil(max(lu, lv) / 2.0)) + 1 if (lu > 1 or lv > 1) else 0
         w, h = g.width + 2 * margin, g.height + 2 * margin
         if attitude is None:
-            img8 = cv2.warpAffine(self._tile, self.affine(pose, margin), (w, h),
-                                  flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_WRAP)
+            m = self.affine(pose, margin)
+            border = _border(self._tile.shape, np.vstack([m, [0.0, 0.0, 1.0]]), w, h)
+            with _ipp(border == cv2.BORDER_WRAP):
+                img8 = cv2.warpAffine(self._tile, m, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                      borderMode=border)
         else:
-            img8 = cv2.warpPerspective(self._tile, self.homography(pose, attitude, margin), (w, h),
-                                       flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_WRAP)
+            m = self.homography(pose, attitude, margin)
+            border = _border(self._tile.shape, m, w, h)
+            with _ipp(border == cv2.BORDER_WRAP):
+                img8 = cv2.warpPerspective(self._tile, m, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                           borderMode=border)
         if not (margin or e.noise or e.illumination or e.gain_flicker_std > 0 or e.world_shadows
                 or e.body_shadow or e.featureless_patches):
             return np.asarray(img8, dtype=np.uint8)
