@@ -470,6 +470,216 @@ def bench_plant(quick: bool) -> tuple[Samples, Ratios]:
                                                         / np.median(samples["plant.kinematic.step"]))}
 
 
+class _PartTimer:
+    """Exclusive wall time per part of the simulation loop: every timer and subscription
+    callback of the in-process bus, and named methods inside them, wrapped; a callee's time is
+    its own part, not its caller's (a stack of running parts)."""
+
+    def __init__(self) -> None:
+        self.ns: dict[str, int] = {}
+        self.calls: dict[str, int] = {}
+        self._stack: list[list[int]] = []
+
+    def wrap(self, part: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        ns, calls, stack, clock = self.ns, self.calls, self._stack, time.perf_counter_ns
+        ns.setdefault(part, 0)
+        calls.setdefault(part, 0)
+
+        def timed(*a: Any, **k: Any) -> Any:
+            frame = [0]  # the callees' time
+            stack.append(frame)
+            t0 = clock()
+            try:
+                return fn(*a, **k)
+            finally:
+                dt = clock() - t0
+                stack.pop()
+                ns[part] += dt - frame[0]
+                calls[part] += 1
+                if stack:
+                    stack[-1][0] += dt
+        return timed
+
+
+# the parts of the default run timed inside the loop: (node attribute path, method, part);
+# a path missing on another configuration is skipped
+_INNER_PARTS = (
+    ("plant.plant", "step", "plant.terramechanics_step"),
+    ("plant.cameras", "measure", "plant.cameras_render"),
+    ("plant.cameras", "advance", "plant.suspension"),
+    ("plant", "_publish_imu", "plant.imu"),
+    ("localiser.fused.vo", "update", "localiser.vo"),
+    ("localiser.fused.filter", "on_encoders", "localiser.fused_predict"),
+    ("localiser.fused.filter", "close_window", "localiser.fused_window"),
+    ("controller.controller", "step", "controller.step"),
+)
+
+
+def _attribute(obj: Any, path: str) -> Any:
+    for name in path.split("."):
+        obj = getattr(obj, name, None)
+        if obj is None:
+            return None
+    return obj
+
+
+def loop_parts(options: Any = None) -> tuple[dict[str, float], dict[str, int], float, float]:
+    """One default run (or ``options``) with every bus callback and the _INNER_PARTS timed:
+    (ms per simulated second by part, calls by part, the loop's wall time [s], simulated [s]).
+    The part "bus_and_executor" is the loop less every timed part: the in-process bus's
+    queueing and delivery, the timer heap, and this instrumentation's own wrappers."""
+    from fitorobot_nav.app.launch import RunOptions, run
+
+    pt = _PartTimer()
+    nodes: dict[str, Any] = {}
+
+    def hook(bus: Any) -> None:
+        for _, _, timer in bus._heap:
+            timer.callback = pt.wrap(f"{timer.node}.timer", timer.callback)
+        for topic, subs in bus._subs.items():
+            for sub in subs:
+                sub.callback = pt.wrap(f"{sub.node}.on{topic.replace('/', '.')}", sub.callback)
+        for path, meth, part in _INNER_PARTS:
+            obj = _attribute(nodes, path) if "." in path else nodes.get(path)
+            if obj is not None and hasattr(obj, meth):
+                setattr(obj, meth, pt.wrap(part, getattr(obj, meth)))
+
+    class _Nodes(dict):  # type: ignore[type-arg]
+        """nodes_out with attribute access for _attribute."""
+
+        def __getattr__(self, name: str) -> Any:
+            return self.get(name)
+
+    nodes = _Nodes()
+    r = run(options or RunOptions(), bus_hooks=(hook,), nodes_out=nodes)
+    wall, sim = float(r.summary["wall_time_s"]), float(r.summary["sim_time_s"])
+    per_s = {k: v / 1e6 / sim for k, v in pt.ns.items() if pt.calls[k]}
+    per_s["bus_and_executor"] = 1000.0 * wall / sim - sum(per_s.values())
+    return per_s, {k: n for k, n in pt.calls.items() if n}, wall, sim
+
+
+def _bus_message_cost(n: int) -> list[float]:
+    """ms per message through the in-process bus: an Odometry published by one node and
+    delivered to another's subscribe_finite callback (the NaN/inf check, a no-op callback)."""
+    from fitorobot_msgs_py import Odometry
+    from fitorobot_nav.nodes.common import RejectCounter, odometry_msg, subscribe_finite
+    from fitorobot_nav.runtime.inproc import InProcTransport
+
+    bus = InProcTransport(clock_rate_hz=0.0)
+    pub = bus.create_node("a").create_publisher(Odometry, "/x")
+    subscribe_finite(bus.create_node("b"), Odometry, "/x", lambda m: None, RejectCounter())
+    msg = odometry_msg(1.0, np.zeros(3), 0.5, 0.1)
+
+    def one() -> None:
+        pub.publish(msg)
+        bus._drain()
+
+    return time_calls(one, n)
+
+
+def bench_loop(quick: bool) -> tuple[Samples, Ratios]:
+    """Where the default run's loop time goes (issue 29; docs/performance.md):
+    ``loop.ms_per_sim_s.<part>`` from one run with every callback timed (loop_parts), the
+    per-call entries of what the other providers do not time (a camera frame pair, the
+    suspension and the IMU per physics step, one bus message, the evaluation node's handling
+    of a physics step's messages), and ``loop.bench_parts_over_loop``: the per-call entries of
+    this and the other providers times their calls per simulated second, summed, over the
+    uninstrumented loop (the table adds up when it is near 1)."""
+    from fitorobot_msgs_py import JointState, Odometry, SlipEstimate
+    from fitorobot_nav.app.launch import RunOptions, load_config, run
+    from fitorobot_nav.core.sim.camera_rig import CameraRig, make_scene
+    from fitorobot_nav.core.sim.imu import Gyro
+    from fitorobot_nav.core.sim.plant import PlantState
+    from fitorobot_nav.core.vision import VOParams
+    from fitorobot_nav.nodes.common import joint_state_msg, odometry_msg
+    from fitorobot_nav.nodes.evaluation_node import EvaluationNode, EvaluationParams
+    from fitorobot_nav.runtime.inproc import InProcTransport
+
+    cfg = load_config()
+    n = 100 if quick else 1000
+    samples: Samples = {}
+    # a camera frame pair as the plant renders it (suspension on: the perspective ground view)
+    vo = VOParams()
+    rig = CameraRig(cfg.plant.cameras, vo.ground_camera, vo.pan_camera, make_scene("gravel", cfg.plant.cameras),
+                    cfg.robot.b)
+    rng = np.random.Generator(np.random.PCG64(6))
+    v, w, dt = 0.45, 0.2, cfg.plant.plant.dt
+    states = [PlantState(t=k * dt, pose=np.array([v * dt * k, 0.0, w * dt * k]), track_speed=np.array([v, v]),
+                         sprocket_angle=np.zeros(2), slip=np.zeros(2)) for k in range(400)]
+    k = itertools.count()
+    samples["plant.suspension.step"] = time_calls(lambda: rig.advance(states[next(k) % 400], dt), n)
+    samples["plant.cameras.frame_pair"] = time_calls(lambda: rig.measure(states[next(k) % 400], rng),
+                                                     n // 10, warmup=5)
+    # the IMU of one physics step: its samples and their /imu messages (plant_node._publish_imu)
+    from fitorobot_nav.nodes.plant_node import PlantNode, PlantNodeParams, plant_generators
+
+    bus = InProcTransport(clock_rate_hz=0.0)
+    gens = plant_generators(0)
+    pn = PlantNode(bus.create_node("plant"), PlantNodeParams(gyro=cfg.plant.gyro), cfg.robot, load_terrain_default(),
+                   gens[0], gyro_rng=gens[3])
+    assert isinstance(pn.gyro, Gyro)
+
+    def imu() -> None:
+        pn._publish_imu(0.2)
+        bus._queue.clear()
+
+    samples["plant.imu.step"] = time_calls(imu, n)
+    samples["bus.inproc.message"] = _bus_message_cost(n)
+    # the evaluation node's share of one physics step: the four 50 Hz messages it stores
+    ebus = InProcTransport(clock_rate_hz=0.0)
+    EvaluationNode(ebus.create_node("evaluation"), EvaluationParams(), cfg.robot)
+    src = ebus.create_node("src")
+    pubs = {t: src.create_publisher(c, t) for t, c in (("/ground_truth/odom", Odometry), ("/odom", Odometry),
+                                                      ("/ground_truth/slip", SlipEstimate),
+                                                      ("/joint_states", JointState))}
+    tick = itertools.count(1)
+
+    def evaluation() -> None:
+        t = 0.02 * next(tick)
+        pubs["/ground_truth/odom"].publish(odometry_msg(t, np.zeros(3), 0.5, 0.1, frame_id="world"))
+        pubs["/odom"].publish(odometry_msg(t, np.zeros(3), 0.5, 0.1, pose_var=(1e-4, 1e-4, 1e-5)))
+        pubs["/ground_truth/slip"].publish(SlipEstimate(slip_right=0.05, slip_left=-0.04, valid=True))
+        pubs["/joint_states"].publish(joint_state_msg(t, np.zeros(2), np.zeros(2)))
+        ebus._drain()
+
+    samples["evaluation.step"] = time_calls(evaluation, n)
+    # the default run: uninstrumented (its loop), then with every part timed
+    run(RunOptions(duration=3.0))
+    plain = run(RunOptions())
+    wall, sim = float(plain.summary["wall_time_s"]), float(plain.summary["sim_time_s"])
+    per_s, calls, wall_timed, _ = loop_parts()
+    ratios: Ratios = {f"loop.ms_per_sim_s.{part}": ms for part, ms in per_s.items()}
+    ratios["loop.ms_per_sim_s"] = 1000.0 * wall / sim
+    ratios["loop.instrumented_over_plain"] = wall_timed / wall
+    # calls per simulated second, from the instrumented run
+    for part, c in calls.items():
+        ratios[f"loop.calls_per_sim_s.{part}"] = c / sim
+    # messages delivered to subscriptions (each one went through the bus once per subscriber)
+    ratios["loop.calls_per_sim_s.messages"] = sum(c for part, c in calls.items() if ": /" in part) / sim
+    return samples, ratios
+
+
+def load_terrain_default() -> Any:
+    from fitorobot_nav.app.launch import load_terrain
+
+    return load_terrain("gravel")
+
+
+# (entry, calls per simulated second: a loop part's rate, or a number) whose sum over the
+# measured loop is loop.bench_parts_over_loop (when every entry is in the bench run)
+BENCH_PARTS: tuple[tuple[str, str | float], ...] = (
+    ("plant.step", "plant.timer"),
+    ("plant.cameras.frame_pair", "plant.cameras_render"),
+    ("plant.suspension.step", "plant.timer"),
+    ("plant.imu.step", "plant.timer"),
+    ("vo.frame_pair", "plant.cameras_render"),
+    ("localiser.fused.step", "plant.cameras_render"),
+    ("controller.mpc.step.n10", "controller.step"),
+    ("bus.inproc.message", "messages"),
+    ("evaluation.step", "plant.timer"),
+)
+
+
 # name -> "module:function(quick) -> (samples, ratios)"
 PROVIDERS: Mapping[str, str] = {
     "transport": "fitorobot_nav.runtime.bench_transport:bench_transports",
@@ -485,6 +695,7 @@ PROVIDERS: Mapping[str, str] = {
     "sweep": "fitorobot_nav.app.bench:bench_sweep",
     "plant": "fitorobot_nav.app.bench:bench_plant",
     "replay": "fitorobot_nav.app.bench:bench_replay",
+    "loop": "fitorobot_nav.app.bench:bench_loop",
 }
 
 
@@ -510,6 +721,15 @@ def collect(quick: bool = False, only: tuple[str, ...] = ()) -> dict:
     for key, (num, den) in CROSS_RATIOS.items():
         if num in entries and den in entries:
             ratios[key] = entries[num]["median_ms"] / entries[den]["median_ms"]
+    parts: list[tuple[float, float]] = []
+    for entry, part in BENCH_PARTS:
+        rate = part if isinstance(part, float) else ratios.get(f"loop.calls_per_sim_s.{part}")
+        if entry in entries and rate is not None:
+            parts.append((entries[entry]["median_ms"], float(rate)))
+    if "loop.ms_per_sim_s" in ratios and len(parts) == len(BENCH_PARTS):
+        total = sum(ms * rate for ms, rate in parts)
+        ratios["loop.bench_parts_ms_per_sim_s"] = total
+        ratios["loop.bench_parts_over_loop"] = total / ratios["loop.ms_per_sim_s"]
     return {"entries": entries, "ratios": ratios,
             "machine": {"python": platform.python_version(), "processor": platform.machine()}}
 

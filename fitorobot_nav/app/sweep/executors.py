@@ -139,9 +139,8 @@ def _dask(fn: Callable[[Any], dict[str, Any]], tasks: Sequence[Any], on_result: 
     import logging
     import time
 
-    from distributed import Client, LocalCluster, as_completed
-
     import dask
+    from distributed import Client, LocalCluster, as_completed
 
     t0 = time.perf_counter()
     cluster = None
