@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fitorobot_msgs_py import Image, Imu, JointState, Odometry, SlipEstimate, TwistWithCovarianceStamped
+from fitorobot_msgs_py import Image, Imu, JointState, Odometry, SlipEstimate, TwistWithCovarianceStamped, Vector3
 from fitorobot_nav.core.frames import BASE_LINK, BASE_LINK_TRUE, RigidTransform, sensor_mounts
 from fitorobot_nav.core.models import RobotParams
 from fitorobot_nav.core.sim.camera_rig import CameraRig, CameraRigParams, make_scene
@@ -180,13 +180,15 @@ class PlantNode:
         self._omega_prev = omega
         var = self.gyro.sample_std ** 2
         t_end = self.node.now()
-        for k in range(n):
-            msg = Imu(header=header(t_end - (n - 1 - k) * dt / n, "imu"))
-            msg.orientation_covariance[0] = -1.0  # no orientation
-            msg.linear_acceleration_covariance[0] = -1.0  # no accelerometer simulated
-            msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = (float(c) for c in rates[k])
-            msg.angular_velocity_covariance[0] = msg.angular_velocity_covariance[4] = msg.angular_velocity_covariance[8] = var
-            self.pub_imu.publish(msg)
+        # every field given to the constructor (the same message as filling in the defaults:
+        # 100 of them per simulated second)
+        for k, (x, y, z) in enumerate(rates.tolist()):
+            self.pub_imu.publish(Imu(
+                header=header(t_end - (n - 1 - k) * dt / n, "imu"),
+                orientation_covariance=[-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],  # no orientation
+                angular_velocity=Vector3(x, y, z),
+                angular_velocity_covariance=[var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, var],
+                linear_acceleration_covariance=[-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]))  # no accelerometer
 
 
 def _slip_msg(t: float, slip: np.ndarray, valid: bool) -> SlipEstimate:

@@ -86,7 +86,11 @@ class OdometryWithTf:
         self.pub.publish(msg)
         if self.tf_static is not None and not self.tf_static.sent:
             self.tf_static.send(sec_from_time(msg.header.stamp), self.static)
-        self.tf.send(odometry_transform(msg, self.child))
+        # the transform only for a listener: nothing else can see it (a recorder or a tf
+        # listener subscribes; a backend without the count always sends), as the clock does
+        count = getattr(self.tf.pub, "get_subscription_count", None)
+        if count is None or count() > 0:
+            self.tf.send(odometry_transform(msg, self.child))
 
     def destroy(self) -> None:
         self.pub.destroy()

@@ -61,6 +61,10 @@ class _Publisher:
             raise TypeError(f"{self.topic}: expected {self.msg_type.__name__}, got {type(msg).__name__}")
         self._bus._publish(self, msg)
 
+    def get_subscription_count(self) -> int:
+        """Live subscriptions on this publisher's topic (rclpy's Publisher.get_subscription_count)."""
+        return sum(1 for s in self._bus._subs.get(self.topic, ()) if s.alive)
+
     def destroy(self) -> None:
         if self.alive:
             self.alive = False
