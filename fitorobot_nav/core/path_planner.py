@@ -118,11 +118,12 @@ def _arc_radius(defl: float, avail: float, lim: PathLimits) -> tuple[float, bool
     return max(r_min, min(r_fit, r_tol)), r_fit >= r_min
 
 
-GOAL_RADIUS_FACTOR = 1.2
+#: Dubins radii tried for a goal, in units of min_radius_m (the first whose curve ends on the goal)
+GOAL_RADIUS_FACTORS = (1.2, 1.5, 2.0, 3.0)
 
 #: the arcs are laid out at min_radius_m times this: the final similarity transform that
 #: puts the curve's end on the last waypoint scales the curvature by a fraction of it
-RADIUS_MARGIN = 1.02
+RADIUS_MARGIN = 1.05
 
 
 def _arc_pieces(pts: FloatArray, lim: PathLimits, protected: frozenset[int]) -> tuple[
@@ -166,6 +167,10 @@ def _arc_pieces(pts: FloatArray, lim: PathLimits, protected: frozenset[int]) -> 
                         f"a turn of {math.degrees(d_w):.0f} deg that needs a radius below min_radius_m = "
                         f"{lim.min_radius_m:g} m within its legs"))
         del keep[worst]
+        kp = pts[keep]
+        if np.any(np.hypot(*np.diff(kp, axis=0).T) < 1e-6):
+            raise PathError(keep[worst - 1], "the path turns back onto itself here (a reversal: the robot "
+                                             "drives forward only)")
     pieces: list[tuple[float, float]] = []
     prev_t = 0.0
     for k in range(len(leg)):
@@ -233,7 +238,7 @@ def _integrate(s: FloatArray, kap: FloatArray, origin: tuple[float, float, float
 
 def _bend_end(s: FloatArray, kap: FloatArray, origin: tuple[float, float, float],
               end: tuple[float, float, float], lim: PathLimits) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """A re-plan keeps its start (pose, curvature): its end is put on ``end`` (x, y and
+    """Keeping the start (pose, curvature), the end is put on ``end`` (x, y and
     heading) by adding three smooth curvature terms that vanish at both ends, u(1 - u),
     u(1 - u)(1 - 2u), u^2 (1 - u)^2 with u = s / S, their weights by Gauss-Newton. Kept
     only if the curvature stays within 1 / min_radius."""
@@ -261,15 +266,16 @@ def _bend_end(s: FloatArray, kap: FloatArray, origin: tuple[float, float, float]
 
 
 def _fit_end(s: FloatArray, x: FloatArray, y: FloatArray, th: FloatArray, kap: FloatArray,
-             end: tuple[float, float]) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+             end: tuple[float, float]) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray] | None:
     """The similarity transform about the start point (rotation, uniform scale) that puts
     the curve's end on ``end``: the filter's shortcuts through the corners leave it a few
-    cm off; the curvature scales by the inverse of the (near-1) scale."""
+    cm off; the curvature scales by the inverse of the (near-1) scale. None when the end
+    is near the start or the error is large against the chord (ill-conditioned)."""
     x0, y0 = x[0], y[0]
     a = complex(x[-1] - x0, y[-1] - y0)
     bb = complex(end[0] - x0, end[1] - y0)
-    if abs(a) < 1e-9:
-        return s, x, y, th, kap
+    if abs(a) < 1e-9 or abs(a - bb) > 0.1 * abs(a):
+        return None
     z = bb / a
     scale, rot = abs(z), math.atan2(z.imag, z.real)
     p = (np.asarray(x - x0) + 1j * np.asarray(y - y0)) * z
@@ -282,6 +288,8 @@ def _speed_profile(s: FloatArray, kap: FloatArray, v_user: FloatArray, lim: Path
     v_lim = np.minimum(v_user, lim.speed_mps)
     v_lim = np.minimum(v_lim, lim.track_speed_max_mps / (1.0 + ak * b / 2.0))
     v_lim = np.minimum(v_lim, np.sqrt(lim.lateral_accel_mps2 / np.maximum(ak, 1e-12)))
+    # a re-plan starting faster than its limits slows down at decel_mps2 rather than at once
+    v_lim = np.maximum(v_lim, np.sqrt(np.maximum(v0 * v0 - 2.0 * lim.decel_mps2 * s, 0.0)))
     v = v_lim.copy()
     v[0] = v0
     v[-1] = 0.0
@@ -307,8 +315,14 @@ def _time_grid(s: FloatArray, v: FloatArray, th: FloatArray, start: tuple[float,
     grid = np.append(grid, t_end) if t_end - grid[-1] > 1e-9 else grid
     if len(grid) < 2:
         grid = np.array([0.0, t_end])
-    sg = np.interp(grid, t, s)
-    thg = np.interp(grid, t, th)
+    # s(t) exactly for the constant acceleration of each sample interval (v^2 linear in s),
+    # so the cells' mean speeds keep the acceleration limit even near rest
+    i = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, len(dti) - 1)
+    tau = grid - t[i]
+    acc = (v[i + 1] - v[i]) / dti[i]
+    sg = np.minimum(s[i] + v[i] * tau + 0.5 * acc * tau * tau, s[i + 1])
+    sg[-1] = s[-1]
+    thg = np.interp(sg, s, th)
     cell = np.diff(grid)
     vk = np.diff(sg) / cell
     wk = np.diff(thg) / cell
@@ -384,10 +398,18 @@ def plan_path(points: FloatArray, limits: PathLimits, b: float, dt: float = 0.01
     if origin is None:
         origin = (float(kp[0, 0]), float(kp[0, 1]), math.atan2(kp[1, 1] - kp[0, 1], kp[1, 0] - kp[0, 0]))
     s, x, y, th, kap = _curve(pieces, origin, limits, kappa0)
-    if start is None:
-        s, x, y, th, kap = _fit_end(s, x, y, th, kap, (float(kp[-1, 0]), float(kp[-1, 1])))
+    # the end: the last waypoint, along the last leg (the filter spills a corner's turn past
+    # the end when that corner is within half a transition length of it)
+    leg = math.atan2(kp[-1, 1] - kp[-2, 1], kp[-1, 0] - kp[-2, 0])
+    end = (float(kp[-1, 0]), float(kp[-1, 1]), float(th[-1] + math.remainder(leg - th[-1], 2 * math.pi)))
+    fitted = _fit_end(s, x, y, th, kap, end[:2]) if start is None else None
+    if fitted is not None and float(np.max(np.abs(fitted[4]))) <= 1.0 / limits.min_radius_m and \
+            abs(math.remainder(float(fitted[3][-1]) - end[2], 2 * math.pi)) < 1e-3:
+        s, x, y, th, kap = fitted
     else:
-        x, y, th, kap = _bend_end(s, kap, origin, (float(kp[-1, 0]), float(kp[-1, 1]), float(th[-1])), limits)
+        # a re-plan (its start is kept), or a closed path (its end near its start: the
+        # similarity transform is ill-conditioned there)
+        x, y, th, kap = _bend_end(s, kap, origin, end, limits)
     v_user = _segment_speeds(x, y, pts, sp)
     v0 = 0.0 if start is None else max(0.0, start.v)
     v = _speed_profile(s, kap, v_user, limits, b, v0)
@@ -396,12 +418,6 @@ def plan_path(points: FloatArray, limits: PathLimits, b: float, dt: float = 0.01
                                     distance_to_curve(float(pts[i, 0]), float(pts[i, 1]), x, y), why)
                      for i, why in dropped)
     return PathPlan(s=s, x=x, y=y, theta=th, kappa=kap, v=v, t=t, trajectory=traj, smoothed=smoothed)
-
-
-def goal_radius(limits: PathLimits) -> float:
-    """The Dubins radius: 1.2 x the curve's smallest radius, the room a re-plan's end
-    correction (:func:`_bend_end`) needs within the curvature bound."""
-    return limits.min_radius_m * GOAL_RADIUS_FACTOR
 
 
 def plan_goal(start: PathStart, goal: tuple[float, float, float], limits: PathLimits, b: float,
@@ -415,7 +431,6 @@ def plan_goal(start: PathStart, goal: tuple[float, float, float], limits: PathLi
     if dist > limits.max_goal_distance_m:
         raise PathError(-1, f"goal ({goal[0]:g}, {goal[1]:g}) is unreachable: {dist:.1f} m from the start, "
                             f"beyond planner.path.max_goal_distance_m = {limits.max_goal_distance_m:g} m")
-    r = goal_radius(limits)
     moving = start.v > 1e-3 or abs(start.kappa) > 1e-9
     if moving:
         ahead = lead_length(start, limits)
@@ -424,12 +439,21 @@ def plan_goal(start: PathStart, goal: tuple[float, float, float], limits: PathLi
         q0 = (start.x, start.y, start.theta)
     if math.hypot(goal[0] - q0[0], goal[1] - q0[1]) < 1e-6 and abs(math.remainder(goal[2] - q0[2], 2 * math.pi)) < 1e-6:
         raise PathError(-1, f"goal ({goal[0]:g}, {goal[1]:g}) is where the robot already is")
-    poly = tangent_polygon(q0, dubins_path(q0, goal, r), r)
-    if len(poly) < 2:
-        raise PathError(-1, f"goal ({goal[0]:g}, {goal[1]:g}): no path")
-    if moving:
-        return plan_path(poly, limits, b, dt, start=start, name=name, join=False)
-    return plan_path(poly, limits, b, dt, name=name)
+    plan: PathPlan | None = None
+    for factor in GOAL_RADIUS_FACTORS:
+        # the smallest Dubins radius whose curve's end lands on the goal (the end correction
+        # needs room within the curvature bound; a wider turn leaves more)
+        r = limits.min_radius_m * factor
+        poly = tangent_polygon(q0, dubins_path(q0, goal, r), r)
+        if len(poly) < 2:
+            raise PathError(-1, f"goal ({goal[0]:g}, {goal[1]:g}): no path")
+        plan = (plan_path(poly, limits, b, dt, start=start, name=name, join=False) if moving
+                else plan_path(poly, limits, b, dt, name=name))
+        if math.hypot(plan.x[-1] - goal[0], plan.y[-1] - goal[1]) < 1e-3 and \
+                abs(math.remainder(plan.theta[-1] - goal[2], 2 * math.pi)) < 1e-3:
+            break
+    assert plan is not None
+    return plan
 
 
 def plan_scenario(scenario: Scenario, b: float, dt: float = 0.01) -> PathPlan:

@@ -57,7 +57,19 @@ def one_run(task: tuple[Any, ...]) -> dict[str, Any]:
             "controller_status": r.summary["controller_status"],
             "certificate": r.summary.get("certificate", {}),
             "lyapunov_level_max": r.summary["controller_diagnostics_max"].get("lyapunov_level"),
-            "track_saturated_steps": r.summary["track_saturated_steps"]}
+            "track_saturated_steps": r.summary["track_saturated_steps"],
+            # issue 23: the path-following figures beside the time-parametrised errors (2.9)
+            "navigation": navigation_figures(r.summary)}
+
+
+def navigation_figures(summary: dict[str, Any]) -> dict[str, Any]:
+    """A run's navigation outcome, cross-track / heading errors to the path, time to goal,
+    final errors and track energy (summary["navigation"])."""
+    nav = summary.get("navigation") or {}
+    return {"outcome": nav.get("outcome"), "time_to_goal_s": nav.get("time_to_goal_s"),
+            "final_position_error_m": nav.get("final_position_error_m"),
+            "final_heading_error_deg": nav.get("final_heading_error_deg"),
+            "track_energy_j": nav.get("track_energy_j"), **(nav.get("path") or {})}
 
 
 def run_matrix(controllers: Iterable[str], seeds: Iterable[int], quiet: bool = False,
@@ -89,8 +101,20 @@ def aggregate(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     # the tube certificate: the worst seed's share of steps with the mismatch inside W
                     "mismatch_inside_W_min": min((f for f in (r.get("certificate", {}).get("mismatch_inside_W_fraction")
                                                               for r in rs) if f is not None), default=None),
-                    "params_clipped_steps": int(sum(r.get("certificate", {}).get("params_clipped_steps", 0) for r in rs))})
+                    "params_clipped_steps": int(sum(r.get("certificate", {}).get("params_clipped_steps", 0) for r in rs)),
+                    **_navigation_means(rs)})
     return agg
+
+
+def _navigation_means(rs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Means over seeds of the path-following figures; how many seeds reached the goal."""
+    nav = [r.get("navigation") or {} for r in rs]
+    out: dict[str, Any] = {"goal_reached": sum(n.get("outcome") == "goal_reached" for n in nav)}
+    for k in ("cross_track_mean_m", "cross_track_p95_m", "cross_track_max_m", "heading_error_mean_deg",
+              "time_to_goal_s", "final_position_error_m", "track_energy_j"):
+        vals = [n[k] for n in nav if n.get(k) is not None]
+        out[k] = float(np.mean(vals)) if vals else None
+    return out
 
 
 def markdown(agg: list[dict[str, Any]], seeds: list[int], heading: str, setting: str) -> str:

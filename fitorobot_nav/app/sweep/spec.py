@@ -46,7 +46,7 @@ OPTION_KEYS = ("scenario", "controller", "terrain", "localization", "slip_source
                "profile", "config")
 # the summary's blocks of figures (task.flatten), for checking `figures` before running
 FIGURE_BLOCKS = ("tracking", "localization", "plant", "slip", "compute", "constraints", "faults", "inputs", "vision",
-                 "controller_status", "controller_diagnostics_max")
+                 "controller_status", "controller_diagnostics_max", "navigation")
 FIGURE_SCALARS = ("distance_m", "reference_length_m", "sim_time_s", "wall_time_s", "track_saturated_steps")
 DEFAULT_FIGURES = ("tracking.mean_abs_ex_m", "tracking.mean_abs_ey_m", "tracking.mean_abs_eth_deg",
                    "tracking.max_abs_ey_m")
@@ -468,7 +468,10 @@ def _run_duration(opts: RunOptions, scenario: Scenario, cfg: StackConfig, plans:
             plans[pkey] = plan(scenario, cfg.robot.b, cfg.planner.grid_dt).duration
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
-    duration = opts.duration if opts.duration is not None else plans[pkey] + 2.0
+    # as build_graph: a path or goal gets the progress checker's allowance after its plan
+    tail = (cfg.planner.progress_checker.movement_time_allowance if (scenario.waypoints or scenario.goal is not None)
+            else 2.0)
+    duration = opts.duration if opts.duration is not None else plans[pkey] + tail
     check_duration(duration, cfg)
     return duration
 

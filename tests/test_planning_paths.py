@@ -1,0 +1,271 @@
+"""Issue 23: the path planner's limits (property tests), the re-plan without a jump, Dubins
+goals, Nav2's goal and progress checkers, bad path files (exit 2), the terrain map's
+regions and the soil shares under a track."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+
+from fitorobot_nav.core.dubins import dubins_path
+from fitorobot_nav.core.navigation import GoalChecker, GoalCheckerParams, ProgressChecker, ProgressCheckerParams
+from fitorobot_nav.core.path_planner import PathError, PathLimits, PathStart, plan_goal, plan_path
+from fitorobot_nav.core.sim.terrain_map import Region, TerrainMap
+
+B = 0.5
+LIM = PathLimits()
+
+
+def _check_limits(p, lim: PathLimits = LIM, v0: float = 0.0) -> None:  # type: ignore[no-untyped-def]
+    kmax = 1.0 / lim.min_radius_m
+    assert np.max(np.abs(p.kappa)) <= kmax * (1 + 1e-9)
+    tr = p.trajectory.tracks
+    # the reference track speeds (2.8): within the limit, above zero (R > b/2), every cell
+    assert tr.max() <= lim.track_speed_max_mps + 1e-9
+    assert tr.min() >= -1e-12
+    # the speed profile: within its limits; acceleration per cell of the time grid
+    v = 0.5 * (tr[:-1, 0] + tr[:-1, 1])
+    assert v.max() <= max(lim.speed_mps, v0) + 1e-9
+    dt = np.diff(p.trajectory.t)
+    acc = np.diff(v) / dt[1:]
+    # the cell averages of a profile with |dv/dt| <= a are within a (plus the grid's last, short cell)
+    assert acc[:-1].max() <= lim.accel_mps2 * 1.02 + 1e-9
+    assert acc[:-1].min() >= -lim.decel_mps2 * 1.02 - 1e-9
+    assert np.all(p.v ** 2 * np.abs(p.kappa) <= lim.lateral_accel_mps2 * (1 + 1e-9))
+    # curvature continuous: per sample it changes by at most a few times the clothoid ramp
+    # (the fillets' ramp is kmax / L per metre; a re-plan's start blend is up to 4x steeper);
+    # a jump would be of the order of kmax, 100 ramps
+    ramp = kmax / lim.transition_length_m * (p.s[1] - p.s[0])
+    assert np.max(np.abs(np.diff(p.kappa))) <= 5.0 * ramp + 1e-12
+
+
+points = st.lists(st.tuples(st.floats(-20, 20), st.floats(-20, 20)), min_size=2, max_size=8)
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow], phases=[Phase.explicit, Phase.reuse, Phase.generate])
+@given(points, st.floats(0.2, 0.8))
+def test_planner_limits_on_random_paths(pts: list[tuple[float, float]], speed: float) -> None:
+    arr = np.asarray(pts, dtype=float)
+    if np.any(np.hypot(*np.diff(arr, axis=0).T) < 0.2):
+        return  # duplicates are refused (test_bad_paths)
+    lim = PathLimits(speed_mps=speed)
+    try:
+        p = plan_path(arr, lim, B)
+    except PathError as exc:
+        assert "turns back onto itself" in str(exc)  # a reversal it cannot smooth: refused, said where
+        return
+    _check_limits(p, lim)
+    # starts from rest at the first point, stops at rest on the last one
+    assert p.v[0] == 0.0 and p.v[-1] == 0.0
+    assert math.hypot(p.x[-1] - arr[-1, 0], p.y[-1] - arr[-1, 1]) < 1e-3  # the end correction stops within 0.1 mm
+    traj = p.trajectory
+    assert np.allclose(traj.tracks[-1], 0.0)
+    # the reference robot integrated from its track speeds (2.7) ends on the curve's end
+    assert math.hypot(*(traj.pose[-1, :2] - [p.x[-1], p.y[-1]])) < 0.01
+
+
+def test_dense_arc_comes_back_as_its_arc() -> None:
+    a = np.linspace(0, math.pi, 60)
+    p = plan_path(np.column_stack([5 * np.sin(a), 5 - 5 * np.cos(a)]), LIM, B)
+    mid = slice(len(p.s) // 4, 3 * len(p.s) // 4)
+    # measured 0.2004 1/m (R 4.99 m) in the middle of the arc
+    assert np.allclose(p.kappa[mid], 0.2, atol=0.005)
+    assert not p.smoothed
+
+
+def test_a_corner_too_tight_is_smoothed_and_reported() -> None:
+    p = plan_path(np.array([[0, 0], [3, 0], [3.2, 0.1], [6, 0]], dtype=float), LIM, B)
+    assert [c.index for c in p.smoothed] == [2]
+    assert p.smoothed[0].deviation_m == pytest.approx(0.1, abs=0.02)
+    _check_limits(p)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow], phases=[Phase.explicit, Phase.reuse, Phase.generate])
+@given(st.floats(-8, 8), st.floats(-8, 8), st.floats(-math.pi, math.pi), st.floats(0.05, 0.6), st.floats(-0.5, 0.5))
+def test_replan_and_goal_keep_the_state_and_reach_the_goal(gx: float, gy: float, gth: float, v0: float, k0: float) -> None:
+    start = PathStart(1.0, -2.0, 0.3, v0, k0)
+    p = plan_goal(start, (gx, gy, gth), LIM, B)
+    # no jump: the plan starts at the reference state (pose, speed, curvature)
+    assert (p.x[0], p.y[0], p.theta[0]) == pytest.approx((1.0, -2.0, 0.3), abs=1e-12)
+    assert p.v[0] == pytest.approx(v0) and p.kappa[0] == pytest.approx(k0)
+    r = p.trajectory.state(0.0)
+    assert r.v() == pytest.approx(v0, abs=0.01)  # the first cell's mean speed (accel 0.5 m/s^2 x 10 ms)
+    assert r.omega(B) == pytest.approx(v0 * k0, abs=0.01)
+    # the end on the goal (position and heading) and every limit kept
+    assert math.hypot(p.x[-1] - gx, p.y[-1] - gy) < 1e-3
+    assert abs(math.remainder(p.theta[-1] - gth, 2 * math.pi)) < 1e-3
+    _check_limits(p, v0=v0)
+
+
+def test_dubins_length_against_brute_force_grid() -> None:
+    """The Dubins length against an independent search: the shortest of all CSC / CCC
+    paths found by sampling the first two segments' lengths and closing with the third."""
+    r = 1.2
+    start, goal = (0.0, 0.0, 0.0), (3.0, 1.0, math.pi / 2)
+    best = sum(length for _, length in dubins_path(start, goal, r))
+
+    def advance(q: tuple[float, float, float], k: str, length: float) -> tuple[float, float, float]:
+        x, y, th = q
+        if k == "S":
+            return x + length * math.cos(th), y + length * math.sin(th), th
+        s = 1.0 if k == "L" else -1.0
+        d = s * length / r
+        return x + s * r * (math.sin(th + d) - math.sin(th)), y - s * r * (math.cos(th + d) - math.cos(th)), th + d
+
+    found = math.inf
+    for word in ("LSL", "LSR", "RSL", "RSR"):
+        for a in np.linspace(0, 2 * math.pi * r, 400):
+            q = advance(start, word[0], a)
+            # the last arc must end at the goal heading: its length follows; the straight closes the gap
+            for c in np.linspace(0, 2 * math.pi * r, 400):
+                back = advance((goal[0], goal[1], goal[2] + math.pi), "R" if word[2] == "L" else "L", c)
+                dx, dy = back[0] - q[0], back[1] - q[1]
+                dist = math.hypot(dx, dy)
+                if abs(math.remainder(math.atan2(dy, dx) - q[2], 2 * math.pi)) < 0.02 and \
+                        abs(math.remainder(back[2] - math.pi - q[2], 2 * math.pi)) < 0.02:
+                    found = min(found, a + dist + c)
+    assert best <= found + 0.05  # the closed form is at least as short (grid step ~2 cm)
+    assert found - best < 0.2
+
+
+def test_goal_checker_nav2_semantics() -> None:
+    gc = GoalChecker(GoalCheckerParams())
+    goal = (0.0, 0.0, 0.0)
+    assert not gc.is_goal_reached((0.3, 0.0, 0.0), goal)  # 0.3 m > 0.25 m
+    assert not gc.is_goal_reached((0.2, 0.0, 0.5), goal)  # inside xy, yaw 0.5 > 0.25 rad: latched (stateful)
+    assert gc.is_goal_reached((0.4, 0.0, 0.1), goal)  # xy left the window: stateful, only yaw counts now
+    gc.reset()
+    assert not gc.is_goal_reached((0.4, 0.0, 0.1), goal)
+    plain = GoalChecker(GoalCheckerParams(stateful=False))
+    assert not plain.is_goal_reached((0.2, 0.0, 0.5), goal)
+    assert not plain.is_goal_reached((0.4, 0.0, 0.1), goal)
+    assert plain.is_goal_reached((0.1, 0.1, -0.2), goal)
+    # the path-length gate: more than 1 m of the path still ahead, no check at all
+    assert not plain.is_goal_reached((0.0, 0.0, 0.0), goal, path_ahead_m=1.5)
+
+
+def test_progress_checker_nav2_semantics() -> None:
+    pc = ProgressChecker(ProgressCheckerParams())
+    assert pc.check(0.0, 0.0, 0.0)  # the first call sets the baseline
+    assert pc.check(0.4, 0.0, 9.9)
+    assert pc.check(0.45, 0.0, 10.0)  # exactly the allowance: not yet exceeded
+    assert not pc.check(0.45, 0.0, 10.01)
+    assert pc.check(0.6, 0.0, 10.02)  # moved > 0.5 m: a new baseline, the clock restarts
+    assert pc.check(0.6, 0.0, 20.0)
+    assert not pc.check(0.6, 0.0, 20.03)
+    pc.reset()
+    assert pc.check(0.6, 0.0, 30.0)
+
+
+def test_soil_shares_at_a_boundary_by_hand() -> None:
+    """A robot heading +x whose centre is 0.1 m past the edge x = 0 of a sand half-plane
+    (x >= 0, the left track only: y in [0, 10]): the left track (y = +0.25) has its front
+    L/2 + 0.1 = 0.5 m of its 0.8 m on sand, 62.5 %; the right one (y = -0.25) none."""
+    tm = TerrainMap("gravel", (Region("sand", np.array([[0, 0], [10, 0], [10, 10], [0, 10]], dtype=float)),))
+    sh = tm.track_shares(np.array([0.1, 0.0, 0.0]), 0.5, 0.8)
+    sand, gravel = tm.index("sand"), tm.index("gravel")
+    assert sh[1, sand] == pytest.approx(0.5 / 0.8, abs=1e-12)
+    assert sh[1, gravel] == pytest.approx(0.3 / 0.8, abs=1e-12)
+    assert sh[0, sand] == 0.0 and sh[0, gravel] == pytest.approx(1.0)
+    # turned 30 deg: the left track's line crosses x = 0 where its own x is -0.1 / cos(30 deg)
+    th = math.radians(30)
+    sh = tm.track_shares(np.array([0.1 + 0.25 * math.sin(th), 0.5, th]), 0.5, 0.8)
+    assert sh[1, sand] == pytest.approx((0.4 + 0.1 / math.cos(th)) / 0.8, abs=1e-9)
+
+
+def test_map_regions_against_a_rasterised_reference() -> None:
+    """soil_at on a grid against skimage.draw.polygon's rasterisation of the same regions
+    (a later region over an earlier one); pixels on an edge may differ."""
+    from skimage.draw import polygon as raster_polygon
+
+    tri = np.array([[1.0, 1.0], [8.0, 2.0], [3.0, 9.0]])
+    box = np.array([[4.0, 4.0], [9.5, 4.0], [9.5, 7.0], [4.0, 7.0]])
+    tm = TerrainMap("gravel", (Region("sand", tri), Region("grass", box)))
+    res = 0.05
+    n = int(10 / res)
+    centres = (np.arange(n) + 0.5) * res
+    xx, yy = np.meshgrid(centres, centres)
+    got = tm.soil_at(np.column_stack([xx.ravel(), yy.ravel()])).reshape(n, n)
+    ref = np.full((n, n), tm.index("gravel"))
+    for reg in tm.regions:
+        rr, cc = raster_polygon(reg.polygon[:, 1] / res - 0.5, reg.polygon[:, 0] / res - 0.5, (n, n))
+        ref[rr, cc] = tm.index(reg.soil)
+    disagree = np.mean(got != ref)
+    assert disagree < 0.01  # edge pixels only (measured 0.2 %)
+    assert np.mean(got == tm.index("sand")) > 0.2 and np.mean(got == tm.index("grass")) > 0.1
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run_path(path: str, tmp_path: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "fitorobot_nav", "run", "--quiet", "--duration", "1",
+                           "--path", path, "--out", str(tmp_path / "out")],
+                          capture_output=True, text=True, cwd=ROOT, timeout=120)
+
+
+@pytest.mark.parametrize("name, text, message", [
+    ("one.yaml", "points: [[0, 0]]\n", "at least two points"),
+    ("nan.csv", "x,y\n0,0\n1,nan\n2,0\n", "point 1: non-finite"),
+    ("inf.yaml", "- [0, 0]\n- [1, .inf]\n", "point 1: non-finite"),
+    ("dup.csv", "x,y,speed\n0,0,0.5\n1,0,0.5\n1,0,0.5\n", "point 2: duplicate of point 1"),
+    ("col.csv", "x,y,z\n0,0,0\n1,0,0\n", "unknown column 'z'"),
+    ("key.yaml", "- {x: 0, y: 0}\n- {x: 1, y: 0, heading: 3}\n", "point 1: unknown column 'heading'"),
+    ("fmt.txt", "0 0\n1 0\n", "unknown format '.txt'"),
+    ("speed.yaml", "- [0, 0, 3.0]\n- [1, 0]\n", "point 0: speed 3 m/s out of range"),
+])
+def test_bad_paths_exit_2_with_the_file_the_point_and_the_problem(tmp_path: Path, name: str, text: str,
+                                                                  message: str) -> None:
+    f = tmp_path / name
+    f.write_text(text)
+    r = _run_path(str(f), tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert message in r.stderr and str(f) in r.stderr
+    assert not (tmp_path / "out").exists()  # nothing ran
+
+
+def test_bag_topic_of_another_type_exits_2(tmp_path: Path) -> None:
+    from fitorobot_msgs_py import Odometry
+    from fitorobot_msgs_py import Path as NavPath
+    from fitorobot_msgs_py import PoseStamped
+    from fitorobot_nav.app.paths import load_waypoints
+    from fitorobot_nav.bags.mcap_format import BagWriter
+    from fitorobot_nav.bags.ros2 import encode, schema_of
+    from fitorobot_nav.params import ConfigError
+
+    bag = tmp_path / "p.mcap"
+    w = BagWriter(bag, profile="ros2")
+    path = NavPath(poses=[PoseStamped(), PoseStamped()])
+    path.poses[1].pose.position.x = 2.0
+    for topic, msg in (("/odom", Odometry()), ("/route", path)):
+        name, enc, data = schema_of(type(msg))
+        ch = w.add_channel(topic, name, enc, data, "cdr", {})
+        w.write(ch, 1, 1, encode(msg))
+    w.close()
+    pts = load_waypoints(f"{bag}:/route")
+    assert pts[:, :2].tolist() == [[0.0, 0.0], [2.0, 0.0]]
+    with pytest.raises(ConfigError, match="carries nav_msgs/msg/Odometry, not nav_msgs/msg/Path"):
+        load_waypoints(f"{bag}:/odom")
+    r = _run_path(f"{bag}:/odom", tmp_path)
+    assert r.returncode == 2 and "not nav_msgs/msg/Path" in r.stderr
+
+
+def test_unreachable_goal_exit_2(tmp_path: Path) -> None:
+    cfg = tmp_path / "c.yaml"
+    scen = tmp_path / "far.yaml"
+    scen.write_text("goal: [5000, 0, 0]\n")
+    from fitorobot_nav.app.launch import RunOptions, build_graph, load_config
+    from fitorobot_nav.core.planning import scenario_from_mapping
+    from fitorobot_nav.params import ConfigError
+
+    del cfg
+    s = scenario_from_mapping("far", {"goal": [5000, 0, 0]})
+    with pytest.raises(ConfigError, match=r"goal \(5000, 0\) is unreachable: 5000.0 m from the start"):
+        build_graph(RunOptions(localization="fused"), load_config(), scenario_override=s)
