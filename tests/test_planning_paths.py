@@ -232,9 +232,8 @@ def test_bad_paths_exit_2_with_the_file_the_point_and_the_problem(tmp_path: Path
 
 
 def test_bag_topic_of_another_type_exits_2(tmp_path: Path) -> None:
-    from fitorobot_msgs_py import Odometry
+    from fitorobot_msgs_py import Odometry, PoseStamped
     from fitorobot_msgs_py import Path as NavPath
-    from fitorobot_msgs_py import PoseStamped
     from fitorobot_nav.app.paths import load_waypoints
     from fitorobot_nav.bags.mcap_format import BagWriter
     from fitorobot_nav.bags.ros2 import encode, schema_of

@@ -31,6 +31,8 @@ PATH_TYPE = "nav_msgs/msg/Path"
 
 
 def _number(v: Any, where: str) -> float:
+    if isinstance(v, str) and not v.strip():
+        return math.nan  # an empty cell (a speed not given)
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         try:
             return float(v)
@@ -98,7 +100,6 @@ def _csv(path: Path) -> np.ndarray:
 
 
 def _bag(path: Path, topic: str) -> np.ndarray:
-    from fitorobot_msgs_py import yaw_from_quaternion
     from fitorobot_nav.bags.mcap_format import BagReader
     from fitorobot_nav.bags.ros2 import decode, message_class
 
@@ -121,7 +122,6 @@ def _bag(path: Path, topic: str) -> np.ndarray:
     cls = message_class(PATH_TYPE)
     assert cls is not None
     msg = decode(cls, last.data)
-    del yaw_from_quaternion
     return np.asarray([[p.pose.position.x, p.pose.position.y, math.nan] for p in msg.poses], dtype=float).reshape(-1, 3)
 
 
@@ -154,7 +154,7 @@ def load_waypoints(spec: str) -> np.ndarray:
     except PathError as exc:
         raise ConfigError(f"path {spec}: {exc}") from None
     sp = pts[:, 2]
-    bad = np.flatnonzero(np.isfinite(sp) & ~((sp > 0) & (sp <= 2.0))) if pts.size else []
+    bad: np.ndarray = np.flatnonzero(np.isfinite(sp) & ~((sp > 0) & (sp <= 2.0)))
     if len(bad):
         k = int(bad[0])
         raise ConfigError(f"path {spec}: point {k}: speed {sp[k]:g} m/s out of range (0, 2]")

@@ -29,7 +29,15 @@ from fitorobot_nav.core.navigation import (
     ProgressChecker,
     ProgressCheckerParams,
 )
-from fitorobot_nav.core.path_planner import PathError, PathPlan, PathStart, plan_goal, plan_path, plan_scenario, validate_points
+from fitorobot_nav.core.path_planner import (
+    PathError,
+    PathPlan,
+    PathStart,
+    plan_goal,
+    plan_path,
+    plan_scenario,
+    validate_points,
+)
 from fitorobot_nav.core.planning import PathLimits, Scenario, Segment, Trajectory, plan
 from fitorobot_nav.nodes.common import (
     RejectCounter,

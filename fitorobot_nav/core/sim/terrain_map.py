@@ -143,7 +143,7 @@ class TrackSoilMix:
         k = 1000.0 * soil.k_c_kn / self.width + 1000.0 * soil.k_phi_kn
         if k <= 0:
             return self.load_n
-        return min(self.load_n, k * self.belly_clearance_m ** soil.n * self.width * self.length)
+        return float(min(self.load_n, k * self.belly_clearance_m ** soil.n * self.width * self.length))
 
     def per_soil(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Per soil of the map: shear strength tau_max [Pa], modulus K [m] and the ground

@@ -57,8 +57,8 @@ previous step, with the Jacobian by finite differences evaluated in one vectoris
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -394,7 +394,7 @@ class TerramechanicsPlant:
             if self.track_soils is not None:  # a terrain map: each track's own soil mix
                 f, r_ground, self.track_shares = self.track_soils(s.pose)
                 self._factors = self._factors * f
-                self.body.model._mr_ground = -r_ground
+                self.body.model._mr_ground = -r_ground  # type: ignore[assignment]  # (2,): per track
             self._next_field_t += self.field_period_s
         z, it = self.body.step(z0, v0_new, dt, self._factors, float(s.pose[2]),
                                self._z_prev if self._dt_prev == dt else None)
