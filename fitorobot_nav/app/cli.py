@@ -103,11 +103,22 @@ def cmd_run(args: argparse.Namespace) -> int:
         write_json(out.path / "summary.json", result.summary)
         write_trajectory_csv(out.path / "trajectory.csv", result.table)
         print(summary_table(result.summary), flush=True)  # the summary first, then the figures
-        plots = figures.draw(result.table, out.path, f"{result.summary['scenario']}, {opts.controller}, {opts.terrain}")
+        plots = figures.draw(_with_terrain_map(result.table, result.summary), out.path,
+                             f"{result.summary['scenario']}, {opts.controller}, {opts.terrain}")
         folder = out.commit()
     print(_wrote(folder, ["summary.json", "trajectory.csv", *(p.name for p in plots)]))
     _print_recording(result.summary)
     return _run_status(result.summary)
+
+
+def _with_terrain_map(table: Any, summary: dict) -> Any:  # type: ignore[type-arg]
+    """The table with the run's terrain map (file, soils' folder) for the trajectory figure."""
+    tmap = summary.get("parameters", {}).get("plant", {}).get("terrain_map")
+    if not tmap:
+        return table
+    from fitorobot_nav.app.launch import config_dir
+
+    return {**table, "_terrain_map": tmap, "_terrains_dir": str(config_dir() / "terrains")}
 
 
 def _outage_spans(texts: Sequence[str] | None) -> tuple[tuple[float, float], ...]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -32,6 +33,8 @@ def plot_trajectory(table: Mapping[str, np.ndarray], path: Path, title: str) -> 
     """Fig. 4.3: reference, true and estimated paths."""
     fig, ax = plt.subplots(figsize=(6.6, 6))
     _margins(fig)
+    if "_terrain_map" in table:  # the run's terrain map under the path (issue 23)
+        draw_terrain_map(ax, str(table["_terrain_map"]), str(table["_terrains_dir"]))
     ax.plot(table["x_ref"], table["y_ref"], "k--", label="reference")
     ax.plot(table["x_true"], table["y_true"], "b-", label="robot (ground truth)")
     if np.isfinite(table["x_est"]).any():
@@ -45,6 +48,31 @@ def plot_trajectory(table: Mapping[str, np.ndarray], path: Path, title: str) -> 
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+#: fill colours of the soils on a map figure
+SOIL_COLOURS = {"sand": "#e8d9a0", "gravel": "#c8c8c8", "grass": "#b8e0a0", "pavement": "#8c8c8c", "snow": "#f4f8ff"}
+
+
+def draw_terrain_map(ax: Any, map_file: str, terrains_dir: str) -> None:
+    """A terrain map's soils as filled regions (the default soil as the background)."""
+    from matplotlib.patches import Patch, Polygon
+
+    from fitorobot_nav.core.sim.terrain_map import load_terrain_map
+
+    tm, _ = load_terrain_map(map_file, terrains_dir)
+    ax.set_facecolor(SOIL_COLOURS.get(tm.default, "white"))
+    if tm.raster is not None:
+        r = tm.raster
+        rgb = np.array([[int(SOIL_COLOURS.get(n, "#ffffff")[i:i + 2], 16) / 255 for i in (1, 3, 5)] for n in r.names])
+        h, w = r.soils.shape
+        ax.imshow(rgb[r.soils], extent=(r.origin[0], r.origin[0] + w * r.resolution_m, r.origin[1],
+                                        r.origin[1] + h * r.resolution_m), zorder=0)
+    for reg in tm.regions:
+        ax.add_patch(Polygon(reg.polygon, closed=True, facecolor=SOIL_COLOURS.get(reg.soil, "white"),
+                             edgecolor="none", zorder=0))
+    handles = [Patch(facecolor=SOIL_COLOURS.get(n, "white"), label=n) for n in tm.soil_names]
+    ax.add_artist(ax.legend(handles=handles, loc="lower right", fontsize="small", title="soil"))
 
 
 def plot_errors(table: Mapping[str, np.ndarray], path: Path, title: str) -> Path:
