@@ -268,3 +268,51 @@ def test_unreachable_goal_exit_2(tmp_path: Path) -> None:
     s = scenario_from_mapping("far", {"goal": [5000, 0, 0]})
     with pytest.raises(ConfigError, match=r"goal \(5000, 0\) is unreachable: 5000.0 m from the start"):
         build_graph(RunOptions(localization="fused"), load_config(), scenario_override=s)
+
+
+def test_plan_then_goal_pose_in_process_no_jump_and_goal_reached(tmp_path: Path) -> None:
+    """The same as tests/test_dds_replan.py in one process (the tube MPC, whose preview
+    follows the re-planned path): the reference moves by its speed between samples, its
+    speed by its acceleration, and the robot reaches the new goal."""
+    import fitorobot_msgs_py as fm
+    from fitorobot_nav.app.launch import RunOptions, run
+
+    straight = tmp_path / "straight.yaml"
+    straight.write_text("- [0, 0, 0.4]\n- [12, 0]\n")
+    goal = (3.0, 5.0, math.pi)
+
+    def publisher(node):  # type: ignore[no-untyped-def]
+        pp = node.create_publisher(fm.Path, "/plan")
+        pg = node.create_publisher(fm.PoseStamped, "/goal_pose")
+        sent = {"plan": False, "goal": False}
+
+        def tick() -> None:
+            t = node.now()
+            if t >= 4.0 and not sent["plan"]:
+                m = fm.Path(header=fm.Header(frame_id="world"))
+                for x, y in ((0.0, 0.0), (4.0, 0.0), (6.0, 1.0), (7.5, 2.5), (8.0, 4.0)):
+                    p = fm.PoseStamped()
+                    p.pose.position.x, p.pose.position.y = x, y
+                    m.poses.append(p)
+                pp.publish(m)
+                sent["plan"] = True
+            if t >= 12.0 and not sent["goal"]:
+                g = fm.PoseStamped()
+                g.pose.position.x, g.pose.position.y = goal[0], goal[1]
+                g.pose.orientation = fm.quaternion_from_yaw(goal[2])
+                pg.publish(g)
+                sent["goal"] = True
+
+        node.create_timer(0.05, tick)
+
+    r = run(RunOptions(path=str(straight), controller="mpc", duration=45), extra_nodes={"pub": publisher})
+    nav = r.summary["navigation"]
+    assert r.summary["status"] == "ok", r.summary["status_reasons"]
+    assert nav["replans"] == 2 and nav["outcome"] == "goal_reached"
+    # measured 0.042 m / 0.16 deg
+    assert nav["final_position_error_m"] <= 0.25 and nav["final_heading_error_deg"] <= math.degrees(0.25)
+    t = r.table
+    assert t["y_true"].max() > 3.0  # the course changed (the straight was y = 0)
+    # measured: 0.025 m (0.5 m/s x 0.05 s) and 0.03 m/s per 20 Hz sample
+    assert np.hypot(np.diff(t["x_ref"]), np.diff(t["y_ref"])).max() < 0.06
+    assert np.abs(np.diff(0.5 * (t["v_r_ref"] + t["v_l_ref"]))).max() < 0.06

@@ -429,7 +429,7 @@ def build_graph(
     nodes += [NodeSpec(f"localiser_{name}", "localiser", {**common, **to_mapping(p)}) for name, p in extras.items()]
     cc = cfg.controller_config(opts.controller)  # validated, period field synchronised
     ctrl = {**common, **to_mapping(cfg.controller), "controller": opts.controller, "scenario": scen,
-            "grid_dt": cfg.planner.grid_dt, "cache_dir": str(cache_dir())}
+            "grid_dt": cfg.planner.grid_dt, "cache_dir": str(cache_dir()), "path_topic": cfg.planner.path_topic}
     if cc.params is not None:
         ctrl["controller_params"] = to_mapping(cc.params)
     nodes += [

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from fitorobot_nav.core.control.base import ReferenceState
 from fitorobot_nav.core.dubins import dubins_path, tangent_polygon
 from fitorobot_nav.core.models import unicycle_step
 from fitorobot_nav.core.planning import PathLimits, Scenario, Trajectory
@@ -464,3 +465,30 @@ def plan_scenario(scenario: Scenario, b: float, dt: float = 0.01) -> PathPlan:
         return plan_goal(PathStart(x, y, th), scenario.goal, lim, b, dt, scenario.name)
     pts = np.asarray(scenario.waypoints, dtype=float)
     return plan_path(pts[:, :2], lim, b, dt, speeds=pts[:, 2], name=scenario.name)
+
+
+@dataclass(frozen=True)
+class SampledPreview:
+    """The reference's preview (ReferencePreview) from a published path: its poses with
+    their reference times (the planner's /planner/path), interpolated in time; the speed
+    and yaw rate from consecutive samples; held at rest at the end. The controller node
+    gives it to a predictive controller after a re-plan."""
+
+    t: FloatArray
+    x: FloatArray
+    y: FloatArray
+    theta: FloatArray
+    b: float
+
+    def __call__(self, t0: float, n: int, dt: float) -> list[ReferenceState]:
+        ts = t0 + dt * np.arange(1, n + 1)
+        th = np.unwrap(self.theta)
+        x, y, thi = (np.interp(ts, self.t, a) for a in (self.x, self.y, th))
+        dtk = np.maximum(np.diff(self.t), 1e-9)
+        v = np.hypot(np.diff(self.x), np.diff(self.y)) / dtk
+        w = np.diff(th) / dtk
+        k = np.clip(np.searchsorted(self.t, ts, side="right") - 1, 0, len(v) - 1)
+        end = ts >= self.t[-1]
+        vk, wk = np.where(end, 0.0, v[k]), np.where(end, 0.0, w[k])
+        return [ReferenceState(float(t), float(a), float(c), float(d), float(p + 0.5 * self.b * q),
+                               float(p - 0.5 * self.b * q)) for t, a, c, d, p, q in zip(ts, x, y, thi, vk, wk)]

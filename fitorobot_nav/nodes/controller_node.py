@@ -16,13 +16,22 @@ from pathlib import Path
 
 import numpy as np
 
-from fitorobot_msgs_py import ControllerDiagnostics, Odometry, SlipEstimate, Twist
+from fitorobot_msgs_py import (
+    ControllerDiagnostics,
+    Odometry,
+    SlipEstimate,
+    Twist,
+    nanoseconds_from_time,
+    yaw_from_quaternion,
+)
+from fitorobot_msgs_py import Path as NavPath
 from fitorobot_nav.core.control import registry
 from fitorobot_nav.core.control.base import Controller, ReferenceState
 from fitorobot_nav.core.control.base import SlipEstimate as CoreSlip
 from fitorobot_nav.core.control.linear import LinearGains
 from fitorobot_nav.core.control.registry import ControllerSection
 from fitorobot_nav.core.models import RobotParams, tracking_error
+from fitorobot_nav.core.path_planner import SampledPreview
 from fitorobot_nav.nodes.common import (
     DETAIL_PREFIX,
     RejectCounter,
@@ -35,7 +44,7 @@ from fitorobot_nav.nodes.common import (
 )
 from fitorobot_nav.nodes.planner_node import trajectory_from_parameters
 from fitorobot_nav.params import from_mapping
-from fitorobot_nav.runtime.api import NodeHandle
+from fitorobot_nav.runtime.api import QOS_LATCHED_READER, NodeHandle
 
 
 @dataclass(frozen=True)
@@ -50,7 +59,8 @@ INPUTS = ("reference", "estimate", "slip")
 
 
 class ControllerNode:
-    def __init__(self, node: NodeHandle, params: ControllerNodeParams, robot: RobotParams, controller: Controller) -> None:
+    def __init__(self, node: NodeHandle, params: ControllerNodeParams, robot: RobotParams, controller: Controller,
+                 path_topic: str = "/planner/path") -> None:
         self.node, self.params, self.robot, self.controller = node, params, robot, controller
         self.rejected = RejectCounter()
         self.status = StatusReporter(node, self.rejected)
@@ -69,6 +79,8 @@ class ControllerNode:
         subscribe_finite(node, Odometry, "/reference", self._on_reference, self.rejected)
         subscribe_finite(node, Odometry, "/odom", self._on_odom, self.rejected)
         subscribe_finite(node, SlipEstimate, "/slip", self._on_slip, self.rejected)
+        # a re-plan (/plan, /goal_pose): the predictive controller's preview follows the new path
+        node.create_subscription(NavPath, path_topic, self._on_path, QOS_LATCHED_READER)
         self.timer = node.create_timer(params.period_s, self._tick)
 
     def _on_reference(self, msg: Odometry) -> None:
@@ -77,6 +89,15 @@ class ControllerNode:
         b = self.robot.b
         self.ref = ReferenceState(self.node.now(), float(p[0]), float(p[1]), float(p[2]), v + 0.5 * b * w, v - 0.5 * b * w)
         self._ref_t = self.node.now()
+
+    def _on_path(self, msg: NavPath) -> None:
+        """The planner's followed path; a re-plan's (stamped after t = 0) becomes the
+        preview of a controller that has one (the tube MPC's A_v(k+i))."""
+        if nanoseconds_from_time(msg.header.stamp) == 0 or len(msg.poses) < 2 or not hasattr(self.controller, "preview"):
+            return
+        a = np.asarray([[nanoseconds_from_time(p.header.stamp) / 1e9, p.pose.position.x, p.pose.position.y,
+                         yaw_from_quaternion(p.pose.orientation)] for p in msg.poses], dtype=float)
+        self.controller.preview = SampledPreview(a[:, 0], a[:, 1], a[:, 2], a[:, 3], self.robot.b)
 
     def _on_odom(self, msg: Odometry) -> None:
         self.odom = msg
@@ -154,7 +175,7 @@ def make_node(node: NodeHandle) -> ControllerNode:
     offline prepare step (cached), are built here."""
     params, x = node_parameters(node, ControllerNodeParams, {
         "robot": RobotParams, "controller": None, "controller_params": None, "scenario": None, "grid_dt": None,
-        "cache_dir": None})
+        "cache_dir": None, "path_topic": None})
     robot = x["robot"]
     name = str(x["controller"] or "fl")
     trajectory = trajectory_from_parameters(x["scenario"], robot.b, float(x["grid_dt"] or 0.01))
@@ -166,4 +187,5 @@ def make_node(node: NodeHandle) -> ControllerNode:
                                     frozenset((x["controller_params"] or {}).keys()))
     config = registry.resolve_config(name, robot, params.period_s, section, dataclasses.asdict(params.gains))
     cache = Path(x["cache_dir"]) if x["cache_dir"] else None
-    return ControllerNode(node, params, robot, registry.build_controller(name, config, trajectory, cache))
+    return ControllerNode(node, params, robot, registry.build_controller(name, config, trajectory, cache),
+                          str(x["path_topic"] or "/planner/path"))
