@@ -1,7 +1,8 @@
 """Issue 23 done-when over DDS: during `launch --transport dds --path ...`, a /plan and then a
 /goal_pose from a DDS publisher of our own (loopback, its own domain) change the robot's
 course without a jump in the reference, and the robot reaches the new goal within the goal
-checker's tolerance. One launch, about a minute of wall time."""
+checker's tolerance. One launch (the LMI controller), about a minute of wall time; the tube
+MPC's preview after a re-plan is tested in process (test_planning_paths.py)."""
 
 from __future__ import annotations
 
@@ -40,7 +41,7 @@ def test_plan_then_goal_pose_over_dds_change_the_course_without_a_jump(tmp_path:
     env.pop("CYCLONEDDS_URI", None)
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "fitorobot_nav", "launch", "--transport", "dds", "--path", str(path),
-                             "--duration", "50", "--out", str(out)], stderr=subprocess.PIPE, stdout=subprocess.PIPE,
+                             "--duration", "50", "--controller", "lmi", "--out", str(out)], stderr=subprocess.PIPE, stdout=subprocess.PIPE,
                             env=env, cwd=ROOT)
     lines: list[str] = []
 

@@ -316,3 +316,48 @@ def test_plan_then_goal_pose_in_process_no_jump_and_goal_reached(tmp_path: Path)
     # measured: 0.025 m (0.5 m/s x 0.05 s) and 0.03 m/s per 20 Hz sample
     assert np.hypot(np.diff(t["x_ref"]), np.diff(t["y_ref"])).max() < 0.06
     assert np.abs(np.diff(0.5 * (t["v_r_ref"] + t["v_l_ref"]))).max() < 0.06
+
+
+def _split_plant(split: bool):  # type: ignore[no-untyped-def]
+    from fitorobot_nav.app.launch import config_dir, load_terrain
+    from fitorobot_nav.core.models import RobotParams
+    from fitorobot_nav.core.sim.plant import PlantParams
+    from fitorobot_nav.core.sim.terrain_map import TrackSoilMix, load_terrain_map
+    from fitorobot_nav.core.sim.terramechanics import TerramechanicsPlant, VehicleParams
+
+    gravel = load_terrain("gravel")
+    terrain = gravel.__class__(**{**gravel.__dict__, "soil": gravel.soil.__class__(**{**gravel.soil.__dict__,
+                                                                                      "variation_std": 0.0})})
+    robot, veh = RobotParams(), VehicleParams()
+    plant = TerramechanicsPlant(robot, terrain, PlantParams(dt=0.02), veh, np.random.default_rng(0))
+    if split:
+        f = Path(__file__).parent / "_split_map.yaml"
+        tm, soils = load_terrain_map(str(config_dir() / "terrain_maps" / "field.yaml"), str(config_dir() / "terrains"))
+        del f
+        # sand under the left track only: the field map's split strip (x 19.3-20.0 m), driving north at x = 20 m
+        plant.state.pose[:] = (20.0, 9.0, math.pi / 2)
+        plant.track_soils = TrackSoilMix(tm, soils, terrain.soil, robot.b, veh.contact_length_m, veh.track_width_m,
+                                         0.5 * veh.mass_kg * 9.81)
+    else:
+        plant.state.pose[:] = (0.0, -1.0, 0.0)  # on the first straight's pavement? no: x < -2 m is gravel
+        plant.state.pose[:] = (-5.0, -5.0, 0.0)
+    return plant
+
+
+def test_split_ground_yaws_the_plant() -> None:
+    """Equal efforts on both tracks for 12 s: on uniform gravel the plant drives straight; with
+    sand under the left track only (the field route's strip) the left track slips more and
+    the robot yaws left."""
+    headings = []
+    for split in (False, True):
+        plant = _split_plant(split)
+        th0 = float(plant.state.pose[2])
+        for _ in range(600):
+            s = plant.step(np.array([0.25, 0.25]))
+        headings.append(float(s.pose[2]) - th0)
+        if split:
+            assert plant.track_shares is not None
+            assert s.slip[1] > s.slip[0] + 0.001  # the sand track slips more (measured 0.41 vs 0.11 %)
+    # measured: gravel 0.0000 rad, split +0.03 rad over ~5.7 m
+    assert abs(headings[0]) < 1e-3
+    assert headings[1] > 0.01

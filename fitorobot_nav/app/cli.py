@@ -244,7 +244,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
     from fitorobot_nav.reporting.output import OutputFolder, summary_table, write_json, write_trajectory_csv
 
     opts = RunOptions(transport=args.transport, duration=args.duration, config=args.config, seed=args.seed,
-                      path=args.path or "")
+                      path=args.path or "", controller=args.controller)
     opts.validate()
     record = _check_record(args)
     cfg = load_config(opts.config)
@@ -453,6 +453,7 @@ def _add_launch(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     la.add_argument("--transport", default="dds", choices=transport_names())
     la.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the plan + 2 s)")
     la.add_argument("--path", default=None, metavar="FILE", help="follow this path (YAML, CSV or BAG.mcap:TOPIC)")
+    la.add_argument("--controller", default="mpc", help="motion controller (as run --controller)")
     la.add_argument("--record", default=None, metavar="BAG.mcap", help="record every topic to an MCAP bag")
     la.add_argument("--out", default="out/launch")
     la.add_argument("--seed", type=int, default=0)
