@@ -109,7 +109,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         with out.writing("trajectory.csv") as path:
             write_trajectory_csv(path, result.table)
         with out.writing("figures (trajectory.png, errors.png, track_speeds.png)"):
-            plots = figures.draw(result.table, out.path, f"{result.summary['scenario']}, {opts.controller}, {opts.terrain}")
+            plots = figures.draw(_with_terrain_map(result.table, result.summary), out.path, f"{result.summary['scenario']}, {opts.controller}, {opts.terrain}")
         folder = out.commit()
     print(_wrote(folder, ["summary.json", "trajectory.csv", *(p.name for p in plots)]))
     _print_recording(result.summary)
@@ -135,6 +135,16 @@ def _applicable(args: argparse.Namespace, opts: Any) -> Any:
                 print(f"fitorobot-nav: warning: --ground-camera-outage {a:g}:{b:g}: the run ends at "
                       f"{opts.duration:g} s, before the outage does", file=sys.stderr)
     return cfg
+
+
+def _with_terrain_map(table: Any, summary: dict) -> Any:  # type: ignore[type-arg]
+    """The table with the run's terrain map (file, soils' folder) for the trajectory figure."""
+    tmap = summary.get("parameters", {}).get("plant", {}).get("terrain_map")
+    if not tmap:
+        return table
+    from fitorobot_nav.app.launch import config_dir
+
+    return {**table, "_terrain_map": tmap, "_terrains_dir": str(config_dir() / "terrains")}
 
 
 def _outage_spans(texts: Sequence[str] | None) -> tuple[tuple[float, float], ...]:

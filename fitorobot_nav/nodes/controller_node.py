@@ -17,7 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from fitorobot_msgs_py import ControllerDiagnostics, Odometry, SlipEstimate, Twist, yaw_from_quaternion
+from fitorobot_msgs_py import (
+    ControllerDiagnostics,
+    Odometry,
+    SlipEstimate,
+    Twist,
+    nanoseconds_from_time,
+    yaw_from_quaternion,
+)
 from fitorobot_msgs_py import Path as PathMsg
 from fitorobot_nav.core.control import registry
 from fitorobot_nav.core.control.base import Controller, ControlOutput, ReferenceState
@@ -26,6 +33,7 @@ from fitorobot_nav.core.control.linear import LinearGains
 from fitorobot_nav.core.control.path_follow import PathFollower
 from fitorobot_nav.core.control.registry import ControllerSection
 from fitorobot_nav.core.models import RobotParams, tracking_error, unicycle_step
+from fitorobot_nav.core.path_planner import SampledPreview
 from fitorobot_nav.nodes.common import (
     DETAIL_PREFIX,
     RejectCounter,
@@ -73,7 +81,8 @@ def pose_at(msg: Odometry, t: float, max_age_s: float) -> tuple[np.ndarray, floa
 
 
 class ControllerNode:
-    def __init__(self, node: NodeHandle, params: ControllerNodeParams, robot: RobotParams, controller: Controller) -> None:
+    def __init__(self, node: NodeHandle, params: ControllerNodeParams, robot: RobotParams, controller: Controller,
+                 path_topic: str = PATH_TOPIC) -> None:
         self.node, self.params, self.robot, self.controller = node, params, robot, controller
         self.rejected = RejectCounter()
         self.status = StatusReporter(node, self.rejected)
@@ -97,20 +106,23 @@ class ControllerNode:
         subscribe_finite(node, Odometry, "/reference", self._on_reference, self.rejected)
         subscribe_finite(node, Odometry, "/odom", self._on_odom, self.rejected)
         subscribe_finite(node, SlipEstimate, "/slip", self._on_slip, self.rejected)
+        self.path_topic = path_topic
         self.follower = controller if isinstance(controller, PathFollower) else None
         period = params.period_s
         if self.follower is not None:
             period = self._setup_path_follower(self.follower)
+        # a re-plan (/plan, /goal_pose): the predictive controller's preview follows the new path
+        node.create_subscription(PathMsg, path_topic, self._on_path, QOS_LATCHED_READER)
         self.timer = node.create_timer(period, self._tick)
 
     # ----------------------------------------------------------------- path followers (docs/nav2.md)
 
     def _setup_path_follower(self, follower: PathFollower) -> float:
-        """A Nav2 path follower takes the whole path the planner follows (planner_node.PATH_TOPIC,
+        """A Nav2 path follower takes the whole path the planner follows (planner_node.PATH_TOPIC by default,
         transient local: a late subscriber still gets it) and runs at its own period (Nav2's
         controller_frequency)."""
         self.plan_poses = 0
-        subscribe_finite(self.node, PathMsg, PATH_TOPIC, self._on_plan, self.rejected, QOS_LATCHED_READER)
+        subscribe_finite(self.node, PathMsg, self.path_topic, self._on_plan, self.rejected, QOS_LATCHED_READER)
         return float(follower.period_s)
 
     def _on_plan(self, msg: PathMsg) -> None:
@@ -147,6 +159,15 @@ class ControllerNode:
         self._ref_msg = msg  # its stamp, for the latency compensation
         self._ref_t = self.node.now()
         self._arrived("reference", self._ref_t)
+
+    def _on_path(self, msg: PathMsg) -> None:
+        """The planner's followed path; a re-plan's (stamped after t = 0) becomes the
+        preview of a controller that has one (the tube MPC's A_v(k+i))."""
+        if nanoseconds_from_time(msg.header.stamp) == 0 or len(msg.poses) < 2 or not hasattr(self.controller, "preview"):
+            return
+        a = np.asarray([[nanoseconds_from_time(p.header.stamp) / 1e9, p.pose.position.x, p.pose.position.y,
+                         yaw_from_quaternion(p.pose.orientation)] for p in msg.poses], dtype=float)
+        self.controller.preview = SampledPreview(a[:, 0], a[:, 1], a[:, 2], a[:, 3], self.robot.b)
 
     def _on_odom(self, msg: Odometry) -> None:
         self.odom = msg
@@ -296,7 +317,7 @@ def make_node(node: NodeHandle) -> ControllerNode:
     offline prepare step (cached), are built here."""
     params, x = node_parameters(node, ControllerNodeParams, {
         "robot": RobotParams, "controller": None, "controller_params": None, "scenario": None, "grid_dt": None,
-        "cache_dir": None})
+        "cache_dir": None, "path_topic": None})
     robot = x["robot"]
     name = str(x["controller"] or "fl")
     trajectory = trajectory_from_parameters(x["scenario"], robot.b, float(x["grid_dt"] or 0.01))
@@ -308,4 +329,5 @@ def make_node(node: NodeHandle) -> ControllerNode:
                                     frozenset((x["controller_params"] or {}).keys()))
     config = registry.resolve_config(name, robot, params.period_s, section, dataclasses.asdict(params.gains))
     cache = Path(x["cache_dir"]) if x["cache_dir"] else None
-    return ControllerNode(node, params, robot, registry.build_controller(name, config, trajectory, cache))
+    return ControllerNode(node, params, robot, registry.build_controller(name, config, trajectory, cache),
+                          str(x["path_topic"] or PATH_TOPIC))
