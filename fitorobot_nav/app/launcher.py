@@ -127,6 +127,9 @@ def node_main(argv: Sequence[str] | None = None) -> int:
     beat = params.pop(HEARTBEAT_PARAMETER, None)
     transport = make_process_transport(args.transport, use_sim_time=bool(params.get("use_sim_time", False)))
     node = transport.create_node(name, params)
+    services = getattr(node, "parameter_services", None)
+    if beat is not None and services is not None:  # in the node's parameter file: listed like the rest
+        services.declare(HEARTBEAT_PARAMETER, float(beat))
     stop = transport.stop
 
     def on_signal(signum: int, frame: Any) -> None:
@@ -149,6 +152,25 @@ def node_main(argv: Sequence[str] | None = None) -> int:
         transport.shutdown()
     print(f"node {name} shut down cleanly", file=sys.stderr, flush=True)
     return 0
+
+
+NODE_TRANSPORTS_ENV = "FITOROBOT_NAV_NODE_TRANSPORTS"
+
+
+def node_transports(env: Mapping[str, str], names: Sequence[str]) -> dict[str, str]:
+    """A mixed launch: ``FITOROBOT_NAV_NODE_TRANSPORTS=plant=rclpy,controller=rclpy`` runs those
+    nodes on another backend than ``--transport`` (dds and rclpy share the wire: ROS 2 DDS)."""
+    from fitorobot_nav.params import ConfigError
+
+    out: dict[str, str] = {}
+    for item in filter(None, (x.strip() for x in env.get(NODE_TRANSPORTS_ENV, "").split(","))):
+        name, _, kind = item.partition("=")
+        if name not in names:
+            raise ConfigError(f"{NODE_TRANSPORTS_ENV}: node {name!r} is not in the graph (allowed: {', '.join(names)})")
+        if kind not in ("dds", "rclpy"):
+            raise ConfigError(f"{NODE_TRANSPORTS_ENV}: {name}={kind!r} is not a process backend (allowed: dds, rclpy)")
+        out[name] = kind
+    return out
 
 
 def _start_heartbeat(node: Any, period_s: float) -> None:
@@ -250,6 +272,7 @@ class Supervisor:
 
     def start(self) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
+        per_node = node_transports(os.environ, [spec.name for spec in self.graph.nodes])
         for spec in self.graph.nodes:
             params = dict(spec.parameters)
             if self.heartbeat_s is not None:
@@ -258,7 +281,7 @@ class Supervisor:
             log = self.work_dir / f"{spec.name}.log"
             log.write_text("", encoding="utf-8")
             cmd = [sys.executable, "-m", "fitorobot_nav", "node", spec.kind, "--name", spec.name,
-                   "--params-file", str(pfile), "--transport", self.transport]
+                   "--params-file", str(pfile), "--transport", per_node.get(spec.name, self.transport)]
             proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env,
                                     start_new_session=True)  # Ctrl-C reaches the launcher only
             child = _Child(spec.name, spec.kind, proc, log)
@@ -385,7 +408,7 @@ class Launch:
             # log times on the simulated clock the launcher drives (as record --use-sim-time)
             self.recorder = _start_recorder(self.bus, self.record, self.run_info, self.say, lambda: self.t_ns)
         for hook in self.bus_hooks:  # e.g. the Foxglove view, on the discovered graph
-            hook(self.bus)
+            _call_hook(hook, self.bus, lambda: self.t_ns)
         return True
 
     def run(self) -> None:
@@ -624,6 +647,21 @@ class Launch:
             # the command timeout, then about 0.6 s (tau 0.25 s) for the brake to bring the tracks to rest
             self.stop_at_ns = min(self.stop_at_ns, self.t_ns + round((timeout + DRAIN_AFTER_TIMEOUT_S) * 1e9))
             self.say(f"[launcher] keeping the clock for the command timeout ({timeout:.2f} s), then stopping the rest")
+
+
+def _call_hook(hook: Callable[..., Any], bus: Any, clock_ns: Callable[[], int]) -> None:
+    """A bus hook; one that takes ``clock_ns`` (the Foxglove view) gets the launcher's simulated
+    clock, which its bus (on the wall clock: it drives /clock) cannot give (issue 27 row 25)."""
+    import inspect
+
+    try:
+        takes = "clock_ns" in inspect.signature(hook).parameters
+    except (TypeError, ValueError):
+        takes = False
+    if takes:
+        hook(bus, clock_ns=clock_ns)
+    else:
+        hook(bus)
 
 
 def run_graph(plan: RunPlan, progress: Callable[[float, float], None] | None = None,

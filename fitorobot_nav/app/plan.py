@@ -42,11 +42,11 @@ from fitorobot_nav.app.config import (
 from fitorobot_nav.app.config_checks import check_duration
 from fitorobot_nav.core.control import registry
 from fitorobot_nav.core.control.registry import DEFAULT_CONTROLLER, ControllerConfig, controller_names
+from fitorobot_nav.core.estimation.slip import SLIP_SOURCES
 from fitorobot_nav.core.path_planner import PathPlan, plan_scenario
 from fitorobot_nav.core.planning import Scenario, Trajectory, plan
 from fitorobot_nav.core.sim.camera_rig import normalise_spans
 from fitorobot_nav.core.sim.terrain import TerrainParams
-from fitorobot_nav.core.slip import SLIP_SOURCES
 from fitorobot_nav.nodes.common import parameter_file
 from fitorobot_nav.nodes.controller_node import ControllerInputs
 from fitorobot_nav.nodes.evaluation_node import EvaluationInputs

@@ -46,7 +46,7 @@ OPTION_KEYS = ("scenario", "controller", "terrain", "localization", "slip_source
                "profile", "config")
 # the summary's blocks of figures (task.flatten), for checking `figures` before running
 FIGURE_BLOCKS = ("tracking", "path", "localization", "plant", "slip", "compute", "constraints", "faults", "inputs", "vision",
-                 "controller_status", "controller_diagnostics_max", "certificate")
+                 "controller_status", "controller_diagnostics_max", "certificate", "navigation")
 #: the keys of the blocks whose keys do not depend on the run (a test checks them against the
 #: summaries of fused, vo-vc and ground-truth runs); ``PREFIX.*``: any key under PREFIX
 FIGURE_KEYS: dict[str, tuple[str, ...]] = {
@@ -144,7 +144,7 @@ class _Err:
 def _choices(key: str) -> tuple[str, ...]:
     from fitorobot_nav.app.launch import SCENARIOS, TERRAINS
     from fitorobot_nav.core.control.registry import controller_names
-    from fitorobot_nav.core.slip import SLIP_SOURCES
+    from fitorobot_nav.core.estimation.slip import SLIP_SOURCES
     from fitorobot_nav.nodes.localiser_node import LOCALIZATION_METHODS
 
     return {"scenario": SCENARIOS, "controller": tuple(controller_names()), "terrain": TERRAINS,
@@ -494,7 +494,10 @@ def _run_duration(opts: RunOptions, scenario: Scenario, cfg: StackConfig, plans:
             plans[pkey] = plan(scenario, cfg.robot.b, cfg.planner.grid_dt).duration
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
-    duration = opts.duration if opts.duration is not None else plans[pkey] + 2.0
+    # as build_graph: a path or goal gets the progress checker's allowance after its plan
+    tail = (cfg.planner.progress_checker.movement_time_allowance if (scenario.waypoints or scenario.goal is not None)
+            else 2.0)
+    duration = opts.duration if opts.duration is not None else plans[pkey] + tail
     check_duration(duration, cfg)
     return duration
 

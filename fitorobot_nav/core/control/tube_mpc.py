@@ -103,7 +103,7 @@ def build_qp(design: TubeDesign) -> QpData:
         vals.append(v)
 
     varying: list[tuple[int, int]] = []
-    wts = lag_weights(prm.track_response)
+    wts = lag_weights(prm.track_response, prm.track_response_omega)
     row = 0
     # x_{i+1} - A_i x_i - B sum_m w_m g_{i-m} = A_0 e0 + B o_0 (i = 0), B o_i (i > 0): the closed track
     # loops apply each interval's command with their step response (track_response; lag_weights)
@@ -112,7 +112,7 @@ def build_qp(design: TubeDesign) -> QpData:
             put(row + a, qd.xi(i + 1) + a, 1.0)
             for c in range(2):
                 if bd[a, c] != 0:
-                    for m, wm in enumerate(wts):
+                    for m, wm in enumerate(wts[:, c]):
                         if i - m >= 0 and wm != 0.0:
                             put(row + a, qd.gi(i - m) + c, -wm * bd[a, c])
         if i > 0:
@@ -197,7 +197,7 @@ def update_qp(qd: QpData, design: TubeDesign, e0: FloatArray, v_ref: FloatArray,
     a0[0, 1], a0[1, 0], a0[1, 2] = ent[0]
     lb, u = qd.lb.copy(), qd.u.copy()
     rhs = a0 @ e0
-    wts = lag_weights(prm.track_response)
+    wts = lag_weights(prm.track_response, prm.track_response_omega)
     if len(wts) > 1:
         off = lag_offsets(wts, body_input(v_ref, design.b), past) @ b_matrix(prm.ts).T  # (N, 3)
         rhs = rhs + off[0]
@@ -386,7 +386,7 @@ class StopMode:
         self.design = design
         self.k = np.asarray(design.stop_gain, dtype=float)
         self.entry = np.asarray(design.stop_entry, dtype=float)
-        self.weights = lag_weights(design.params.track_response)
+        self.weights = lag_weights(design.params.track_response, design.params.track_response_omega)
 
     def step(self, e: FloatArray, v_ref0: FloatArray, past: FloatArray, entering: bool
              ) -> tuple[FloatArray, FloatArray, float | None]:
@@ -432,6 +432,7 @@ class TubeMpcController:
         self._c_rows = input_rows(design.b)
         self._w_box = design.params.w_box
         self._w_rest_box = design.params.w_rest_box
+        self._w_stop_box = design.params.w_stop_box
         # the chain's solver levels, in order (tests replace one to force the next)
         self.solvers: list[QpSolver] = [_Osqp(self, warm=True), _Osqp(self, warm=False),
                                         DenseSecondSolver(self.prm.fallback_solver)]
@@ -446,10 +447,11 @@ class TubeMpcController:
         self._last_slip = tuple(self.prm.nominal_slip)
         # the body velocities this controller commanded (latest first), for the track loops'
         # response in the prediction (track_response); the robot starts at rest
-        self._past = np.zeros((max(len(self.prm.track_response), 1), 2))
+        self._past = np.zeros((max(len(self.prm.track_response), len(self.prm.track_response_omega), 1), 2))
         self._was_stop = False
         self._loc_box: FloatArray | None = None
         self._prev_rest = False
+        self._prev_stop = False
         self._stop_count = 0
 
     # ------------------------------------------------------------------ pieces
@@ -624,8 +626,10 @@ class TubeMpcController:
             diag["loc_confidence"] = float(self.prm.w_loc_confidence)
         if self._prev_x1 is not None:
             mis = e - self._prev_x1
-            w_chk = self._w_rest_box if self._prev_rest else self._w_box  # the W of the step that predicted
+            # the W of the step that predicted: the MPC's, the stopping mode's moving, or at rest
+            w_chk = self._w_rest_box if self._prev_rest else (self._w_stop_box if self._prev_stop else self._w_box)
             diag["mismatch_from_rest"] = 1.0 if self._prev_rest else 0.0
+            diag["mismatch_from_stop"] = 1.0 if self._prev_stop else 0.0
             mm = float(np.min(w_chk - np.abs(mis)))
             diag["mismatch_margin"] = mm
             # the residual itself, per component and relative to W (the summary names the worst)
@@ -637,6 +641,7 @@ class TubeMpcController:
                 flags.append("mismatch_outside_W")
         self._prev_x1 = x1 if stop else (None if x is None else x[0].copy())
         self._prev_rest = bool(stop and diag.get("at_rest", 0.0) > 0.5)
+        self._prev_stop = bool(stop)
         for key in ("input", "state", "terminal"):  # the summary keeps maxima: a violation's size
             diag[f"violation_{key}"] = max(0.0, -diag.get(f"margin_{key}", 0.0))
         diag["violation_mismatch"] = max(0.0, -diag.get("mismatch_margin", 0.0))
