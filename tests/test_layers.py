@@ -76,7 +76,6 @@ ALLOWED_LONG: frozenset[str] = frozenset({
     "fitorobot_nav.core.sim.terramechanics.TrackSoilModel.forces",  # the run's speed work (core/sim/)
     "fitorobot_nav.app.bench.bench_loop",
     "fitorobot_nav.reporting.output.summary_table",  # the robustness work (reporting/output.py)
-    "fitorobot_nav.reporting.lmi_plots.plot_lmi_design",
 })
 
 MAX_LINES = 60

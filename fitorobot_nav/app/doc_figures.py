@@ -113,7 +113,9 @@ def certificate_sentence(m: Measured) -> str:
             f"(reference speed {', '.join(f'{s.v_ref:.2f}' for s in m.steps if s.outside_w and not s.clipped)} m/s)"
             if clipped else
             f"the tube certificate (the one-step mismatch inside W) holds in {c['mismatch_inside_W_steps']} of "
-            f"{c['mismatch_checked_steps']} steps; the steps outside W are at t = {_times(out)} s")
+            f"{c['mismatch_checked_steps']} steps ({100 * c['mismatch_inside_W_fraction']:.1f} %); the "
+            f"{len(out)} steps outside W are at t = {_times(out)} s (the plan ends at {m.plan_s:.2f} s); no step's "
+            "reference leaves the design's box")
 
 
 def _results_default(runs: Mapping[str, Measured]) -> str:
