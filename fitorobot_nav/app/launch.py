@@ -104,9 +104,14 @@ def navigation_status(nav: Mapping[str, Any], status: str, reasons: list[str]) -
 
 def build_graph(opts: RunOptions, cfg: StackConfig, terrain_override: TerrainParams | None = None,
                 scenario_override: Scenario | None = None,
-                extra_localisers: Mapping[str, LocaliserNodeParams] | None = None) -> GraphPlan:
+                extra_localisers: Mapping[str, LocaliserNodeParams] | None = None,
+                use_sim_time: bool | None = None) -> GraphPlan:
     """The node graph of a run (:func:`make_plan`'s ``graph``): every node's name, kind and
-    parameters; the multi-process form for a multi-process ``opts.transport``."""
+    parameters; the multi-process form (``use_sim_time``, the evaluation's output file) for a
+    multi-process ``opts.transport``, which ``use_sim_time``, if given, must agree with."""
+    if use_sim_time is not None and use_sim_time != (opts.transport != "inproc"):
+        raise ValueError(f"use_sim_time={use_sim_time} on transport {opts.transport!r}: the multi-process "
+                         "transports run on sim time, the in-process one on its own clock")
     return make_plan(opts, cfg, overrides=Overrides(terrain_override, scenario_override,
                                                     dict(extra_localisers or {}))).graph
 
