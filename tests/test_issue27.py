@@ -241,7 +241,8 @@ def test_rows5_9_10_sigterm_and_ctrl_c_brake_first_and_keep_every_output(sig: st
     from test_foxglove import Client
     from test_supervision import _Launch
 
-    launch = _Launch(tmp_path, 30.0, *(["--on-hang", "wait"] if sig == "SIGTERM" else ["--foxglove", "0"]))
+    # half real time: a loaded machine (this one had a load of 40 on 2 cores) keeps up with it
+    launch = _Launch(tmp_path, 30.0, "--rate", "0.5", *(["--on-hang", "wait"] if sig == "SIGTERM" else ["--foxglove", "0"]))
     pid = launch.pid("controller")
     client = None
     if sig == "SIGINT":  # row 25: the view of launch --foxglove on the simulated clock

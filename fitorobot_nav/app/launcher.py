@@ -293,14 +293,16 @@ class Supervisor:
         if c.proc.poll() is None:
             c.proc.send_signal(signal.SIGCONT)
 
-    def stop(self, names: Sequence[str] | None = None, started: Collection[str] | None = None) -> None:
+    def stop(self, names: Sequence[str] | None = None, started: Collection[str] | None = None,
+             signum: int | None = None) -> None:
         """SIGINT to the nodes that are up (they close cleanly); SIGTERM to those still
         starting (``started`` excludes them), which CPython would otherwise answer with a
-        KeyboardInterrupt traceback from inside an import."""
+        KeyboardInterrupt traceback from inside an import; ``signum``: this signal to all."""
         chosen = [self.children[n] for n in (names if names is not None else list(self.children))]
         for c in chosen:
             if c.proc.poll() is None:
-                c.proc.send_signal(signal.SIGINT if started is None or c.name in started else signal.SIGTERM)
+                c.proc.send_signal(signum if signum is not None else
+                                   signal.SIGINT if started is None or c.name in started else signal.SIGTERM)
         limit = time.monotonic() + STOP_TIMEOUT_S
         for c in chosen:
             try:
@@ -538,7 +540,9 @@ class Launch:
         for n in self.stopping:
             if n in self.sup.children:
                 self.sup.children[n].reported = True  # stopped on purpose: not a death
-        self.sup.stop([n for n in self.stopping if n in self.sup.children], self.ready)
+        # SIGTERM: the clock runs, so the controller may be inside an OSQP solve, which answers
+        # SIGINT with a KeyboardInterrupt ("Solver interrupted"); the node runner stops on both
+        self.sup.stop([n for n in self.stopping if n in self.sup.children], self.ready, signum=signal.SIGTERM)
         self._fail(f"{what} at t = {self.t_ns / 1e9:.2f} s: the controller stopped, the tracks braked, "
                    "then all nodes stopped", interrupted=True)
         self._stop_status()

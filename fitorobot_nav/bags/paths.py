@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import shutil
 import tempfile
 from pathlib import Path
 
 from fitorobot_nav.bags.mcap_format import part_path
 from fitorobot_nav.params import ConfigError
+
+#: a bag needs this much free space where it is written before the run starts [bytes] (the
+#: default run's bag is about 4 MB per 6 s with the cameras: 64 MB is some minutes of it)
+MIN_FREE_BYTES = 64 * 1024 * 1024
 
 
 def check_record_path(record: Path | str, out: Path | str | None = None, overwrite: bool = False) -> Path:
@@ -31,6 +36,13 @@ def check_record_path(record: Path | str, out: Path | str | None = None, overwri
             pass
     except OSError as exc:
         raise ConfigError(f"--record {record}: cannot write in {parent} ({exc.strerror or exc})") from None
+    try:
+        free = shutil.disk_usage(parent).free
+    except OSError:
+        free = None
+    if free is not None and free < MIN_FREE_BYTES:
+        raise ConfigError(f"--record {record}: only {free / 1e6:.1f} MB free in {parent} "
+                          f"(at least {MIN_FREE_BYTES / 1e6:.0f} MB needed)")
     stale = part_path(path)
     if stale.is_dir():
         raise ConfigError(f"--record {record}: {stale} (the temporary name) is a directory")

@@ -95,7 +95,9 @@ class FoxgloveView:
         """A client subscribed: a latched channel's last message goes out again (the clients
         subscribed before get it once more, as after a transient-local writer's re-publish)."""
         ch = self._by_id.get(channel_id)
-        for data, t in list(self.latched.get(channel_id, {}).values()) if ch is not None else []:
+        if ch is None:
+            return
+        for data, t in list(self.latched.get(channel_id, {}).values()):
             ch.log(data, log_time=t)
             self.sent += 1
 
