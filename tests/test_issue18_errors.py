@@ -130,6 +130,9 @@ def test_a_failed_run_never_replaces_a_complete_earlier_output(tmp_path: Path,
     out = tmp_path / "out"
     out.mkdir()
     (out / "summary.json").write_text(json.dumps({"status": "ok", "sim_time_s": 10.0}))
+    from fitorobot_nav.reporting.output import mark_as_ours
+
+    mark_as_ours(out)  # an earlier run of ours
     for command in (["run", "--quiet"], ["launch"]):
         rc, stdout, err = _cli([*command, "--transport", "dds", "--duration", "10", "--out", str(out)], capsys)
         assert rc == 1 and "Traceback" not in err, err
@@ -243,7 +246,10 @@ def test_replay_rate_out_of_range_and_the_shipped_bags_reproduce_in_full(tmp_pat
     n = s["reproduction"]["slip"]["recorded"]
     assert s["reproduction"]["slip"]["replayed"] == n and n >= 90
     s["reproduction"]["slip"]["replayed"], s["replay"]["missing_topics"] = 0, ["/radar/velocity"]
-    assert replay_problems(s) == [f"/slip: replayed 0 of the {n} recorded messages (missing from the bag: /radar/velocity)"]
+    assert replay_problems(s) == [
+        "the bag has no messages on /radar/velocity, which the replayed localiser (wheel-odometry) needs: "
+        "its result is not a replay of wheel-odometry",
+        f"/slip: replayed 0 of the {n} recorded messages (missing from the bag: /radar/velocity)"]
 
 
 # ---------------------------------------------------------------- 9, 12: node

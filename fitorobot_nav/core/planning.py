@@ -45,16 +45,39 @@ class Segment:
 
 
 @dataclass(frozen=True)
+class PathLimits:
+    """The planner's limits for a geometric path (``planner.path``)."""
+
+    speed_mps: float = field(default=0.5, metadata={"range": (0.01, 2.0), "doc": "cruise speed where the path gives none [m/s]"})
+    accel_mps2: float = field(default=0.5, metadata={"range": (0.01, 10.0), "doc": "acceleration limit of the reference [m/s^2] (the scripted scenarios' 0.5)"})
+    decel_mps2: float = field(default=0.5, metadata={"range": (0.01, 10.0), "doc": "deceleration limit of the reference [m/s^2]"})
+    lateral_accel_mps2: float = field(default=0.5, metadata={"range": (0.01, 10.0), "doc": "lateral acceleration limit v^2 |kappa| [m/s^2]"})
+    track_speed_max_mps: float = field(default=0.9, metadata={"range": (0.05, 2.0), "doc": "largest reference track speed v (1 + |kappa| b/2) [m/s] (robot.v_max is the track limit; the LMI and tube MPC clip a reference outside their certified boxes and count it)"})
+    min_radius_m: float = field(default=1.0, metadata={"range": (0.26, 100.0), "doc": "smallest turning radius of the curve [m]: the inner track keeps (1 - b/(2R)) / (1 + b/(2R)) of the outer's speed (0.6 at 1 m), above zero as (2.1) needs (R > b/2)"})
+    transition_length_m: float = field(default=1.0, metadata={"range": (0.01, 50.0), "doc": "length of each clothoid over which the curvature ramps between 0 and 1/R [m]"})
+    corner_tolerance_m: float = field(default=0.5, metadata={"range": (0.0, 100.0), "doc": "a corner's fillet passes at most this far inside its waypoint (unless min_radius_m needs more) [m]"})
+    ds_m: float = field(default=0.01, metadata={"range": (1e-3, 0.5), "doc": "arc-length step of the curve's samples [m]"})
+    max_goal_distance_m: float = field(default=1000.0, metadata={"range": (1.0, 1.0e6), "doc": "a goal farther than this from the start is refused as unreachable [m]"})
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     segments: tuple[Segment, ...]
     accel: float = field(default=0.5, metadata={"range": (1e-3, 100.0), "doc": "acceleration limit of the reference at start/stop [m/s^2]"})
     start_pose: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata={"range": (-1.0e6, 1.0e6), "doc": "reference start pose x, y [m], theta [rad]"})
     description: str = field(default="", metadata={"doc": "free text (shown nowhere else)"})
+    # a geometric path instead of segments (docs/planning.md): waypoints (x, y, speed or NaN)
+    # planned with ``limits``, or a goal pose reached by a Dubins curve from start_pose
+    waypoints: tuple[tuple[float, float, float], ...] = ()
+    goal: tuple[float, float, float] | None = None
+    limits: PathLimits = field(default_factory=PathLimits)
+    path_source: str = ""  # where the waypoints came from (a file, a bag topic), for the summary
+    terrain_map: str = ""  # config/terrain_maps/<name>.yaml the scenario's route is laid out on
 
     def __post_init__(self) -> None:
-        if not self.segments:
-            raise ValueError(f"scenario {self.name!r} has no segments")
+        if not self.segments and not self.waypoints and self.goal is None:
+            raise ValueError(f"scenario {self.name!r} has no segments, path or goal")
         if self.accel <= 0:
             raise ValueError("accel must be > 0")
 
@@ -132,12 +155,17 @@ class Trajectory:
 
 
 def plan(scenario: Scenario, b: float, dt: float = 0.01) -> Trajectory:
-    """Time-parametrise a scenario with the acceleration limit and integrate (2.7).
+    """Time-parametrise a scenario with the acceleration limit and integrate (2.7); a
+    scenario with a path or a goal goes to the path planner (core.path_planner).
 
     Speeds of each segment are scaled by one factor s(t) <= 1 (keeping the
     curvature), s = min(1, a t / v_0, sqrt(2 a d_left) / v) so the reference starts
     and stops at rest.
     """
+    if scenario.waypoints or scenario.goal is not None:
+        from fitorobot_nav.core.path_planner import plan_scenario
+
+        return plan_scenario(scenario, b, dt).trajectory
     segs = scenario.segments
     lengths = [_segment_length(s, b) for s in segs]
     total = float(sum(lengths))
@@ -219,6 +247,8 @@ def scenario_from_mapping(name: str, data: dict[str, Any]) -> Scenario:
     where = f"scenario {name}"
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: the file must hold a mapping (segments, accel, start_pose, description)")
+    if "waypoints" in data or "goal" in data:
+        return _path_scenario(name, data, where)
     raw = data.get("segments")
     if not isinstance(raw, list) or not raw:
         raise ConfigError(f"{where}: 'segments' must be a non-empty list of segments, got {raw!r}")
@@ -227,3 +257,30 @@ def scenario_from_mapping(name: str, data: dict[str, Any]) -> Scenario:
     if "name" in rest:
         raise ConfigError(f"{where}: unknown key 'name' (the scenario's name is its file name)")
     return from_mapping(Scenario, {**rest, "name": name, "segments": segs}, where=where)
+
+
+def _path_scenario(name: str, data: dict[str, Any], where: str) -> Scenario:
+    """A scenario with waypoints (x, y, speed or NaN; the caller has read its ``path``
+    file) or a ``goal`` [x, y, yaw_deg]; the robot starts at the path's first point with
+    its first leg's heading unless ``start_pose`` is given."""
+    from fitorobot_nav.params import ConfigError, from_mapping
+
+    rest = {k: v for k, v in data.items() if k not in ("waypoints", "goal", "terrain_map", "path_source", "segments")}
+    if "segments" in data:
+        raise ConfigError(f"{where}: give segments or a path/goal, not both")
+    if "name" in rest:
+        raise ConfigError(f"{where}: unknown key 'name' (the scenario's name is its file name)")
+    base = from_mapping(Scenario, {**rest, "name": name, "segments": (Segment(0.5, 0.5, 1.0),)}, where=where)
+    wp = tuple((float(p[0]), float(p[1]), float(p[2])) for p in data.get("waypoints") or ())
+    goal = None
+    if data.get("goal") is not None:
+        g = data["goal"]
+        if not isinstance(g, (list, tuple)) or len(g) != 3:
+            raise ConfigError(f"{where}: goal must be [x_m, y_m, yaw_deg], got {g!r}")
+        goal = (float(g[0]), float(g[1]), math.radians(float(g[2])))
+    start = base.start_pose
+    if wp and "start_pose" not in data:
+        start = (wp[0][0], wp[0][1], math.atan2(wp[1][1] - wp[0][1], wp[1][0] - wp[0][0]))
+    return Scenario(name=name, segments=(), accel=base.accel, start_pose=start, description=base.description,
+                    waypoints=wp, goal=goal, path_source=str(data.get("path_source", "")),
+                    terrain_map=str(data.get("terrain_map", "")))
