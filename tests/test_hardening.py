@@ -240,7 +240,7 @@ def test_ctrl_c_during_start_up_still_exits_130(tmp_path: Path) -> None:
     pkg.mkdir()
     (pkg / "__main__.py").write_text(
         "from fitorobot_nav.app import cli\n"
-        "def parser():\n"
+        "def parser(*_):\n"
         "    exec('raise KeyboardInterrupt')  # as when the signal lands in a dataclass factory\n"
         "cli.build_parser = parser\n"
         "raise SystemExit(cli.main(['run']))\n")

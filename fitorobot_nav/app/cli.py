@@ -510,7 +510,7 @@ def _add_bench(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     b.add_argument("--quick", action="store_true", help="fewer repetitions (smoke test)")
     b.add_argument("--only", nargs="+", metavar="PROVIDER", default=None,
                    help="run only these providers (transport linear lmi mpc slip vo fused run cli experiment "
-                        "sweep plant replay); default: all")
+                        "sweep plant replay loop); default: all")
     b.set_defaults(func=cmd_bench)
 
 
@@ -526,21 +526,33 @@ def _add_design(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     d.set_defaults(func=cmd_design)
 
 
-def build_parser() -> argparse.ArgumentParser:
+_COMMANDS = ("run", "launch", "node", "replay", "experiment", "sweep", "bench", "design")
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole parser; with ``command`` (one of _COMMANDS) only that command's options are
+    built, the others are placeholders: a command's options import what their choices list
+    (``run``'s: app.launch and with it most of the stack, 0.5-1 s), which no other command
+    needs to parse its own."""
     fmt = _HelpFormatter
     p = argparse.ArgumentParser(prog="fitorobot-nav", description="Slip-compensating navigation stack for tracked robots",
                                 epilog="Errors in options or parameters exit with status 2 and a message; "
                                        "Ctrl-C exits with 130 and writes nothing.", formatter_class=fmt)
     sub = p.add_subparsers(dest="command", required=True)
-    _add_run(sub, fmt)
-    _add_launch(sub, fmt)
-    _add_node(sub, fmt)
-    _add_replay(sub, fmt)
-    _add_experiment(sub, fmt)
-    _add_sweep(sub, fmt)
-    _add_bench(sub, fmt)
-    _add_design(sub, fmt)
+    adders = (_add_run, _add_launch, _add_node, _add_replay, _add_experiment, _add_sweep, _add_bench, _add_design)
+    for name, add in zip(_COMMANDS, adders):
+        if command is None or command == name:
+            add(sub, fmt)
+        else:
+            sub.add_parser(name, add_help=False)  # not the command given: never parsed
     return p
+
+
+def _command_of(argv: Sequence[str] | None) -> str | None:
+    """The command named on the command line (its first word), or None (build every command's
+    options: the top-level help, an unknown command's error)."""
+    words = list(sys.argv[1:] if argv is None else argv)
+    return words[0] if words and words[0] in _COMMANDS else None
 
 
 class Terminated(KeyboardInterrupt):
@@ -573,7 +585,7 @@ def _main(argv: Sequence[str] | None) -> int:
     try:
         from fitorobot_nav.core.control.errors import LmiDesignError, TubeDesignError
 
-        parser = build_parser()
+        parser = build_parser(_command_of(argv))
         args, extra = parser.parse_known_args(argv)
         if args.command == "node":  # every option is the node runner's own (--help included)
             args.node_args, extra = [*extra, *args.node_args], []
