@@ -130,6 +130,7 @@ def test_registry_lists_every_type_by_ros_name() -> None:
     assert set(reg) == {
         "builtin_interfaces/msg/Time", "std_msgs/msg/Header",
         "geometry_msgs/msg/Vector3", "geometry_msgs/msg/Quaternion", "geometry_msgs/msg/Point",
+        "geometry_msgs/msg/PoseStamped", "nav_msgs/msg/Path",
         "geometry_msgs/msg/Pose", "geometry_msgs/msg/PoseWithCovariance",
         "geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistWithCovariance",
         "geometry_msgs/msg/TwistWithCovarianceStamped",
@@ -145,7 +146,7 @@ def test_registry_lists_every_type_by_ros_name() -> None:
     reg.clear()  # a fresh dict each call: clearing one does not affect the next
     assert len(fm.registry()) == len(ALL)
     with pytest.raises(KeyError):
-        fm.get_type("nav_msgs/msg/Path")
+        fm.get_type("nav_msgs/msg/OccupancyGrid")
 
 
 def test_dds_type_names_follow_rmw_cyclonedds() -> None:

@@ -58,7 +58,9 @@ def test_leaf_enumeration_reaches_the_deep_fields() -> None:
     assert ("twist", "twist", "angular", "z") in leaves
     # Types without floats: nothing to check, always finite.
     # (TFMessage's floats sit in its transforms sequence, empty by default: test_tf_message_nan_is_caught)
-    assert {c.__name__ for c in fm.ALL_TYPES if c not in WITH_FLOATS} == {"Time", "Header", "Clock", "Image", "TFMessage"}
+    # (nav_msgs/Path's likewise in its poses)
+    assert {c.__name__ for c in fm.ALL_TYPES if c not in WITH_FLOATS} == {"Time", "Header", "Clock", "Image", "TFMessage",
+                                                                         "Path"}
 
 
 def test_tf_message_nan_is_caught() -> None:
