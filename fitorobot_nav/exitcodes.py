@@ -23,4 +23,5 @@ EXIT_TERMINATED = 143
 
 #: a run's status (summary.json "status") -> its exit code
 STATUS_EXIT = {"ok": EXIT_OK, "degraded": EXIT_DEGRADED, "failed": EXIT_FAILED, "interrupted": EXIT_INTERRUPTED,
+               "terminated": EXIT_TERMINATED,
                "failed_to_make_progress": EXIT_GOAL_NOT_REACHED, "timed_out": EXIT_GOAL_NOT_REACHED}

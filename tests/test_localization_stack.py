@@ -11,9 +11,21 @@ from fitorobot_nav.app.launch import RunOptions, load_config, run
 from fitorobot_nav.core.control.registry import controller_names
 from fitorobot_nav.core.planning import Scenario, Segment
 
+FOLLOWERS = ("rpp", "mppi")  # Nav2's path followers (issue 24): judged against the path, not the reference
 
-@pytest.mark.parametrize("controller", controller_names())
+
+@pytest.mark.parametrize("controller", controller_names(variants=False))
 def test_every_controller_runs_on_vo_vc(controller):
+    if controller in FOLLOWERS:  # 25 s of the circle: the localisation part is what this test is about
+        r = run(RunOptions(scenario="circle", controller=controller, terrain="gravel", localization="vo-vc", seed=2,
+                           duration=25.0))
+        s = r.summary
+        assert s["vision"]["frames"] > 100 and s["vision"]["lost_frames"] == 0
+        assert s["localization"]["mean_position_error_m"] < 0.2
+        # measured mean |cross-track| 0.030 m (rpp), 0.061 m (mppi) on the fused default, seed 0
+        assert s["path"]["mean_abs_cross_track_m"] < 0.2 and s["path"]["progress_m"] > 8.0
+        assert np.all(np.isfinite(r.table["x_est"]))
+        return
     r = run(RunOptions(scenario="circle", controller=controller, terrain="gravel", localization="vo-vc", seed=2))
     s = r.summary
     assert s["vision"]["frames"] > 150 and s["vision"]["lost_frames"] == 0
@@ -54,11 +66,11 @@ def test_vo_heading_from_the_ground_camera_is_worse_than_the_compass():
 
 
 def _known_slip_drive(rig_params):
+    from fitorobot_nav.core.estimation.vision_localizer import VisionLocalizer
     from fitorobot_nav.core.models import RobotParams
     from fitorobot_nav.core.sim.camera_rig import CameraRig, make_scene
     from fitorobot_nav.core.sim.plant import PlantState
     from fitorobot_nav.core.vision import SlipParams, VOParams
-    from fitorobot_nav.core.vision.localizer import VisionLocalizer
 
     robot, vo = RobotParams(), VOParams(method="vo-vc")
     rig = CameraRig(rig_params, vo.ground_camera, vo.pan_camera, make_scene("gravel", rig_params), robot.b)
@@ -108,12 +120,12 @@ def _skid_turn(prior: float, learn: bool = True):
     a left turn whose true yaw rate is 0.68 of what the tracks' speed difference says through
     (2.5): a skid-steered robot's turn (docs/plant.md: effective gauge 1.47 b). Perfect, level
     cameras; the encoders see the tracks."""
+    from fitorobot_nav.core.estimation.vision_localizer import VisionLocalizer
     from fitorobot_nav.core.models import RobotParams
     from fitorobot_nav.core.sim.camera_rig import CalibrationErrorParams, CameraRig, CameraRigParams, make_scene
     from fitorobot_nav.core.sim.plant import PlantState
     from fitorobot_nav.core.sim.suspension import SuspensionParams
     from fitorobot_nav.core.vision import SlipParams, VOParams
-    from fitorobot_nav.core.vision.localizer import VisionLocalizer
 
     robot = RobotParams()
     vo = dataclasses.replace(VOParams(method="vo"), prediction_turn_prior=prior, prediction_turn_learn=learn)

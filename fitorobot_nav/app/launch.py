@@ -24,6 +24,7 @@ import numpy as np
 import yaml
 
 from fitorobot_nav.app.config_checks import check_consistency, check_duration, check_layout
+from fitorobot_nav.app.versions import numerical_versions
 from fitorobot_nav.core.control import registry
 from fitorobot_nav.core.control.base import Controller
 from fitorobot_nav.core.control.registry import (
@@ -31,11 +32,11 @@ from fitorobot_nav.core.control.registry import (
     ControllerSection,
     controller_names,
 )
+from fitorobot_nav.core.estimation.slip import SLIP_SOURCES
 from fitorobot_nav.core.models import RobotParams
 from fitorobot_nav.core.planning import Scenario, Trajectory, plan, scenario_from_mapping
 from fitorobot_nav.core.sim.camera_rig import normalise_spans
 from fitorobot_nav.core.sim.terrain import TerrainParams
-from fitorobot_nav.core.slip import SLIP_SOURCES
 from fitorobot_nav.nodes.controller_node import ControllerNodeParams
 from fitorobot_nav.nodes.evaluation_node import EvaluationParams
 from fitorobot_nav.nodes.localiser_node import (
@@ -585,6 +586,8 @@ def run_processes(opts: RunOptions, cfg: StackConfig, out_dir: Path | str | None
         s["status"], s["status_reasons"] = outcome.status, [*outcome.reasons, *s["status_reasons"]]
     if outcome.recording is not None:
         result.summary["recording"] = outcome.recording
+    if outcome.hangs:  # --on-hang wait: the hangs the run went on through
+        result.summary["hangs"] = outcome.hangs
     return outcome, result
 
 
@@ -630,8 +633,7 @@ def _run_inproc(opts: RunOptions, graph: GraphPlan, progress: Callable[[float, f
     recording = None
     if recorder is not None:
         bag = recorder.close()
-        recording = {"path": str(bag), "messages": recorder.messages, "bytes": bag.stat().st_size,
-                     "topics": len(recorder.topics)}
+        recording = recorder.entry(bag)
     return ev.results(), ev.table(), wall, recording
 
 
@@ -644,6 +646,28 @@ def _outages(graph: GraphPlan) -> dict[str, Any]:
             "ground_outage_kind": rig["ground_outage_kind"], "cameras_rendered": bool(plant.parameters["cameras_on"])}
 
 
+def _path_block(graph: GraphPlan, table: Mapping[str, np.ndarray], res: Mapping[str, Any]) -> dict[str, Any]:
+    """Cross-track and heading error to the geometric path, time to the goal, outcome and the
+    track energy (core.metrics.path_following_stats; docs/nav2.md)."""
+    from fitorobot_nav.core.control.path_follow import path_from_poses
+    from fitorobot_nav.core.metrics import path_following_stats
+
+    true_pose = np.column_stack([table["x_true"], table["y_true"], table["th_true"]])
+    nav = res.get("navigation") or {}
+    # the path followed (the planner's publications, re-plans included), else the plan's poses
+    followed = np.asarray(nav.get("followed_path") or [], dtype=float).reshape(-1, 3)
+    path = followed if len(followed) >= 2 else path_from_poses(graph.trajectory.pose)
+    stats = path_following_stats(table["t"], true_pose, path)
+    if nav.get("outcome"):
+        # one outcome: Nav2's goal and progress checkers in the planner (docs/planning.md)
+        stats.update(outcome=nav["outcome"], goal_reached=nav["outcome"] == "goal_reached",
+                     time_to_goal_s=nav.get("time_to_goal_s"))
+        for k in ("final_position_error_m", "final_heading_error_deg"):
+            if nav.get(k) is not None:
+                stats[k] = nav[k]  # to the goal the checkers used (a /goal_pose's, after a re-plan)
+    return {**stats, "track_energy_j": res.get("track_energy_j")}
+
+
 def _result(opts: RunOptions, graph: GraphPlan, res: Mapping[str, Any], table: dict[str, np.ndarray],
             wall: float, sim_time: float | None = None) -> RunResult:
     if len(table["t"]) < 2:
@@ -653,18 +677,21 @@ def _result(opts: RunOptions, graph: GraphPlan, res: Mapping[str, Any], table: d
     inputs = res.get("inputs", {})
     status, reasons = run_status(inputs, res.get("certificate"))
     nav = dict(res.get("navigation") or {})
+    nav.pop("followed_path", None)  # in the path block's figures, not in summary.json
     nav.update(graph.path_info)
     status, reasons = navigation_status(nav, status, reasons)
     summary: dict[str, Any] = {
         # "degraded": finished, but not a measurement of the stack (reasons in status_reasons)
         "status": status, "status_reasons": reasons,
         "scenario": graph.trajectory.name if opts.path else opts.scenario, "controller": opts.controller,
-        "terrain": opts.terrain, "path": opts.path or None, "transport": opts.transport, "seed": opts.seed,
+        "terrain": opts.terrain, "path_file": opts.path or None, "transport": opts.transport, "seed": opts.seed,
         # the clock's last time: the planned duration, or less when a multi-process run stopped early
         "sim_time_s": float(graph.duration if sim_time is None else sim_time), "wall_time_s": float(wall),
         "distance_m": res["distance_m"],
         "reference_length_m": graph.trajectory.length_m,
         "tracking": res["tracking"],
+        # path following from the true pose (what Nav2's followers are judged on; every controller)
+        "path": _path_block(graph, table, res),
         # the method name sits inside the block (and as localization_method): the
         # issue's schema names both the method and the metrics block "localization"
         "localization_method": opts.localization,
@@ -688,6 +715,7 @@ def _result(opts: RunOptions, graph: GraphPlan, res: Mapping[str, Any], table: d
         "track_saturated_steps": res["track_saturated_steps"],
         "config_file": opts.config,
         "profile": graph.profile,  # config/profiles/<name>.yaml (--profile); None: the stack's defaults
+        "versions": numerical_versions(),  # app/versions.py: the numerical packages (requirements.lock)
         # every validated parameter of the run (defaults included), for reproducing it
         "parameters": graph.parameters,
     }

@@ -103,6 +103,18 @@ class _Series:
         k = bisect.bisect_right(self.ns, t_ns)
         return self.vals[k - 1] if k else default
 
+    def age_ns(self, t_ns: int) -> int | None:
+        """How old the latest value stamped <= t_ns is (None: no value yet)."""
+        k = bisect.bisect_right(self.ns, t_ns)
+        return t_ns - self.ns[k - 1] if k else None
+
+    def frozen_after_ns(self, floor_ns: int) -> int:
+        """Older than this, the series has stopped (its source is stopped or dead): 3 of its
+        median intervals, at least ``floor_ns``."""
+        if len(self.ns) < 3:
+            return floor_ns
+        return max(floor_ns, 3 * int(np.median(np.diff(self.ns))))
+
 
 class _LocaliserStats:
     def __init__(self) -> None:
@@ -133,6 +145,8 @@ class EvaluationNode:
                  extra_localisers: dict[str, str] | None = None, output_path: str = "",
                  navigation: NavigationInputs | None = None) -> None:
         self.node, self.robot = node, robot
+        self.rate_hz = params.rate_hz
+        self.frozen_truth_rows = 0  # ticks left out of the table: the ground truth had stopped
         self._setup_navigation(navigation or NavigationInputs())
         self.plan_duration_s, self.localiser_vision, self.output_path = plan_duration_s, localiser_vision, output_path
         # controller diagnostics (non-stale ticks) and node counters, from topics
@@ -143,6 +157,10 @@ class EvaluationNode:
                      "params_clipped_steps": 0, "speed_clipped_steps": 0, "slip_clipped_steps": 0,
                      "range_checked_steps": 0}
         self.diag_max: dict[str, float] = {}
+        self._exceedances: list[dict[str, Any]] = []  # steps whose mismatch left W (issue 25)
+        self._w_coverage: float | None = None
+        self._loc_cov: dict[str, Any] = {"steps": 0, "inside": 0, "inside_x": 0, "inside_y": 0, "inside_theta": 0,
+                                         "confidence": float("nan")}
         self.node_status: dict[str, NodeStatus] = {}
         self.localiser = _LocaliserStats()
         self.localisers = {name: _LocaliserStats() for name in (extra_localisers or {})}
@@ -231,6 +249,8 @@ class EvaluationNode:
         cert = self.cert
         cert["controller_steps"] += 1
         cert["params_clipped_steps"] += int(bool(m.params_clipped))
+        self._record_exceedance(m)
+        self._count_localisation_coverage(m)
         for k, v in zip(m.keys, m.values):
             if k == "mismatch_margin":
                 cert["mismatch_checked_steps"] += 1
@@ -240,11 +260,68 @@ class EvaluationNode:
                 # a controller with certified parameter ranges (LMI, MPC) reports both keys
                 cert["range_checked_steps"] += int(k == "slip_clipped")
 
+    def _record_exceedance(self, m: ControllerDiagnostics) -> None:
+        """Each step whose one-step mismatch left W: when (stamp), which component and by how much
+        (|w| / W_j), kept for the summary (issue 25); and what W is (w_coverage: 1 = a bound)."""
+        d = dict(zip(m.keys, m.values))
+        if "w_coverage" in d:
+            self._w_coverage = float(d["w_coverage"])
+        if float(d.get("mismatch_margin", 0.0)) >= -1e-9:
+            return
+        ratios = {name: float(d.get(f"mismatch_ratio_{c}", 0.0)) for c, name in (("x", "x"), ("y", "y"), ("t", "theta"))}
+        comp = max(ratios, key=lambda c: ratios[c])
+        self._exceedances.append({"t_s": round(nanoseconds_from_time(m.header.stamp) * 1e-9, 3),
+                                  "step": self.cert["controller_steps"], "component": comp,
+                                  "ratio_to_W": round(ratios[comp], 3),
+                                  "stop_mode": bool(d.get("stop_mode", 0.0) > 0.5)})
+
+    def _count_localisation_coverage(self, m: ControllerDiagnostics) -> None:
+        """ORACLE (evaluation only): is the true localisation error inside the box L_k the tube MPC
+        took from the filter's covariance (loc_box_*, at loc_confidence)? The estimate the step
+        used (latest /odom stamped <= the step) against the ground truth at the estimate's stamp,
+        in the error frame of (2.9): delta = R(theta_est) (p_true - p_est), theta_true - theta_est."""
+        d = dict(zip(m.keys, m.values))
+        if "loc_box_x" not in d:
+            return
+        t_ns = nanoseconds_from_time(m.header.stamp)
+        k = bisect.bisect_right(self._odom.ns, t_ns)
+        if not k:
+            return
+        est_ns, est = self._odom.ns[k - 1], self._odom.vals[k - 1]
+        gt = self._gt.at(est_ns)
+        if gt is None:
+            return
+        c, s_ = math.cos(est[2]), math.sin(est[2])
+        dx, dy = gt[0] - est[0], gt[1] - est[1]
+        delta = np.array([c * dx + s_ * dy, -s_ * dx + c * dy, math.remainder(gt[2] - est[2], math.tau)])
+        box = np.array([d["loc_box_x"], d["loc_box_y"], d["loc_box_t"]])
+        cov = self._loc_cov
+        cov["steps"] += 1
+        cov["inside"] += int(bool(np.all(np.abs(delta) <= box)))
+        for j, name in enumerate(("x", "y", "theta")):
+            cov[f"inside_{name}"] += int(abs(delta[j]) <= box[j])
+        cov["confidence"] = float(d.get("loc_confidence", float("nan")))
+
+    def localisation_coverage(self) -> dict[str, Any] | None:
+        """The online W's localisation part: its stated confidence and the measured coverage (oracle)."""
+        c = self._loc_cov
+        if not c["steps"]:
+            return None
+        n = c["steps"]
+        return {"confidence": c["confidence"], "steps": n, "coverage": c["inside"] / n,
+                **{f"coverage_{k}": c[f"inside_{k}"] / n for k in ("x", "y", "theta")},
+                "oracle": "ground truth, evaluation only"}
+
     def certificate(self) -> dict[str, Any]:
         c: dict[str, Any] = dict(self.cert)
         n = c["mismatch_checked_steps"]
         c["mismatch_inside_W_steps"] = n - c["mismatch_outside_W_steps"]
         c["mismatch_inside_W_fraction"] = (c["mismatch_inside_W_steps"] / n) if n else None
+        ex = self._exceedances
+        c["W_coverage_level"] = self._w_coverage  # 1.0: W is a bound
+        c["exceedances"] = ex[:50]
+        c["worst_exceedance"] = max(ex, key=lambda r: r["ratio_to_W"]) if ex else None
+        c["localisation_part"] = self.localisation_coverage()
         return c
 
     def _count_input_health(self, m: ControllerDiagnostics) -> None:
@@ -279,6 +356,11 @@ class EvaluationNode:
             return 0.0
         return float(dict(zip(m.keys, m.values)).get(key, 0.0))
 
+    def _track_energy(self) -> float | None:
+        m = self.node_status.get("plant")
+        got = dict(zip(m.keys, m.values)) if m is not None else {}
+        return float(got["track_energy_j"]) if "track_energy_j" in got else None
+
     def _now_ns(self) -> int:
         return round(self.node.now() * 1e9)
 
@@ -297,6 +379,7 @@ class EvaluationNode:
     def _setup_navigation(self, nav: NavigationInputs) -> None:
         self.nav = nav
         self._paths: list[tuple[float, np.ndarray]] = []
+        self._path_times: list[np.ndarray] = []
         self.terrain_map = None
         if nav.terrain_map:
             from fitorobot_nav.core.sim.terrain_map import load_terrain_map
@@ -308,7 +391,20 @@ class EvaluationNode:
         geo = np.asarray([[p.pose.position.x, p.pose.position.y, yaw_from_quaternion(p.pose.orientation)]
                           for p in m.poses], dtype=float).reshape(-1, 3)
         t = nanoseconds_from_time(m.header.stamp) / 1e9
-        self._paths = [p for p in self._paths if p[0] < t] + [(t, geo)]
+        times = np.asarray([nanoseconds_from_time(p.header.stamp) / 1e9 for p in m.poses], dtype=float)
+        keep = [k for k, p in enumerate(self._paths) if p[0] < t]
+        self._paths = [self._paths[k] for k in keep] + [(t, geo)]
+        self._path_times = [self._path_times[k] for k in keep] + [times]
+
+    def followed_path(self) -> np.ndarray:
+        """(m, 3) x, y, theta: the planner's paths in force, each until the next re-plan."""
+        parts = []
+        for k, (_t0, geo) in enumerate(self._paths):
+            if k + 1 < len(self._paths):
+                # the poses' stamps are their reference times: keep those before the re-plan
+                geo = geo[self._path_times[k] < self._paths[k + 1][0]]
+            parts.append(geo)
+        return np.concatenate(parts) if parts else np.zeros((0, 3))
 
     def soil_columns(self, table: dict[str, np.ndarray]) -> dict[str, Any]:
         """soil_r, soil_l (the soil with the largest share under each track) and each track's
@@ -328,7 +424,7 @@ class EvaluationNode:
         metrics from the true pose, the track energy and (with a terrain map) the slip
         estimate per soil and its settling after each transition."""
         from fitorobot_nav.core.navigation import OUTCOME_BY_CODE, OUTCOMES
-        from fitorobot_nav.core.path_metrics import path_following, slip_by_soil
+        from fitorobot_nav.core.path_metrics import slip_by_soil
 
         code = self.counter("planner", "outcome")
         outcome = OUTCOME_BY_CODE.get(code, "running")
@@ -347,12 +443,9 @@ class EvaluationNode:
             xt, yt, tht = table["x_true"][-1], table["y_true"][-1], table["th_true"][-1]
             out["final_position_error_m"] = float(math.hypot(xt - goal[0], yt - goal[1]))
             out["final_heading_error_deg"] = float(abs(math.degrees(math.remainder(tht - goal[2], 2 * math.pi))))
-            pose = np.column_stack([table["x_true"], table["y_true"], table["th_true"]])
-            until = t_out if outcome == "goal_reached" else math.inf
-            pf = path_following(table["t"], pose, self._paths, until)
-            out["path"] = {k: v for k, v in pf.items() if not k.startswith("_")}
-        energy = self.node_status.get("plant")
-        out["track_energy_j"] = self.counter("plant", "track_energy_j") if energy is not None and "track_energy_j" in energy.keys else None
+        # the path followed, re-plans included: each published path up to the next one's start
+        out["followed_path"] = self.followed_path().tolist()
+        out["track_energy_j"] = self._track_energy()
         if "soil_r" in table:
             full = np.column_stack([table["soil_share_r"] > 0.999, table["soil_share_l"] > 0.999])
             soils = [[str(a), str(b)] for a, b in zip(table["soil_r"], table["soil_l"])]
@@ -380,11 +473,14 @@ class EvaluationNode:
             "slip": {**metrics["slip"], "messages": self.slip_counts["messages"],
                      "held_messages": self.slip_counts["held"], "invalid_messages": self.slip_counts["invalid"]},
             "plant": metrics["plant"],
+            # the dynamic plant's track energy (None on the kinematic plant), for the path block
+            "track_energy_j": self._track_energy(),
             "compute": compute,
             "constraints": {"state_violations": metrics["state_violations"], "input_violations": int(self.saturations)},
             "faults": {"rejected_messages": int(rejected),
                        "command_timeouts": int(self.counter("track_loops", "command_timeouts")),
-                       "evaluation_rejected_messages": int(self.rejected.count)},
+                       "evaluation_rejected_messages": int(self.rejected.count),
+                       "frozen_truth_samples": int(self.frozen_truth_rows)},
             # input ages as the controller saw them (stale: older than controller.input_timeout_s)
             "inputs": self.input_health(),
             "vision": self.localiser.counts() if self.localiser_vision else {},
@@ -418,9 +514,15 @@ class EvaluationNode:
         rows: list[list[float]] = []
         extra: dict[str, list[np.ndarray]] = {tp: [] for tp in self._extra}
         zero, nan7 = np.zeros(2), np.full(7, np.nan)
+        # a frozen truth (the plant stopped, issue 27 row 8) is no sample: its rows are left out
+        frozen = self._gt.frozen_after_ns(round(1.5e9 / self.rate_hz))
+        self.frozen_truth_rows = 0
         for t_ns in self._ticks:
             r, gt = self._ref.at(t_ns), self._gt.at(t_ns)
             if r is None or gt is None:
+                continue
+            if (self._gt.age_ns(t_ns) or 0) > frozen:
+                self.frozen_truth_rows += 1
                 continue
             ref, v_r_ref, v_l_ref = r
             est = self._odom.at(t_ns, nan7)

@@ -210,6 +210,11 @@ class PlannerNode:
         self._adopt(plan, t, "/goal_pose")
 
 
+#: the path the planner follows, for Nav2's path followers (the default of
+#: PlannerNodeParams.path_topic; /plan is the planner's input, a user's new path)
+PATH_TOPIC = "/planner/path"
+
+
 def scenario_parameters(scenario: Scenario) -> dict[str, Any]:
     """A scenario as ROS 2 parameters (parallel arrays: every value a valid parameter type;
     a waypoint without its own speed has speed -1)."""

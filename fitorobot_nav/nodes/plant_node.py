@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from fitorobot_msgs_py import Image, Imu, JointState, Odometry, SlipEstimate, TwistWithCovarianceStamped
+from fitorobot_msgs_py import Image, Imu, JointState, Odometry, SlipEstimate, TwistWithCovarianceStamped, Vector3
 from fitorobot_nav.core.frames import BASE_LINK, BASE_LINK_TRUE, RigidTransform, sensor_mounts
 from fitorobot_nav.core.models import RobotParams
 from fitorobot_nav.core.sim.camera_rig import CameraRig, CameraRigParams, make_scene
@@ -86,7 +86,6 @@ class PlantNode:
         self._effort_t: float | None = None
         self.effort_timeouts = 0
         self.plant = make_plant(params.model, robot, terrain, params.plant, params.vehicle, rng)
-        self.track_energy_j = 0.0
         self.encoders = Encoders(params.plant.encoder)
         self.rng = rng
         self.effort = np.zeros(2)
@@ -141,11 +140,17 @@ class PlantNode:
             self.node.log("warn", f"no /track_effort for {age:.2f} s (timeout {self.effort_timeout_s:g} s): "
                                   "motor drivers braking")
 
+    def _report_energy(self) -> None:
+        """The track energy so far on /node_status (the dynamic plant knows the thrust), every
+        0.5 s of simulated time (issue 24's energy figure; the kinematic plant has none)."""
+        energy = getattr(self.plant, "track_energy_j", None)
+        if energy is not None and self._k % max(1, round(0.5 / self.params.plant.dt)) == 0:
+            self.status.set("track_energy_j", float(energy))
+
     def _tick(self) -> None:
         self._watchdog()
         s = self.plant.step(self.effort)
         self._k += 1
-        self._add_track_energy(s)
         if self.gyro is not None:
             self._publish_imu(s.real_velocities(self.robot.b)[1])
         if self.cameras is not None:
@@ -155,6 +160,7 @@ class PlantNode:
             t = self.node.now()
             self.pub_ground.publish(_image_msg(t, "groundcam", ground))
             self.pub_pan.publish(_image_msg(t, "pancam", pan))
+        self._report_energy()
         if self._k % self._every:
             return
         t = self.node.now()
@@ -177,17 +183,6 @@ class PlantNode:
                                                                        0.0 if self.params.model == "kinematic" else -0.99), True))
 
 
-    def _add_track_energy(self, s: Any) -> None:
-        """Track energy, the sum of |thrust x track speed| dt (the dynamic plant's thrust
-        from its motor droop, V = V0 - v_max T / F_stall); on /node_status every 0.5 s."""
-        droop = getattr(getattr(self.plant, "body", None), "droop", None)
-        if droop is None:
-            return
-        thrust = (self.plant._v0 - s.track_speed) / droop  # type: ignore[union-attr]
-        self.track_energy_j += float(np.sum(np.abs(thrust * s.track_speed))) * self.params.plant.dt
-        if self._k % max(1, round(0.5 / self.params.plant.dt)) == 0:
-            self.status.set("track_energy_j", self.track_energy_j)
-
     def _publish_imu(self, omega: float) -> None:
         """The gyro's samples over the last physics step (Gyro.measure_step), each stamped at
         the end of its interval."""
@@ -197,13 +192,15 @@ class PlantNode:
         self._omega_prev = omega
         var = self.gyro.sample_std ** 2
         t_end = self.node.now()
-        for k in range(n):
-            msg = Imu(header=header(t_end - (n - 1 - k) * dt / n, "imu"))
-            msg.orientation_covariance[0] = -1.0  # no orientation
-            msg.linear_acceleration_covariance[0] = -1.0  # no accelerometer simulated
-            msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = (float(c) for c in rates[k])
-            msg.angular_velocity_covariance[0] = msg.angular_velocity_covariance[4] = msg.angular_velocity_covariance[8] = var
-            self.pub_imu.publish(msg)
+        # every field given to the constructor (the same message as filling in the defaults:
+        # 100 of them per simulated second)
+        for k, (x, y, z) in enumerate(rates.tolist()):
+            self.pub_imu.publish(Imu(
+                header=header(t_end - (n - 1 - k) * dt / n, "imu"),
+                orientation_covariance=[-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],  # no orientation
+                angular_velocity=Vector3(x, y, z),
+                angular_velocity_covariance=[var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, var],
+                linear_acceleration_covariance=[-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]))  # no accelerometer
 
 
 def _slip_msg(t: float, slip: np.ndarray, valid: bool) -> SlipEstimate:

@@ -1,5 +1,12 @@
 """Writing run outputs: summary.json, trajectory.csv, the terminal summary table, and
-the output folder that only ever holds one complete run (:class:`OutputFolder`)."""
+the output folder that only ever holds one complete run (:class:`OutputFolder`).
+
+An output folder is ours or untouched (:func:`check_out`): ``--out`` may replace only a folder
+that an earlier run of ours wrote (it holds :data:`MARKER`, written into the temporary folder
+before the files and moved into place with them by one rename), an empty folder or a missing
+one. Anything else (``.``, ``""``, ``/``, the home folder, a mount point, a git checkout, a
+folder with other files) is refused (ConfigError, exit 2) before any work is done.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +18,8 @@ import os
 import shutil
 import tempfile
 import uuid
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -53,6 +61,114 @@ INCOMPLETE_SUFFIX = ".incomplete"
 STALE_PARTIAL_AGE_S = 24 * 3600.0
 
 
+#: the file that marks an output folder as written by fitorobot-nav (only such a folder is replaced)
+MARKER = ".fitorobot-nav-output"
+MARKER_TEXT = "written by fitorobot-nav: this folder is replaced as a whole by the next run with --out here\n"
+#: --out needs this much free space on its file system before anything runs [bytes]; a run
+#: writes about 1 MB (summary, trajectory, three figures), an experiment or sweep some MB
+MIN_FREE_BYTES = 64 * 1024 * 1024
+
+
+class OutputWriteError(ConfigError):
+    """Writing a file of the output folder failed (a full disk, a removed folder): names the file."""
+
+
+def mark_as_ours(folder: Path) -> None:
+    """Write the marker, listing the folder's entries (so a file added later by someone else is seen)."""
+    names = sorted(e.name for e in folder.iterdir() if e.name != MARKER)
+    (folder / MARKER).write_text(MARKER_TEXT + json.dumps({"entries": names}) + "\n", encoding="utf-8")
+
+
+def is_ours(folder: Path) -> bool:
+    """The folder holds our marker (an earlier run of ours wrote it) and nothing the marker does
+    not list (a file someone put there since makes it theirs again)."""
+    m = folder / MARKER
+    try:
+        if not m.is_file() or m.is_symlink():
+            return False
+        head, _, listing = m.read_text(encoding="utf-8").partition("\n")
+        if head + "\n" != MARKER_TEXT:
+            return False
+        listed = set(json.loads(listing)["entries"])
+        return all(e.name in listed or e.name == MARKER for e in folder.iterdir())
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
+        return False
+
+
+def _refusal(p: Path) -> str | None:
+    """Why ``p`` (absolute, normalised) may not be replaced by an output folder; None if it may."""
+    if p.is_symlink():
+        return "is a symbolic link (give the folder it points to, or a new folder)"
+    if not p.exists():
+        return None
+    if not p.is_dir():
+        return "exists and is not a directory"
+    r = p.resolve()
+    if r == Path(r.anchor) or os.path.ismount(r):
+        return "is a mount point (the root of a file system) and cannot be replaced"
+    for what, where in (("the working directory", Path.cwd), ("the home folder", Path.home)):
+        try:
+            w = where().resolve()
+        except (OSError, RuntimeError):
+            continue
+        if r == w or r in w.parents:
+            return f"is {what}" + ("" if r == w else f" or holds it ({w})")
+    if (r / ".git").exists():
+        return "is a git checkout"
+    if is_ours(r):
+        return None
+    try:
+        others = sorted(e.name for e in r.iterdir())
+    except OSError as exc:
+        return f"cannot be read ({exc.strerror or exc})"
+    if others:
+        shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
+        return (f"holds files that fitorobot-nav did not write ({shown}; no {MARKER} marker); "
+                "give a new or empty folder, or move those files away")
+    return None
+
+
+def _free_bytes(p: Path) -> int | None:
+    for d in (p, *p.parents):
+        if d.exists():
+            try:
+                return shutil.disk_usage(d).free
+            except OSError:
+                return None
+    return None
+
+
+def check_out(target: Path | str, option: str = "--out") -> Path:
+    """The absolute output folder, or ConfigError (exit 2) naming it and why it cannot be used:
+    the one check of every command that writes a folder (run, launch, replay, experiment,
+    sweep, bench, design). Also checks the free space; :class:`OutputFolder` checks that the
+    parent can be written (a real probe: a temporary folder there)."""
+    text = str(target)
+    if not text.strip():
+        raise ConfigError(f"{option} {text!r}: an empty path (it would be the working directory); give a folder name")
+    p = Path(os.path.abspath(text))
+    why = _refusal(p)
+    if why is not None:
+        raise ConfigError(f"{option} {text}: {why}; nothing was run")
+    free = _free_bytes(p)
+    if free is not None and free < MIN_FREE_BYTES:
+        raise ConfigError(f"{option} {text}: only {free / 1e6:.1f} MB free on its file system "
+                          f"(at least {MIN_FREE_BYTES / 1e6:.0f} MB needed); nothing was run")
+    return p
+
+
+def _free_name(target: Path) -> Path:
+    """``target``, or the first ``TARGET.N`` that may take an output, when ``target`` became
+    unusable during the work (someone put files there)."""
+    if _refusal(target) is None:
+        return target
+    for k in range(2, 10000):
+        alt = target.with_name(f"{target.name}.{k}")
+        if _refusal(alt) is None:
+            return alt
+    raise OSError(f"no free name beside {target}")  # pragma: no cover
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -90,7 +206,7 @@ def clean_stale_partials(target: Path) -> list[Path]:
 
 def holds_complete_output(folder: Path) -> bool:
     """A non-empty folder whose summary.json (if any) does not say failed or interrupted."""
-    if not folder.is_dir() or not any(folder.iterdir()):
+    if not folder.is_dir() or not any(e.name != MARKER for e in folder.iterdir()):
         return False
     summary = folder / "summary.json"
     if not summary.is_file():
@@ -99,7 +215,7 @@ def holds_complete_output(folder: Path) -> bool:
         status = json.loads(summary.read_text(encoding="utf-8")).get("status", "ok")
     except (OSError, ValueError, AttributeError):
         return False
-    return status not in ("failed", "interrupted")
+    return status not in ("failed", "interrupted", "terminated")
 
 
 class OutputFolder:
@@ -109,14 +225,15 @@ class OutputFolder:
     :meth:`commit` moves it into place, replacing what was there. So ``target`` only ever
     holds one complete run: an interrupted or failed run leaves it as it was (the previous
     complete run, or nothing), and two concurrent runs into one ``target`` never mix
-    (the last to finish wins). Creating it checks ``target`` before any work is done.
-    Use as a context manager: leaving the block without :meth:`commit` discards the files.
+    (the last to finish wins). Creating it checks ``target`` before any work is done
+    (:func:`check_out`: only a folder of ours, an empty or a missing one is replaced).
+    Use as a context manager: leaving the block without :meth:`commit` discards the files,
+    except after an :class:`OutputWriteError` (:meth:`writing`), which keeps what was written.
     """
 
     def __init__(self, target: Path | str, option: str = "--out") -> None:
-        self.target = Path(target).absolute()
-        if self.target.exists() and not self.target.is_dir():
-            raise ConfigError(f"{option} {target}: exists and is not a directory")
+        self.option = option
+        self.target = check_out(target, option)
         parent = self.target.parent
         try:
             parent.mkdir(parents=True, exist_ok=True)
@@ -124,13 +241,43 @@ class OutputFolder:
             # the pid in the name lets the next run tell a killed run's leftovers from a live one's
             self.path = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.partial-{os.getpid()}-", dir=parent))
             os.chmod(self.path, 0o777 & ~_umask())  # mkdtemp makes it 0700; the folder is the user's output
+            # first (so that no temporary folder is ever without it), listed again at commit()
+            (self.path / MARKER).write_text(MARKER_TEXT, encoding="utf-8")
         except OSError as exc:
+            if getattr(self, "path", None) is not None:
+                shutil.rmtree(self.path, ignore_errors=True)
             raise ConfigError(f"{option} {target}: cannot write there ({exc.strerror or exc})") from None
         self.committed = False
+        self.kept: Path | None = None
+
+    @contextmanager
+    def writing(self, name: str) -> Iterator[Path]:
+        """``with out.writing("summary.json") as path:`` an OSError while writing becomes an
+        :class:`OutputWriteError` naming the file in the final folder (leaving the block then
+        keeps what was written before it: see :meth:`__exit__`)."""
+        try:
+            yield self.path / name
+        except OSError as exc:
+            shown: Path | str = self.target / name
+            if exc.filename:  # the file itself, named where it would have been moved to
+                f = Path(os.fsdecode(exc.filename))
+                shown = self.target / f.relative_to(self.path) if f.is_relative_to(self.path) else f
+            raise OutputWriteError(f"{self.option} {self.target}: writing {shown} failed "
+                                   f"({exc.strerror or exc})") from exc
+
+    def written(self) -> list[str]:
+        """The names written so far (the marker left out)."""
+        try:
+            return sorted(e.name for e in self.path.iterdir() if e.name != MARKER)
+        except OSError:
+            return []
 
     def commit(self, target: Path | None = None) -> Path:
-        """Move the files into place (atomic rename); returns the final folder."""
-        target = self.target if target is None else target
+        """Move the files into place (atomic rename); returns the final folder. The target is
+        checked again (someone may have put files there during the work): if it is no longer
+        ours, empty or missing, the files go beside it (``TARGET.2``, ...), never over it."""
+        mark_as_ours(self.path)  # in the temporary folder: the one rename below moves it in with the files
+        target = _free_name(self.target if target is None else target)
         old: list[Path] = []
         for _ in range(1000):
             try:
@@ -139,6 +286,9 @@ class OutputFolder:
             except OSError as exc:
                 if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST):
                     raise
+            if _refusal(target) is not None:  # filled by someone else meanwhile: never replaced
+                target = _free_name(target)
+                continue
             aside = target.parent / f".{target.name}.old-{uuid.uuid4().hex[:8]}"
             try:
                 os.rename(target, aside)
@@ -168,6 +318,14 @@ class OutputFolder:
         return self
 
     def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> None:
+        if isinstance(ev, OutputWriteError) and not self.committed and self.written():
+            # the disk filled up (or similar) while writing: what was computed and written is kept
+            names = self.written()
+            try:
+                self.kept = self.commit_incomplete()
+                ev.args = (f"{ev.args[0]}; kept what was written in {self.kept}: {', '.join(names)}",)
+            except OSError:
+                pass
         self.discard()
 
 
@@ -193,7 +351,19 @@ def certificate_rows(c: Mapping[str, Any]) -> list[tuple[str, str]]:
     n = int(c.get("mismatch_checked_steps", 0) or 0)
     if n:
         inside = int(c.get("mismatch_inside_W_steps", n - int(c.get("mismatch_outside_W_steps", 0))))
-        rows.append(("tube certificate: mismatch inside W", f"{inside} of {n} MPC steps ({100 * inside / n:.1f} %)"))
+        level = c.get("W_coverage_level")
+        kind = ("" if level is None else " (W a bound)" if float(level) >= 1.0
+                else f" (coverage figure: W is a {100 * float(level):g} % set, not a bound)")
+        rows.append(("tube certificate: mismatch inside W", f"{inside} of {n} MPC steps ({100 * inside / n:.1f} %){kind}"))
+        worst = c.get("worst_exceedance")
+        if worst:
+            rows.append(("tube certificate: worst step outside W",
+                         f"t = {worst['t_s']} s (step {worst['step']}{', stopping mode' if worst.get('stop_mode') else ''}): "
+                         f"{worst['component']} {worst['ratio_to_W']} x W"))
+    loc = c.get("localisation_part")
+    if loc:
+        rows.append(("tube online W: localisation part", f"coverage {100 * loc['coverage']:.1f} % of {loc['steps']} steps "
+                     f"at a stated {100 * loc['confidence']:g} % (oracle: ground truth)"))
     steps = int(c.get("controller_steps", 0) or 0)
     clipped = int(c.get("params_clipped_steps", 0) or 0)
     if steps and (clipped or c.get("range_checked_steps")):
@@ -212,16 +382,9 @@ def navigation_rows(nav: Mapping[str, Any]) -> list[tuple[str, str]]:
              + (f" at t = {t:.1f} s" if t is not None else "")
              + (f", final error {nav['final_position_error_m']:.3f} m / {nav['final_heading_error_deg']:.1f} deg"
                 if "final_position_error_m" in nav else ""))]
-    p = nav.get("path") or {}
-    if p:
-        rows.append(("cross-track mean / p95 / max", f"{p['cross_track_mean_m']:.3f} / {p['cross_track_p95_m']:.3f} / "
-                     f"{p['cross_track_max_m']:.3f} m; heading to the path {p['heading_error_mean_deg']:.2f} / "
-                     f"{p['heading_error_p95_deg']:.2f} / {p['heading_error_max_deg']:.2f} deg"))
     for c in nav.get("smoothed_corners") or []:
         rows.append(("corner smoothed", f"point {c['point']} ({c['x']:.2f}, {c['y']:.2f}): {c['problem']}; "
                      f"the curve passes {c['deviation_m']:.2f} m from it"))
-    if nav.get("track_energy_j") is not None:
-        rows.append(("track energy", f"{nav['track_energy_j'] / 1000:.2f} kJ"))
     ter = nav.get("terrain") or {}
     for soil, d in sorted((ter.get("per_soil") or {}).items()):
         r, lft = d.get("right_mean_abs_error_pp"), d.get("left_mean_abs_error_pp")
@@ -245,6 +408,15 @@ def summary_table(s: Mapping[str, Any]) -> str:
         ("e_y mean +- std, mean |e_y|", f"{tr['mean_ey_m']:+.3f} +- {tr['std_ey_m']:.3f} m, {tr['mean_abs_ey_m']:.3f} m (max {tr['max_abs_ey_m']:.3f})"),
         ("e_th mean +- std, mean |e_th|", f"{tr['mean_eth_deg']:+.2f} +- {tr['std_eth_deg']:.2f} deg, {tr['mean_abs_eth_deg']:.2f} deg"),
     ]
+    pa = s.get("path") or {}
+    if pa:  # against the geometric path (what Nav2's followers are judged on; docs/nav2.md)
+        tg = pa.get("time_to_goal_s")
+        rows.append(("path: cross-track mean / p95, heading", f"{pa['mean_abs_cross_track_m']:.3f} / "
+                     f"{pa['p95_abs_cross_track_m']:.3f} m, {pa['mean_abs_heading_error_deg']:.2f} deg"))
+        en = pa.get("track_energy_j")
+        rows.append(("path: outcome, time to goal, energy", f"{pa['outcome']}, "
+                     f"{'-' if tg is None else format(tg, '.1f') + ' s'}, "
+                     f"{'-' if en is None else format(en / 1000.0, '.1f') + ' kJ'}"))
     if 'mean_position_error_m' in lo:
         rows.append(("localisation error mean / final", f"{lo['mean_position_error_m']:.3f} m / {lo['final_position_error_m']:.3f} m ({lo['relative_error_pct']:.2f} %), heading {lo['mean_abs_heading_error_deg']:.2f} deg"))
     if lo.get("nees_samples"):
@@ -252,6 +424,8 @@ def summary_table(s: Mapping[str, Any]) -> str:
                      f"mean {lo['nees_position_mean']:.2f} / {lo['nees_heading_mean']:.2f}, inside 95 % bounds "
                      f"{lo['nees_position_inside_95_pct']:.1f} % / {lo['nees_heading_inside_95_pct']:.1f} %, "
                      f"inside 2 sigma {lo['position_error_within_2sigma_pct']:.1f} %"))
+        if lo.get("nees_position_anees_interval_95") is not None:
+            rows.append(("NEES tests, position / heading", _nees_tests(lo)))
     elif "nees_samples" in lo:
         rows.append(("NEES position / heading (vs truth)", f"no covariance published ({lo['nees_skipped']} samples skipped)"))
     vi = s.get("vision") or {}
@@ -293,3 +467,14 @@ def summary_table(s: Mapping[str, Any]) -> str:
         rows.append(("STATUS", f"{str(s['status']).upper()}: " + "; ".join(s.get("status_reasons", []))))
     w = max(len(r[0]) for r in rows)
     return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
+
+
+def _nees_tests(lo: dict[str, Any]) -> str:
+    """Bar-Shalom's tests (core.metrics.anees_test): the ANEES against its two-sided 95 % interval
+    for the run's sample count, the per-sample one-sided 0.95 share, the median against chi2's."""
+    def one(k: str, median_expected: float) -> str:
+        a, (i0, i1) = lo[f"nees_{k}_mean"], lo[f"nees_{k}_anees_interval_95"]
+        ok = "inside" if lo[f"nees_{k}_anees_inside"] else "OUTSIDE"
+        return (f"ANEES {a:.2f} {ok} [{i0:.2f}, {i1:.2f}], one-sided 95 % {lo[f'nees_{k}_one_sided_95_pct']:.1f} %, "
+                f"median {lo[f'nees_{k}_median']:.2f} ({median_expected})")
+    return f"{one('position', 1.39)} / {one('heading', 0.45)}"
