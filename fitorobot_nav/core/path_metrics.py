@@ -1,68 +1,14 @@
-"""Path-following metrics from the true pose, and the slip estimate on changing ground.
-
-Beside the book's time-parametrised errors (2.9), which measure how far the robot is from
-where the reference robot is *now*, these measure how far it is from the *path*: the
-cross-track error (the distance to the nearest point of the path followed at that time)
-and the heading error to the path's tangent there.
-"""
+"""The slip estimate on changing ground (a terrain map): its error per soil and its settling
+after each transition. (The path-following figures are core.metrics.path_following_stats.)"""
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
-
-
-def nearest_on_path(px: FloatArray, py: FloatArray, x: FloatArray, y: FloatArray,
-                    theta: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """(distance to the polyline (x, y), the path's heading at the nearest point) for points."""
-    a = np.column_stack([x[:-1], y[:-1]])
-    d = np.column_stack([np.diff(x), np.diff(y)])
-    ll = np.maximum((d ** 2).sum(1), 1e-18)
-    dist = np.empty(len(px))
-    head = np.empty(len(px))
-    for lo in range(0, len(px), 256):
-        qx, qy = px[lo:lo + 256, None], py[lo:lo + 256, None]
-        u = np.clip(((qx - a[:, 0]) * d[:, 0] + (qy - a[:, 1]) * d[:, 1]) / ll, 0.0, 1.0)
-        dd = (qx - a[:, 0] - u * d[:, 0]) ** 2 + (qy - a[:, 1] - u * d[:, 1]) ** 2
-        k = np.argmin(dd, axis=1)
-        dist[lo:lo + 256] = np.sqrt(dd[np.arange(len(k)), k])
-        uk = u[np.arange(len(k)), k]
-        # the tangent: the path's own headings, interpolated along the nearest segment
-        t0, t1 = theta[k], theta[k + 1]
-        head[lo:lo + 256] = t0 + uk * (np.remainder(t1 - t0 + math.pi, 2 * math.pi) - math.pi)
-    return dist, head
-
-
-def path_following(t: FloatArray, pose: FloatArray, paths: list[tuple[float, FloatArray]],
-                   until: float = math.inf) -> dict[str, Any]:
-    """Cross-track and heading errors of the true poses (n, 3) at times t against the path in
-    force at each time (``paths``: (from time, (m, 3) x, y, theta) in order), up to ``until``."""
-    if not paths or len(t) == 0:
-        return {}
-    ct = np.full(len(t), np.nan)
-    he = np.full(len(t), np.nan)
-    starts = [p[0] for p in paths]
-    which = np.searchsorted(starts, t, side="right") - 1
-    for k, (_, geo) in enumerate(paths):
-        m = (which == k) & (t <= until)
-        if not m.any() or len(geo) < 2:
-            continue
-        d, h = nearest_on_path(pose[m, 0], pose[m, 1], geo[:, 0], geo[:, 1], geo[:, 2])
-        ct[m] = d
-        he[m] = np.abs(np.remainder(pose[m, 2] - h + math.pi, 2 * math.pi) - math.pi)
-    ok = np.isfinite(ct)
-    if not ok.any():
-        return {}
-    c, h = ct[ok], np.degrees(he[ok])
-    return {"cross_track_mean_m": float(c.mean()), "cross_track_p95_m": float(np.percentile(c, 95)),
-            "cross_track_max_m": float(c.max()), "heading_error_mean_deg": float(h.mean()),
-            "heading_error_p95_deg": float(np.percentile(h, 95)), "heading_error_max_deg": float(h.max()),
-            "samples": int(ok.sum()), "_cross_track": ct, "_heading_error_deg": np.degrees(he)}
 
 
 def slip_by_soil(t: FloatArray, soil: list[list[str]], full: NDArray[np.bool_], true: FloatArray, est: FloatArray,

@@ -68,10 +68,13 @@ def navigation_figures(summary: dict[str, Any]) -> dict[str, Any]:
     """A run's navigation outcome, cross-track / heading errors to the path, time to goal,
     final errors and track energy (summary["navigation"])."""
     nav = summary.get("navigation") or {}
+    pa = summary.get("path") or {}
     return {"outcome": nav.get("outcome"), "time_to_goal_s": nav.get("time_to_goal_s"),
             "final_position_error_m": nav.get("final_position_error_m"),
             "final_heading_error_deg": nav.get("final_heading_error_deg"),
-            "track_energy_j": nav.get("track_energy_j"), **(nav.get("path") or {})}
+            "track_energy_j": nav.get("track_energy_j"),
+            **{k: pa.get(k) for k in ("mean_abs_cross_track_m", "p95_abs_cross_track_m", "max_abs_cross_track_m",
+                                      "mean_abs_heading_error_deg")}}
 
 
 def run_matrix(controllers: Iterable[str], seeds: Iterable[int], quiet: bool = False,
@@ -112,7 +115,7 @@ def _navigation_means(rs: list[dict[str, Any]]) -> dict[str, Any]:
     """Means over seeds of the path-following figures; how many seeds reached the goal."""
     nav = [r.get("navigation") or {} for r in rs]
     out: dict[str, Any] = {"goal_reached": sum(n.get("outcome") == "goal_reached" for n in nav)}
-    for k in ("cross_track_mean_m", "cross_track_p95_m", "cross_track_max_m", "heading_error_mean_deg",
+    for k in ("mean_abs_cross_track_m", "p95_abs_cross_track_m", "max_abs_cross_track_m", "mean_abs_heading_error_deg",
               "time_to_goal_s", "final_position_error_m", "track_energy_j"):
         vals = [n[k] for n in nav if n.get(k) is not None]
         out[k] = float(np.mean(vals)) if vals else None
