@@ -84,6 +84,48 @@ def chi2_ppf(p: float, dof: int) -> float:
     raise ValueError(f"dof must be 1 or 2, got {dof}")
 
 
+def chi2_quantile(p: float, dof: int) -> float:
+    """Quantile of the chi-square distribution of any dof: 1 and 2 by :func:`chi2_ppf`; from 30 on
+    Wilson and Hilferty's cube-root normal approximation (relative error below 1e-3 there, below
+    2e-6 from 1000 on: a run's ANEES interval has N x dof degrees of freedom); in between scipy's
+    inverse incomplete gamma function. Tests check it against scipy.stats.chi2.ppf; importing
+    scipy.special (~0.8 s) for every run would cost more than the run's evaluation."""
+    if not (isinstance(dof, int) and dof >= 1):
+        raise ValueError(f"dof must be a whole number >= 1, got {dof}")
+    if dof <= 2:
+        return chi2_ppf(p, dof)
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"p must be in (0, 1), got {p}")
+    if dof >= 30:
+        a = 2.0 / (9.0 * dof)
+        return dof * (1.0 - a + NormalDist().inv_cdf(p) * math.sqrt(a)) ** 3
+    from scipy.special import gammaincinv  # a few dof only (tiny runs): not on a run's usual path
+
+    return 2.0 * float(gammaincinv(0.5 * dof, p))
+
+
+def anees_test(nees: NDArray[np.float64], dof: int) -> dict[str, Any]:
+    """Bar-Shalom's consistency tests of ``dof``-dimensional NEES samples (Bar-Shalom, Li and
+    Kirubarajan 2001, Section 5.4.2):
+
+    - ANEES: the average NEES over the N samples and its two-sided 95 % interval
+      [chi2.ppf(0.025, N dof), chi2.ppf(0.975, N dof)] / N (the interval assumes independent
+      samples: a run's samples are correlated in time, so it is narrower than their spread
+      warrants, a strict test);
+    - the per-sample one-sided share: the share [%] of samples with NEES <= chi2.ppf(0.95, dof)
+      (95 % expected; an over-confident filter has fewer, an under-confident one more);
+    - the median NEES (chi2.ppf(0.5, dof) expected: 1.386 for 2 dof, 0.455 for 1), robust to a
+      few large outliers that dominate the average."""
+    x = np.asarray(nees, dtype=float)
+    n = int(x.size)
+    if n == 0:
+        return {"anees": None, "anees_interval_95": None, "anees_inside": None, "one_sided_95_pct": None, "median": None}
+    lo, hi = chi2_quantile(0.025, n * dof) / n, chi2_quantile(0.975, n * dof) / n
+    mean = float(np.mean(x))
+    return {"anees": mean, "anees_interval_95": [lo, hi], "anees_inside": bool(lo <= mean <= hi),
+            "one_sided_95_pct": float(100.0 * np.mean(x <= chi2_ppf(0.95, dof))), "median": float(np.median(x))}
+
+
 def chi2_interval_95(dof: int) -> tuple[float, float]:
     """The two-sided 95 % interval [chi2.ppf(0.025), chi2.ppf(0.975)] of ``dof`` degrees of freedom."""
     return chi2_ppf(0.025, dof), chi2_ppf(0.975, dof)
@@ -115,26 +157,40 @@ def nees(true_pose: NDArray[np.float64], est_pose: NDArray[np.float64],
 
 
 def nees_stats(nees_position: NDArray[np.float64], nees_heading: NDArray[np.float64],
-               has_estimate: NDArray[np.bool_] | None = None) -> dict[str, float | int | None]:
+               has_estimate: NDArray[np.bool_] | None = None) -> dict[str, Any]:
     """Summary of the per-sample NEES: means, the share [%] inside the two-sided 95 %
     chi-square intervals (2 and 1 degrees of freedom) and the share whose true position error
-    is inside the 2-sigma ellipse. Counted: samples with both a position and a heading NEES
+    is inside the 2-sigma ellipse; then Bar-Shalom's tests (:func:`anees_test`) for position and
+    heading: ``nees_X_anees_interval_95`` (the two-sided 95 % interval of the average NEES,
+    ``nees_X_mean``, for the run's sample count) and ``nees_X_anees_inside``, the per-sample
+    one-sided share ``nees_X_one_sided_95_pct`` and ``nees_X_median``. Counted: samples with both a position and a heading NEES
     (``nees_samples``); ``nees_skipped``: samples with an estimate (``has_estimate``; default
     all) but a missing, zero, singular or non-finite covariance. None without counted samples."""
     npos, nh = np.asarray(nees_position, dtype=float), np.asarray(nees_heading, dtype=float)
     has = np.ones(len(npos), dtype=bool) if has_estimate is None else np.asarray(has_estimate, dtype=bool)
     ok = has & np.isfinite(npos) & np.isfinite(nh)
     n = int(np.sum(ok))
-    out: dict[str, float | int | None] = {"nees_samples": n, "nees_skipped": int(np.sum(has & ~ok))}
+    out: dict[str, Any] = {"nees_samples": n, "nees_skipped": int(np.sum(has & ~ok))}
     if n == 0:
         return {**out, "nees_position_mean": None, "nees_heading_mean": None, "nees_position_inside_95_pct": None,
-                "nees_heading_inside_95_pct": None, "position_error_within_2sigma_pct": None}
+                "nees_heading_inside_95_pct": None, "position_error_within_2sigma_pct": None,
+                **_bar_shalom(np.zeros(0), np.zeros(0))}
     p, h = npos[ok], nh[ok]
     (p_lo, p_hi), (h_lo, h_hi) = chi2_interval_95(2), chi2_interval_95(1)
     return {**out, "nees_position_mean": float(np.mean(p)), "nees_heading_mean": float(np.mean(h)),
             "nees_position_inside_95_pct": float(100.0 * np.mean((p >= p_lo) & (p <= p_hi))),
             "nees_heading_inside_95_pct": float(100.0 * np.mean((h >= h_lo) & (h <= h_hi))),
-            "position_error_within_2sigma_pct": float(100.0 * np.mean(p <= TWO_SIGMA_NEES_POSITION))}
+            "position_error_within_2sigma_pct": float(100.0 * np.mean(p <= TWO_SIGMA_NEES_POSITION)),
+            **_bar_shalom(p, h)}
+
+
+def _bar_shalom(p: NDArray[np.float64], h: NDArray[np.float64]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name, x, dof in (("position", p, 2), ("heading", h, 1)):
+        t = anees_test(x, dof)
+        out.update({f"nees_{name}_anees_interval_95": t["anees_interval_95"], f"nees_{name}_anees_inside": t["anees_inside"],
+                    f"nees_{name}_one_sided_95_pct": t["one_sided_95_pct"], f"nees_{name}_median": t["median"]})
+    return out
 
 
 def leg_relative_error(true_xy: np.ndarray, est_xy: np.ndarray, legs: np.ndarray) -> dict[str, object]:
@@ -214,3 +270,67 @@ def lateral_stats(table: Mapping[str, np.ndarray], min_speed: float = 0.1) -> di
     side = np.degrees(np.arctan2(vy[moving], np.abs(vx[moving]))) if moving.any() else np.zeros(1)
     return {"mean_abs_lateral_velocity_mps": float(np.mean(np.abs(vy))),
             "max_abs_sideslip_deg": float(np.max(np.abs(side)))}
+
+
+def project_on_path(true_pose: np.ndarray, path: np.ndarray, window_back_m: float = 0.5,
+                    window_ahead_m: float = 2.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per sample: the cross-track error (signed distance to the path, left positive), the
+    heading error to the path's tangent and the arc length reached. Each sample projects onto
+    the path segments within [-window_back_m, +window_ahead_m] of arc length around the
+    previous projection, so a route that crosses itself is followed in order."""
+    q = np.asarray(true_pose, dtype=float)
+    p = np.asarray(path, dtype=float)
+    seg = np.diff(p[:, :2], axis=0)
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    s0 = np.concatenate([[0.0], np.cumsum(seg_len)])
+    tangent = np.arctan2(seg[:, 1], seg[:, 0])
+    ct, he, prog = np.zeros(len(q)), np.zeros(len(q)), np.zeros(len(q))
+    s_prev = 0.0
+    for i, (x, y, th) in enumerate(q):
+        lo = max(int(np.searchsorted(s0, s_prev - window_back_m, side="right")) - 1, 0)
+        hi = min(max(int(np.searchsorted(s0, s_prev + window_ahead_m, side="right")), lo + 1), len(seg))
+        a, d, ln = p[lo:hi, :2], seg[lo:hi], seg_len[lo:hi]
+        u = np.clip(((x - a[:, 0]) * d[:, 0] + (y - a[:, 1]) * d[:, 1]) / np.maximum(ln * ln, 1e-12), 0.0, 1.0)
+        dist = np.hypot(x - (a[:, 0] + u * d[:, 0]), y - (a[:, 1] + u * d[:, 1]))
+        k = int(np.argmin(dist))
+        j = lo + k
+        cross = d[k, 0] * (y - a[k, 1]) - d[k, 1] * (x - a[k, 0])
+        ct[i] = float(dist[k]) * (1.0 if cross >= 0 else -1.0)
+        he[i] = float(np.arctan2(np.sin(th - tangent[j]), np.cos(th - tangent[j])))
+        s_prev = float(s0[j] + u[k] * ln[k])
+        prog[i] = s_prev
+    return ct, he, prog
+
+
+def path_following_stats(t: np.ndarray, true_pose: np.ndarray, path: np.ndarray,
+                         xy_tolerance: float = 0.25) -> dict[str, Any]:
+    """Path-following figures of the true motion against the geometric path (n, 3) (issue 24,
+    docs/nav2.md): cross-track error and heading error (:func:`project_on_path`) from the start
+    until the goal is reached (or the end); the time to the goal, the first sample within
+    ``xy_tolerance`` of the path's end once the projection is within 1 m of the end (routes
+    may pass near their own end earlier); the final position and heading errors; the outcome."""
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(true_pose, dtype=float)
+    p = np.asarray(path, dtype=float)
+    ct, he, prog = project_on_path(q, p)
+    total = float(np.sum(np.hypot(*np.diff(p[:, :2], axis=0).T)))
+    near = (prog >= total - 1.0) & (np.hypot(q[:, 0] - p[-1, 0], q[:, 1] - p[-1, 1]) <= xy_tolerance)
+    hit = np.nonzero(near)[0]
+    t_goal = float(t[hit[0]]) if len(hit) else None
+    sel = slice(0, int(hit[0]) + 1 if len(hit) else len(q))
+    act = np.abs(ct[sel])
+    final = q[-1]
+    return {
+        "mean_abs_cross_track_m": float(np.mean(act)),
+        "p95_abs_cross_track_m": float(np.percentile(act, 95)),
+        "max_abs_cross_track_m": float(np.max(act)),
+        "mean_abs_heading_error_deg": float(np.degrees(np.mean(np.abs(he[sel])))),
+        "time_to_goal_s": t_goal,
+        "goal_reached": t_goal is not None,
+        "outcome": "goal_reached" if t_goal is not None else "timed_out",
+        "final_position_error_m": float(math.hypot(final[0] - p[-1, 0], final[1] - p[-1, 1])),
+        "final_heading_error_deg": float(np.degrees(abs(math.atan2(math.sin(final[2] - p[-1, 2]),
+                                                                   math.cos(final[2] - p[-1, 2]))))),
+        "progress_m": float(prog[-1]),
+        "path_length_m": total,
+    }

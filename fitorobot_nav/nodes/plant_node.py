@@ -13,12 +13,14 @@ when ``publish_oracle_slip`` is set, /slip_sensor (the true slip plus noise); wi
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from fitorobot_msgs_py import Image, Imu, JointState, Odometry, SlipEstimate, TwistWithCovarianceStamped
+from fitorobot_msgs_py import Image, Imu, JointState, Odometry, SlipEstimate, TwistWithCovarianceStamped, Vector3
 from fitorobot_nav.core.frames import BASE_LINK, BASE_LINK_TRUE, RigidTransform, sensor_mounts
 from fitorobot_nav.core.models import RobotParams
 from fitorobot_nav.core.sim.camera_rig import CameraRig, CameraRigParams, make_scene
@@ -39,7 +41,7 @@ from fitorobot_nav.nodes.common import (
     StatusReporter,
     header,
     joint_state_msg,
-    node_parameters,
+    node_inputs,
     odometry_msg,
     subscribe_finite,
 )
@@ -58,6 +60,24 @@ class PlantNodeParams:
     radar: RadarParams = field(default_factory=RadarParams)
     gyro: GyroParams = field(default_factory=GyroParams)
     publish_oracle_slip: bool = field(default=False, metadata={"doc": "publish /slip_sensor, the true slip plus noise (an oracle no robot has); a run sets it for --slip-source oracle"})
+    belly_clearance_m: float = field(default=0.10, metadata={"range": (0.01, 1.0), "doc": "ground clearance of the belly [m] (assumed: the book gives none): on a terrain map soil where a track would sink deeper, the belly carries the rest of the load and drags (docs/plant.md)"})
+    terrain_map: str = field(default="", metadata={"doc": "terrain map: config/terrain_maps/NAME.yaml or a file (docs/plant.md): a default soil and regions of other soils under each track (dynamic plant); empty: the run's --terrain everywhere"})
+
+
+@dataclass(frozen=True)
+class PlantInputs:
+    """The plant's run-level inputs (beside its own section), filled in by the run plan."""
+
+    robot: RobotParams = field(default_factory=RobotParams)
+    terrain: TerrainParams = field(default_factory=TerrainParams)  # the resolved soil and texture
+    seed: int = 0  # the run seed: the plant spawns its Generators from it
+    cameras_on: bool = False  # render the cameras (the plan resolves cameras.enabled: auto)
+    # the camera mounts as calibrated (the rig derives the true ones with its calibration error)
+    ground_camera: GroundCameraGeometry = field(default_factory=GroundCameraGeometry)
+    pan_camera: PanCameraGeometry = field(default_factory=PanCameraGeometry)
+    texture_cache_dir: str = ""
+    effort_timeout_s: float | None = None  # the motor drivers' watchdog (the track loops' command timeout)
+    terrains_dir: str = ""  # where a terrain map's soils are (config/terrains/)
 
 
 class PlantNode:
@@ -136,6 +156,13 @@ class PlantNode:
             self.node.log("warn", f"no /track_effort for {age:.2f} s (timeout {self.effort_timeout_s:g} s): "
                                   "motor drivers braking")
 
+    def _report_energy(self) -> None:
+        """The track energy so far on /node_status (the dynamic plant knows the thrust), every
+        0.5 s of simulated time (issue 24's energy figure; the kinematic plant has none)."""
+        energy = getattr(self.plant, "track_energy_j", None)
+        if energy is not None and self._k % max(1, round(0.5 / self.params.plant.dt)) == 0:
+            self.status.set("track_energy_j", float(energy))
+
     def _tick(self) -> None:
         self._watchdog()
         s = self.plant.step(self.effort)
@@ -149,6 +176,7 @@ class PlantNode:
             t = self.node.now()
             self.pub_ground.publish(_image_msg(t, "groundcam", ground))
             self.pub_pan.publish(_image_msg(t, "pancam", pan))
+        self._report_energy()
         if self._k % self._every:
             return
         t = self.node.now()
@@ -180,13 +208,15 @@ class PlantNode:
         self._omega_prev = omega
         var = self.gyro.sample_std ** 2
         t_end = self.node.now()
-        for k in range(n):
-            msg = Imu(header=header(t_end - (n - 1 - k) * dt / n, "imu"))
-            msg.orientation_covariance[0] = -1.0  # no orientation
-            msg.linear_acceleration_covariance[0] = -1.0  # no accelerometer simulated
-            msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = (float(c) for c in rates[k])
-            msg.angular_velocity_covariance[0] = msg.angular_velocity_covariance[4] = msg.angular_velocity_covariance[8] = var
-            self.pub_imu.publish(msg)
+        # every field given to the constructor (the same message as filling in the defaults:
+        # 100 of them per simulated second)
+        for k, (x, y, z) in enumerate(rates.tolist()):
+            self.pub_imu.publish(Imu(
+                header=header(t_end - (n - 1 - k) * dt / n, "imu"),
+                orientation_covariance=[-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],  # no orientation
+                angular_velocity=Vector3(x, y, z),
+                angular_velocity_covariance=[var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, var],
+                linear_acceleration_covariance=[-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]))  # no accelerometer
 
 
 def _slip_msg(t: float, slip: np.ndarray, valid: bool) -> SlipEstimate:
@@ -213,29 +243,40 @@ def plant_generators(seed: int) -> tuple[np.random.Generator, ...]:
 
 
 def make_node(node: NodeHandle) -> PlantNode:
-    """Factory: the node's own section plus ``robot``, ``terrain`` (the resolved terrain
-    parameters), ``seed`` (the run seed), ``cameras_on`` (render the cameras: the
-    launcher resolves ``cameras.enabled: auto``), ``ground_camera`` and ``pan_camera``
-    (the calibrated geometry the localiser uses) and ``effort_timeout_s`` (the motor drivers'
-    watchdog: track_loops.timeout_s). The camera scene is built here from the
-    terrain's texture and the rig's seeds."""
-    params, x = node_parameters(node, PlantNodeParams, {
-        "robot": RobotParams, "terrain": TerrainParams, "seed": None, "cameras_on": None,
-        "ground_camera": GroundCameraGeometry, "pan_camera": PanCameraGeometry, "texture_cache_dir": None,
-        "effort_timeout_s": None})
-    seed = int(x["seed"] or 0)
-    rng, cam_rng, radar_rng, gyro_rng = plant_generators(seed)
+    """Factory: the node's own section and its :class:`PlantInputs`. The camera scene is
+    built here from the terrain's texture and the rig's seeds."""
+    params, x = node_inputs(node, PlantNodeParams, PlantInputs)
+    rng, cam_rng, radar_rng, gyro_rng = plant_generators(x.seed)
     cameras = None
-    if x["cameras_on"]:
+    if x.cameras_on:
         try:
-            scene = make_scene(x["terrain"].texture, params.cameras, x["texture_cache_dir"] or None)
+            scene = make_scene(x.terrain.texture, params.cameras, x.texture_cache_dir or None)
         except ValueError as exc:
             raise ConfigError(f"parameter 'plant.cameras.ground_texture_image': {exc}") from None
         try:
-            cameras = CameraRig(params.cameras, x["ground_camera"], x["pan_camera"], scene, x["robot"].b)
+            cameras = CameraRig(params.cameras, x.ground_camera, x.pan_camera, scene, x.robot.b)
         except ValueError as exc:
             raise ConfigError(f"parameters 'plant.cameras' / 'localiser.vo.ground_camera' / 'localiser.vo.pan_camera': {exc}") from None
-    g = x["ground_camera"]
-    timeout = x["effort_timeout_s"]
-    return PlantNode(node, params, x["robot"], x["terrain"], rng, cameras, cam_rng, radar_rng,
-                     sensor_mounts(g.offset_m, g.height_m), None if timeout is None else float(timeout), gyro_rng)
+    g = x.ground_camera
+    pn = PlantNode(node, params, x.robot, x.terrain, rng, cameras, cam_rng, radar_rng,
+                   sensor_mounts(g.offset_m, g.height_m), x.effort_timeout_s, gyro_rng)
+    if params.terrain_map:
+        attach_terrain_map(pn.plant, params, x.robot, x.terrain, x.terrains_dir)
+    return pn
+
+
+def attach_terrain_map(plant: Any, params: PlantNodeParams, robot: RobotParams, terrain: TerrainParams,
+                       terrains_dir: str | None) -> None:
+    """Give the dynamic plant each track's soil from ``params.terrain_map``."""
+    from fitorobot_nav.core.sim.terrain_map import TrackSoilMix, load_terrain_map
+
+    if params.model != "terramechanics":
+        raise ConfigError(f"parameter 'plant.terrain_map' {params.terrain_map!r}: needs plant.model terramechanics")
+    try:
+        tm, soils = load_terrain_map(params.terrain_map, str(terrains_dir or ""))
+    except ValueError as exc:
+        raise ConfigError(f"parameter 'plant.terrain_map': {exc}") from None
+    v = params.vehicle
+    load = 0.5 * v.mass_kg * 9.81 * math.cos(math.radians(terrain.soil.slope_deg))
+    plant.track_soils = TrackSoilMix(tm, soils, terrain.soil, robot.b, v.contact_length_m, v.track_width_m, load,
+                                     params.belly_clearance_m)

@@ -330,15 +330,17 @@ class OutputFolder:
 
 
 def write_trajectory_csv(path: Path, table: Mapping[str, np.ndarray]) -> Path:
-    from fitorobot_nav.nodes.evaluation_node import COLUMNS
+    from fitorobot_nav.nodes.evaluation_node import COLUMNS, OPTIONAL_COLUMNS
 
     path.parent.mkdir(parents=True, exist_ok=True)
     n = len(table["t"])
+    cols = (*COLUMNS, *(c for c in OPTIONAL_COLUMNS if c in table))
     with open(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
-        w.writerow(COLUMNS)
+        w.writerow(cols)
         for k in range(n):
-            w.writerow([f"{table[c][k]:.6g}" for c in COLUMNS])  # extra pose@ columns are experiment-only
+            # extra pose@ columns are experiment-only; the soil columns are names
+            w.writerow([v if isinstance(v := table[c][k], str) else f"{v:.6g}" for c in cols])
     return path
 
 
@@ -349,13 +351,50 @@ def certificate_rows(c: Mapping[str, Any]) -> list[tuple[str, str]]:
     n = int(c.get("mismatch_checked_steps", 0) or 0)
     if n:
         inside = int(c.get("mismatch_inside_W_steps", n - int(c.get("mismatch_outside_W_steps", 0))))
-        rows.append(("tube certificate: mismatch inside W", f"{inside} of {n} MPC steps ({100 * inside / n:.1f} %)"))
+        level = c.get("W_coverage_level")
+        kind = ("" if level is None else " (W a bound)" if float(level) >= 1.0
+                else f" (coverage figure: W is a {100 * float(level):g} % set, not a bound)")
+        rows.append(("tube certificate: mismatch inside W", f"{inside} of {n} MPC steps ({100 * inside / n:.1f} %){kind}"))
+        worst = c.get("worst_exceedance")
+        if worst:
+            rows.append(("tube certificate: worst step outside W",
+                         f"t = {worst['t_s']} s (step {worst['step']}{', stopping mode' if worst.get('stop_mode') else ''}): "
+                         f"{worst['component']} {worst['ratio_to_W']} x W"))
+    loc = c.get("localisation_part")
+    if loc:
+        rows.append(("tube online W: localisation part", f"coverage {100 * loc['coverage']:.1f} % of {loc['steps']} steps "
+                     f"at a stated {100 * loc['confidence']:g} % (oracle: ground truth)"))
     steps = int(c.get("controller_steps", 0) or 0)
     clipped = int(c.get("params_clipped_steps", 0) or 0)
     if steps and (clipped or c.get("range_checked_steps")):
         rows.append(("parameters outside the certified ranges",
                      f"{clipped} of {steps} steps (reference speed {c.get('speed_clipped_steps', 0)}, "
                      f"slip {c.get('slip_clipped_steps', 0)}; clipped to the design's box)"))
+    return rows
+
+
+def navigation_rows(nav: Mapping[str, Any]) -> list[tuple[str, str]]:
+    """The navigation outcome, the path-following errors, the energy and the soils (issue 23)."""
+    if not nav.get("outcome"):
+        return []
+    t = nav.get("outcome_time_s")
+    rows = [("navigation outcome", f"{nav['outcome']} (Nav2 {nav['nav2_error_name']})"
+             + (f" at t = {t:.1f} s" if t is not None else "")
+             + (f", final error {nav['final_position_error_m']:.3f} m / {nav['final_heading_error_deg']:.1f} deg"
+                if "final_position_error_m" in nav else ""))]
+    for c in nav.get("smoothed_corners") or []:
+        rows.append(("corner smoothed", f"point {c['point']} ({c['x']:.2f}, {c['y']:.2f}): {c['problem']}; "
+                     f"the curve passes {c['deviation_m']:.2f} m from it"))
+    ter = nav.get("terrain") or {}
+    for soil, d in sorted((ter.get("per_soil") or {}).items()):
+        r, lft = d.get("right_mean_abs_error_pp"), d.get("left_mean_abs_error_pp")
+        rows.append((f"slip error on {soil} R / L", " / ".join("-" if v is None else f"{v:.2f}" for v in (r, lft)) + " pp"))
+    tr = ter.get("transitions") or []
+    if tr:
+        st = [x["settling_time_s"] for x in tr]
+        done = [v for v in st if v is not None]
+        rows.append(("soil transitions, slip settling", f"{len(tr)}; settled {len(done)}"
+                     + (f", median {sorted(done)[len(done) // 2]:.1f} s, max {max(done):.1f} s" if done else "")))
     return rows
 
 
@@ -369,6 +408,15 @@ def summary_table(s: Mapping[str, Any]) -> str:
         ("e_y mean +- std, mean |e_y|", f"{tr['mean_ey_m']:+.3f} +- {tr['std_ey_m']:.3f} m, {tr['mean_abs_ey_m']:.3f} m (max {tr['max_abs_ey_m']:.3f})"),
         ("e_th mean +- std, mean |e_th|", f"{tr['mean_eth_deg']:+.2f} +- {tr['std_eth_deg']:.2f} deg, {tr['mean_abs_eth_deg']:.2f} deg"),
     ]
+    pa = s.get("path") or {}
+    if pa:  # against the geometric path (what Nav2's followers are judged on; docs/nav2.md)
+        tg = pa.get("time_to_goal_s")
+        rows.append(("path: cross-track mean / p95, heading", f"{pa['mean_abs_cross_track_m']:.3f} / "
+                     f"{pa['p95_abs_cross_track_m']:.3f} m, {pa['mean_abs_heading_error_deg']:.2f} deg"))
+        en = pa.get("track_energy_j")
+        rows.append(("path: outcome, time to goal, energy", f"{pa['outcome']}, "
+                     f"{'-' if tg is None else format(tg, '.1f') + ' s'}, "
+                     f"{'-' if en is None else format(en / 1000.0, '.1f') + ' kJ'}"))
     if 'mean_position_error_m' in lo:
         rows.append(("localisation error mean / final", f"{lo['mean_position_error_m']:.3f} m / {lo['final_position_error_m']:.3f} m ({lo['relative_error_pct']:.2f} %), heading {lo['mean_abs_heading_error_deg']:.2f} deg"))
     if lo.get("nees_samples"):
@@ -376,6 +424,8 @@ def summary_table(s: Mapping[str, Any]) -> str:
                      f"mean {lo['nees_position_mean']:.2f} / {lo['nees_heading_mean']:.2f}, inside 95 % bounds "
                      f"{lo['nees_position_inside_95_pct']:.1f} % / {lo['nees_heading_inside_95_pct']:.1f} %, "
                      f"inside 2 sigma {lo['position_error_within_2sigma_pct']:.1f} %"))
+        if lo.get("nees_position_anees_interval_95") is not None:
+            rows.append(("NEES tests, position / heading", _nees_tests(lo)))
     elif "nees_samples" in lo:
         rows.append(("NEES position / heading (vs truth)", f"no covariance published ({lo['nees_skipped']} samples skipped)"))
     vi = s.get("vision") or {}
@@ -385,6 +435,7 @@ def summary_table(s: Mapping[str, Any]) -> str:
         rej = {k: n for k, n in (vi.get("rejected_by_reason") or {}).items() if n}
         if rej:
             rows.append(("vision matches not used, by reason", ", ".join(f"{k} {n}" for k, n in rej.items())))
+    rows += navigation_rows(s.get("navigation") or {})
     pl = s.get("plant", {})
     if pl:
         rows.append(("plant, lateral skid", f"{pl['model']}: mean |v_y| {pl['mean_abs_lateral_velocity_mps']:.3f} m/s, "
@@ -416,3 +467,14 @@ def summary_table(s: Mapping[str, Any]) -> str:
         rows.append(("STATUS", f"{str(s['status']).upper()}: " + "; ".join(s.get("status_reasons", []))))
     w = max(len(r[0]) for r in rows)
     return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
+
+
+def _nees_tests(lo: dict[str, Any]) -> str:
+    """Bar-Shalom's tests (core.metrics.anees_test): the ANEES against its two-sided 95 % interval
+    for the run's sample count, the per-sample one-sided 0.95 share, the median against chi2's."""
+    def one(k: str, median_expected: float) -> str:
+        a, (i0, i1) = lo[f"nees_{k}_mean"], lo[f"nees_{k}_anees_interval_95"]
+        ok = "inside" if lo[f"nees_{k}_anees_inside"] else "OUTSIDE"
+        return (f"ANEES {a:.2f} {ok} [{i0:.2f}, {i1:.2f}], one-sided 95 % {lo[f'nees_{k}_one_sided_95_pct']:.1f} %, "
+                f"median {lo[f'nees_{k}_median']:.2f} ({median_expected})")
+    return f"{one('position', 1.39)} / {one('heading', 0.45)}"

@@ -45,8 +45,8 @@ TOP_KEYS = ("name", "description", "run", "factors", "cells", "seeds", "figures"
 OPTION_KEYS = ("scenario", "controller", "terrain", "localization", "slip_source", "duration", "initial_error",
                "profile", "config")
 # the summary's blocks of figures (task.flatten), for checking `figures` before running
-FIGURE_BLOCKS = ("tracking", "localization", "plant", "slip", "compute", "constraints", "faults", "inputs", "vision",
-                 "controller_status", "controller_diagnostics_max", "certificate")
+FIGURE_BLOCKS = ("tracking", "path", "localization", "plant", "slip", "compute", "constraints", "faults", "inputs", "vision",
+                 "controller_status", "controller_diagnostics_max", "certificate", "navigation")
 #: the keys of the blocks whose keys do not depend on the run (a test checks them against the
 #: summaries of fused, vo-vc and ground-truth runs); ``PREFIX.*``: any key under PREFIX
 FIGURE_KEYS: dict[str, tuple[str, ...]] = {
@@ -73,7 +73,7 @@ DEFAULT_FIGURES = ("tracking.mean_abs_ex_m", "tracking.mean_abs_ey_m", "tracking
                    "tracking.max_abs_ey_m")
 MAX_SEEDS = 100_000
 MAX_RUNS = 1_000_000
-HASH_FORMAT = 1  # bump when what a stored run holds changes: every key changes with it
+HASH_FORMAT = 2  # bump when what a stored run holds changes: every key changes with it
 
 
 @dataclass(frozen=True)
@@ -144,7 +144,7 @@ class _Err:
 def _choices(key: str) -> tuple[str, ...]:
     from fitorobot_nav.app.launch import SCENARIOS, TERRAINS
     from fitorobot_nav.core.control.registry import controller_names
-    from fitorobot_nav.core.slip import SLIP_SOURCES
+    from fitorobot_nav.core.estimation.slip import SLIP_SOURCES
     from fitorobot_nav.nodes.localiser_node import LOCALIZATION_METHODS
 
     return {"scenario": SCENARIOS, "controller": tuple(controller_names()), "terrain": TERRAINS,
@@ -486,7 +486,7 @@ def _split_settings(every: Mapping[str, Any], spec_dir: Path, file_overlays: dic
 def _run_duration(opts: RunOptions, scenario: Scenario, cfg: StackConfig, plans: dict[tuple[Any, ...], float]) -> float:
     """The simulated duration of a run: the option, or the plan's + 2 s (each path planned once); checked."""
     from fitorobot_nav.app.config_checks import check_duration
-    from fitorobot_nav.core.planning import plan
+    from fitorobot_nav.core.path_planner import plan_trajectory as plan
 
     pkey = (opts.scenario, cfg.robot.b, cfg.planner.grid_dt)
     if pkey not in plans:  # what build_graph will plan, once per path
@@ -494,7 +494,10 @@ def _run_duration(opts: RunOptions, scenario: Scenario, cfg: StackConfig, plans:
             plans[pkey] = plan(scenario, cfg.robot.b, cfg.planner.grid_dt).duration
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
-    duration = opts.duration if opts.duration is not None else plans[pkey] + 2.0
+    # as build_graph: a path or goal gets the progress checker's allowance after its plan
+    tail = (cfg.planner.progress_checker.movement_time_allowance if (scenario.waypoints or scenario.goal is not None)
+            else 2.0)
+    duration = opts.duration if opts.duration is not None else plans[pkey] + tail
     check_duration(duration, cfg)
     return duration
 
@@ -508,7 +511,7 @@ def _cell_digest(opts: RunOptions, cfg: StackConfig, ter: TerrainParams, scenari
     used = cfg.controller_config(opts.controller)  # validated, its period synchronised
     payload = {"format": HASH_FORMAT, "options": {k: v for k, v in dataclasses.asdict(opts).items() if k != "seed"},
                "sections": {n: to_mapping(getattr(cfg, n)) for n in NODE_PARAMS},
-               "controllers": {sec: to_mapping(c.params) for sec, c in sorted(cfg.controllers.items())},
+               # the section of the controller the cell runs (the others do not change its runs)
                "controller": None if used.params is None else to_mapping(used.params),
                "terrain": to_mapping(ter), "scenario": dataclasses.asdict(scenario), "duration": duration}
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=repr).encode()).hexdigest()
