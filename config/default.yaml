@@ -96,19 +96,17 @@ mpc_controller:
 # Nav2's path followers (docs/nav2.md): Regulated Pure Pursuit and MPPI re-implemented from
 # navigation2 Jazzy, following the path on /plan at their own controller_frequency (20 Hz,
 # controller.period_s does not apply), no slip. Nav2's defaults (docs/parameters.md lists
-# every key); the *_tuned sections are one tuned configuration each, chosen on the square and
-# the S-shape (seeds 100-101), never on the headline's routes or seeds (docs/nav2.md).
+# every key); rpp_tuned_controller is the tuned RPP, chosen by
+# `python3 -m fitorobot_nav.app.experiments.nav2_tune rpp` on two short courses with the square's
+# and the S-shape's turns (seeds 100-101), never on the headline's routes or seeds
+# (docs/nav2.md); mppi_tuned_controller holds the defaults: its tuning did not finish (docs/nav2.md).
 rpp_controller:
   ros__parameters: {}
 rpp_tuned_controller:
   ros__parameters:
-    desired_linear_vel: 0.5
-    lookahead_dist: 0.6
+    desired_linear_vel: 0.5   # of {0.5, 0.6}
+    lookahead_dist: 0.45      # of {0.3, 0.45, 0.6}: least mean cross-track, 0.0248 m (default 0.6: 0.0293 m)
 mppi_controller:
   ros__parameters: {}
 mppi_tuned_controller:
-  ros__parameters:
-    path_align_weight: 10.0
-    path_follow_weight: 5.0
-    vx_std: 0.2
-    wz_std: 0.4
+  ros__parameters: {}
