@@ -475,13 +475,14 @@ class _PartTimer:
     callback of the in-process bus, and named methods inside them, wrapped; a callee's time is
     its own part, not its caller's (a stack of running parts)."""
 
-    def __init__(self) -> None:
+    def __init__(self, clock: Callable[[], int] = time.perf_counter_ns) -> None:
         self.ns: dict[str, int] = {}
         self.calls: dict[str, int] = {}
         self._stack: list[list[int]] = []
+        self.clock = clock
 
     def wrap(self, part: str, fn: Callable[..., Any]) -> Callable[..., Any]:
-        ns, calls, stack, clock = self.ns, self.calls, self._stack, time.perf_counter_ns
+        ns, calls, stack, clock = self.ns, self.calls, self._stack, self.clock
         ns.setdefault(part, 0)
         calls.setdefault(part, 0)
 
@@ -523,17 +524,31 @@ def _attribute(obj: Any, path: str) -> Any:
     return obj
 
 
-def loop_parts(options: Any = None) -> tuple[dict[str, float], dict[str, int], float, float]:
-    """One default run (or ``options``) with every bus callback and the _INNER_PARTS timed:
-    (ms per simulated second by part, calls by part, the loop's wall time [s], simulated [s]).
-    The part "bus_and_executor" is the loop less every timed part: the in-process bus's
-    queueing and delivery, the timer heap, and this instrumentation's own wrappers."""
+def loop_parts(options: Any = None, clock: Callable[[], int] = time.perf_counter_ns,
+               ) -> tuple[dict[str, float], dict[str, int], float, float]:
+    """One default run (or ``options``) with every bus callback and the _INNER_PARTS timed on
+    ``clock`` (wall; time.process_time_ns: this process's CPU, all its threads, what a loaded
+    machine does not distort): (ms per simulated second by part, calls by part, the loop's
+    time on ``clock`` [s], simulated [s]). The part "bus_and_executor" is the loop less every
+    timed part: the in-process bus's queueing and delivery, the timer heap, and this
+    instrumentation's own wrappers."""
     from fitorobot_nav.app.launch import RunOptions, run
 
-    pt = _PartTimer()
+    pt = _PartTimer(clock)
     nodes: dict[str, Any] = {}
+    loop_ns = [0]
+
+    def spin(spin_until: Callable[..., None]) -> Callable[..., None]:
+        def timed(*a: Any, **k: Any) -> None:
+            t0 = clock()
+            try:
+                spin_until(*a, **k)
+            finally:
+                loop_ns[0] += clock() - t0
+        return timed
 
     def hook(bus: Any) -> None:
+        bus.spin_until = spin(bus.spin_until)
         for _, _, timer in bus._heap:
             timer.callback = pt.wrap(f"{timer.node}.timer", timer.callback)
         for topic, subs in bus._subs.items():
@@ -552,10 +567,10 @@ def loop_parts(options: Any = None) -> tuple[dict[str, float], dict[str, int], f
 
     nodes = _Nodes()
     r = run(options or RunOptions(), bus_hooks=(hook,), nodes_out=nodes)
-    wall, sim = float(r.summary["wall_time_s"]), float(r.summary["sim_time_s"])
+    loop, sim = loop_ns[0] / 1e9, float(r.summary["sim_time_s"])
     per_s = {k: v / 1e6 / sim for k, v in pt.ns.items() if pt.calls[k]}
-    per_s["bus_and_executor"] = 1000.0 * wall / sim - sum(per_s.values())
-    return per_s, {k: n for k, n in pt.calls.items() if n}, wall, sim
+    per_s["bus_and_executor"] = 1000.0 * loop / sim - sum(per_s.values())
+    return per_s, {k: n for k, n in pt.calls.items() if n}, loop, sim
 
 
 def _bus_message_cost(n: int) -> list[float]:
