@@ -57,11 +57,16 @@ def readme_sentence(bench: Mapping[str, Any], load: str) -> str:
 
 
 def _replace(text: str, marks: tuple[str, str], body: str) -> str:
+    """The text between the markers replaced by ``body``, indented as the first marker is
+    (inside a list item of the README)."""
     a, b = marks
-    pat = re.compile(re.escape(a) + r".*?" + re.escape(b), re.S)
-    if not pat.search(text):
+    pat = re.compile(r"^([ \t]*)" + re.escape(a) + r".*?" + re.escape(b), re.S | re.M)
+    m = pat.search(text)
+    if m is None:
         raise SystemExit(f"bench_doc: markers {a} ... {b} not found")
-    return pat.sub(lambda _: f"{a}\n{body}\n{b}", text, count=1)
+    ind = m.group(1)
+    lines = "\n".join(ind + line if line else line for line in body.splitlines())
+    return text[:m.start()] + f"{ind}{a}\n{lines}\n{ind}{b}" + text[m.end():]
 
 
 def main(argv: list[str] | None = None) -> int:
