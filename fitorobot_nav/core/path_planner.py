@@ -238,33 +238,52 @@ def _integrate(s: FloatArray, kap: FloatArray, origin: tuple[float, float, float
 
 
 def _bend_end(s: FloatArray, kap: FloatArray, origin: tuple[float, float, float],
-              end: tuple[float, float, float], lim: PathLimits) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+              end: tuple[float, float, float], lim: PathLimits) -> tuple[
+        FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """Keeping the start (pose, curvature), the end is put on ``end`` (x, y and
     heading) by adding three smooth curvature terms that vanish at both ends, u(1 - u),
-    u(1 - u)(1 - 2u), u^2 (1 - u)^2 with u = s / S, their weights by Gauss-Newton. Kept
-    only if the curvature stays within 1 / min_radius."""
+    u(1 - u)(1 - 2u), u^2 (1 - u)^2 with u = s / S, and stretching the arc length by a
+    factor near 1 (a nearly straight path's along-track error needs length, not curvature);
+    by Gauss-Newton, the curvature terms alone first, then with the stretch (within 20 %).
+    Kept only if the curvature stays within 1 / min_radius (the unbent curve otherwise)."""
     u = s / s[-1]
     basis = np.stack([u * (1 - u), u * (1 - u) * (1 - 2 * u), (u * (1 - u)) ** 2])
 
+    def shape(c: FloatArray) -> tuple[FloatArray, FloatArray]:
+        k = kap + c[:3] @ basis
+        # stretching the length by e^c3 keeps the curvature per sample (heading per metre)
+        return s * math.exp(float(c[3])), k
+
     def end_error(c: FloatArray) -> FloatArray:
-        x, y, th = _integrate(s, kap + c @ basis, origin)
+        ss, k = shape(c)
+        x, y, th = _integrate(ss, k, origin)
         return np.array([x[-1] - end[0], y[-1] - end[1], math.remainder(th[-1] - end[2], 2 * math.pi)])
 
-    c = np.zeros(3)
-    e = end_error(c)
-    for _ in range(6):
-        if math.hypot(e[0], e[1]) < 1e-4 and abs(e[2]) < 1e-5:
-            break
-        step = 1e-4 / max(float(s[-1]), 1e-3)
-        jac = np.column_stack([(end_error(c + step * np.eye(3)[i]) - e) / step for i in range(3)])
-        c = c - np.linalg.lstsq(jac, e, rcond=None)[0]
+    def solve(n: int) -> FloatArray | None:
+        """Gauss-Newton on the first n unknowns (3: curvature only; 4: and the stretch)."""
+        c = np.zeros(4)
         e = end_error(c)
-    bent = kap + c @ basis
-    if float(np.max(np.abs(bent))) > 1.0 / lim.min_radius_m or not np.all(np.isfinite(bent)):
-        bent = kap
-    x, y, th = _integrate(s, bent, origin)
-    return x, y, th, bent
+        for _ in range(12):
+            if math.hypot(e[0], e[1]) < 1e-4 and abs(e[2]) < 1e-5:
+                return c
+            jac = np.column_stack([(end_error(c + 1e-6 * np.eye(4)[i]) - e) / 1e-6 for i in range(n)])
+            c[:n] -= np.linalg.lstsq(jac, e, rcond=None)[0]
+            e = end_error(c)
+            if not np.all(np.isfinite(e)):
+                return None
+        return c if math.hypot(e[0], e[1]) < 1e-3 and abs(e[2]) < 1e-3 else None
 
+    ss, bent = s, kap
+    for n in (3, 4):
+        c = solve(n)
+        if c is None or abs(c[3]) > 0.2:
+            continue
+        s_c, k_c = shape(c)
+        if float(np.max(np.abs(k_c))) <= 1.0 / lim.min_radius_m and np.all(np.isfinite(k_c)):
+            ss, bent = s_c, k_c
+            break
+    x, y, th = _integrate(ss, bent, origin)
+    return ss, x, y, th, bent
 
 def _fit_end(s: FloatArray, x: FloatArray, y: FloatArray, th: FloatArray, kap: FloatArray,
              end: tuple[float, float]) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray] | None:
@@ -410,7 +429,7 @@ def plan_path(points: FloatArray, limits: PathLimits, b: float, dt: float = 0.01
     else:
         # a re-plan (its start is kept), or a closed path (its end near its start: the
         # similarity transform is ill-conditioned there)
-        x, y, th, kap = _bend_end(s, kap, origin, end, limits)
+        s, x, y, th, kap = _bend_end(s, kap, origin, end, limits)
     v_user = _segment_speeds(x, y, pts, sp)
     v0 = 0.0 if start is None else max(0.0, start.v)
     v = _speed_profile(s, kap, v_user, limits, b, v0)
