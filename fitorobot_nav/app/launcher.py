@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import signal
 import subprocess
@@ -34,10 +33,10 @@ from typing import Any
 import numpy as np
 import yaml
 
+from fitorobot_nav.app.plan import LaunchSettings, RunPlan
 from fitorobot_nav.exitcodes import EXIT_FAILED, STATUS_EXIT
 from fitorobot_nav.runtime.api import QoS, make_process_transport
 from fitorobot_nav.runtime.supervision import (
-    DEFAULT_LEASE_S,
     HEARTBEAT_TOPIC,
     Liveness,
     WriterWatch,
@@ -128,6 +127,9 @@ def node_main(argv: Sequence[str] | None = None) -> int:
     beat = params.pop(HEARTBEAT_PARAMETER, None)
     transport = make_process_transport(args.transport, use_sim_time=bool(params.get("use_sim_time", False)))
     node = transport.create_node(name, params)
+    services = getattr(node, "parameter_services", None)
+    if beat is not None and services is not None:  # in the node's parameter file: listed like the rest
+        services.declare(HEARTBEAT_PARAMETER, float(beat))
     stop = transport.stop
 
     def on_signal(signum: int, frame: Any) -> None:
@@ -150,6 +152,25 @@ def node_main(argv: Sequence[str] | None = None) -> int:
         transport.shutdown()
     print(f"node {name} shut down cleanly", file=sys.stderr, flush=True)
     return 0
+
+
+NODE_TRANSPORTS_ENV = "FITOROBOT_NAV_NODE_TRANSPORTS"
+
+
+def node_transports(env: Mapping[str, str], names: Sequence[str]) -> dict[str, str]:
+    """A mixed launch: ``FITOROBOT_NAV_NODE_TRANSPORTS=plant=rclpy,controller=rclpy`` runs those
+    nodes on another backend than ``--transport`` (dds and rclpy share the wire: ROS 2 DDS)."""
+    from fitorobot_nav.params import ConfigError
+
+    out: dict[str, str] = {}
+    for item in filter(None, (x.strip() for x in env.get(NODE_TRANSPORTS_ENV, "").split(","))):
+        name, _, kind = item.partition("=")
+        if name not in names:
+            raise ConfigError(f"{NODE_TRANSPORTS_ENV}: node {name!r} is not in the graph (allowed: {', '.join(names)})")
+        if kind not in ("dds", "rclpy"):
+            raise ConfigError(f"{NODE_TRANSPORTS_ENV}: {name}={kind!r} is not a process backend (allowed: dds, rclpy)")
+        out[name] = kind
+    return out
 
 
 def _start_heartbeat(node: Any, period_s: float) -> None:
@@ -214,6 +235,8 @@ class Outcome:
     braking_at: float | None = None
     recording: dict[str, Any] | None = None
     max_heartbeat_gap_s: dict[str, float] = field(default_factory=dict)  # per node, on the launcher's clock
+    #: nodes found hung and left running (--on-hang wait): node, when, and how long it stayed silent
+    hangs: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def returncode(self) -> int:
@@ -249,6 +272,7 @@ class Supervisor:
 
     def start(self) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
+        per_node = node_transports(os.environ, [spec.name for spec in self.graph.nodes])
         for spec in self.graph.nodes:
             params = dict(spec.parameters)
             if self.heartbeat_s is not None:
@@ -257,7 +281,7 @@ class Supervisor:
             log = self.work_dir / f"{spec.name}.log"
             log.write_text("", encoding="utf-8")
             cmd = [sys.executable, "-m", "fitorobot_nav", "node", spec.kind, "--name", spec.name,
-                   "--params-file", str(pfile), "--transport", self.transport]
+                   "--params-file", str(pfile), "--transport", per_node.get(spec.name, self.transport)]
             proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env,
                                     start_new_session=True)  # Ctrl-C reaches the launcher only
             child = _Child(spec.name, spec.kind, proc, log)
@@ -282,6 +306,12 @@ class Supervisor:
         if c.proc.poll() is None:
             c.proc.kill()
 
+    def resume(self, name: str) -> None:
+        """SIGCONT (a stopped process runs on; a running one is not affected)."""
+        c = self.children[name]
+        if c.proc.poll() is None:
+            c.proc.send_signal(signal.SIGCONT)
+
     def stop(self, names: Sequence[str] | None = None, started: Collection[str] | None = None) -> None:
         """SIGINT to the nodes that are up (they close cleanly); SIGTERM to those still
         starting (``started`` excludes them), which CPython would otherwise answer with a
@@ -302,36 +332,17 @@ class Supervisor:
                 t.join(timeout=2.0)
 
 
-@dataclass(frozen=True)
-class LaunchSettings:
-    """How a launch runs and what it tolerates. ``lease_s``: a node silent this long (sim s)
-    is hung; ``on_hang``: "fail" (stop the run) or "wait" (report it, keep going)."""
-
-    rate: float = 1.0
-    lease_s: float = DEFAULT_LEASE_S
-    on_hang: str = "fail"
-
-    def __post_init__(self) -> None:
-        from fitorobot_nav.params import ConfigError
-
-        if not (math.isfinite(self.rate) and 1e-3 <= self.rate <= 1000.0):
-            raise ConfigError(f"--rate {self.rate} out of range [0.001, 1000]")
-        if not (math.isfinite(self.lease_s) and 0.1 <= self.lease_s <= 60.0):
-            raise ConfigError(f"--lease {self.lease_s} out of range [0.1, 60] s")
-        if self.on_hang not in ("fail", "wait"):
-            raise ConfigError(f"--on-hang {self.on_hang!r} is not one of: fail, wait")
-
-
 class Launch:
     """One multi-process run as a small state machine: :meth:`start` (processes up, every
     node reported), :meth:`run` (the clock, supervised), :meth:`drain` (the last ticks, the
     recording closed or kept as ``.part``, every node stopped), :meth:`report` (the results
     read, the typed :class:`Outcome`). :meth:`execute` runs the four in order."""
 
-    def __init__(self, graph: Any, transport: str, work_dir: Path, settings: LaunchSettings = LaunchSettings(),
+    def __init__(self, graph: Any, transport: str, work_dir: Path, settings: LaunchSettings | None = None,
                  record: str | Path | None = None, progress: Callable[[float, float], None] | None = None,
                  echo: Callable[[str], None] | None = None, run_info: Mapping[str, Any] | None = None,
                  bus_hooks: Sequence[Callable[[Any], Any]] = ()) -> None:
+        settings = settings if settings is not None else LaunchSettings()
         self.graph, self.transport, self.work_dir, self.settings = graph, transport, work_dir, settings
         self.bus_hooks = tuple(bus_hooks)  # called with the launcher's transport once the nodes are up
         self.record, self.progress, self.run_info = record, progress, run_info
@@ -343,6 +354,8 @@ class Launch:
         self.braking: list[float] = []
         self.foreign: list[str] = []
         self.interrupted = threading.Event()
+        self.signals: list[int] = []  # SIGINT / SIGTERM received, in order
+        self.stopping: list[str] = []  # nodes stopped ahead of the rest (the brake window of a stop)
         self.liveness = Liveness(tuple(self.names), settings.lease_s)
         self.writers = WriterWatch()
         self.t_ns = 0
@@ -364,6 +377,7 @@ class Launch:
         if out_file is not None and out_file.exists():
             out_file.unlink()
         old = signal.signal(signal.SIGINT, self._on_sigint)
+        old_term = signal.signal(signal.SIGTERM, self._on_sigint)  # SIGTERM as Ctrl-C: the outputs are kept
         try:
             self._connect()
             if self.start():
@@ -371,6 +385,7 @@ class Launch:
             self.drain()
         finally:
             signal.signal(signal.SIGINT, old)
+            signal.signal(signal.SIGTERM, old_term)
             self._close()
         return self.report()
 
@@ -383,6 +398,8 @@ class Launch:
             reason = self._startup_failure(limit)
             if reason is not None:
                 self._fail(reason, interrupted=self.interrupted.is_set())
+                if self.interrupted.is_set():
+                    self._stop_status()
                 return False
         settle = time.monotonic() + 2.0  # let every pair of endpoints discover each other
         while time.monotonic() < settle:
@@ -391,7 +408,7 @@ class Launch:
             # log times on the simulated clock the launcher drives (as record --use-sim-time)
             self.recorder = _start_recorder(self.bus, self.record, self.run_info, self.say, lambda: self.t_ns)
         for hook in self.bus_hooks:  # e.g. the Foxglove view, on the discovered graph
-            hook(self.bus)
+            _call_hook(hook, self.bus, lambda: self.t_ns)
         return True
 
     def run(self) -> None:
@@ -405,8 +422,10 @@ class Launch:
         self.liveness.start(0.0)
         k = 0
         while self.t_ns < self.stop_at_ns:
-            if self.interrupted.is_set():
-                self._fail("interrupted (Ctrl-C): all nodes stopped", interrupted=True)
+            if self.interrupted.is_set() and not self.stopping:
+                self._brake_for_stop()
+            elif len(self.signals) > 1:  # a second Ctrl-C or SIGTERM during the brake window: stop now
+                self.say("[launcher] second signal: stopping without waiting for the brake")
                 break
             self.t_ns += step_ns
             self._pace(wall0 + self.t_ns / 1e9 / self.settings.rate)
@@ -440,8 +459,7 @@ class Launch:
         if self.recorder is not None:
             clean = not self.outcome.reasons
             bag = self.recorder.close() if clean else self.recorder.abort(self.outcome.message)
-            self.outcome.recording = {"path": str(bag), "messages": self.recorder.messages, "bytes": bag.stat().st_size,
-                                      "topics": len(self.recorder.topics), "complete": clean}
+            self.outcome.recording = self.recorder.entry(bag, complete=clean and self.recorder.error is None)
             self.recorder = None
 
     def report(self) -> Outcome:
@@ -459,8 +477,9 @@ class Launch:
             o.table = {k: np.asarray(v, dtype=float) for k, v in data["table"].items()}
         elif not o.reasons:
             o.reasons.append("the evaluation node wrote no results")
-        if o.status != "interrupted":
+        if o.status not in ("interrupted", "terminated"):
             o.status = "failed" if o.reasons else "ok"
+        self._record_hangs()
         if o.status == "ok":
             gap = max(o.max_heartbeat_gap_s.values(), default=0.0)
             self.say(f"[launcher] all {len(self.names)} nodes ran to t = {o.sim_time_s:.2f} s and stopped cleanly "
@@ -497,9 +516,45 @@ class Launch:
                      if s.kind == "evaluation" and s.parameters.get("output_path")), None)
 
     def _on_sigint(self, signum: int, frame: Any) -> None:
+        self.signals.append(signum)
         self.interrupted.set()
         if self.bus is not None:
             self.bus.wake()
+
+    def _stop_status(self) -> None:
+        """interrupted (SIGINT, exit 130) or terminated (SIGTERM, exit 143): the first signal decides."""
+        if self.signals and self.signals[0] == signal.SIGTERM:
+            self.outcome.status = "terminated"
+            self.outcome.reasons = [r.replace("interrupted (Ctrl-C)", "terminated (SIGTERM)")
+                                    for r in self.outcome.reasons]
+
+    def _brake_for_stop(self) -> None:
+        """Ctrl-C or SIGTERM: the controller is stopped first and the clock kept for the track
+        loops' command timeout and the brake (as after a failure), so that the robot is at rest
+        before the other nodes stop; their outputs (summary, trajectory, logs) are then kept."""
+        what = "terminated (SIGTERM)" if self.signals and self.signals[0] == signal.SIGTERM else "interrupted (Ctrl-C)"
+        self.stopping = [n for n in self.names if n in self.sup.children
+                         and self.sup.children[n].kind == "controller"] or ["-"]
+        for n in self.stopping:
+            if n in self.sup.children:
+                self.sup.children[n].reported = True  # stopped on purpose: not a death
+        self.sup.stop([n for n in self.stopping if n in self.sup.children], self.ready)
+        self._fail(f"{what} at t = {self.t_ns / 1e9:.2f} s: the controller stopped, the tracks braked, "
+                   "then all nodes stopped", interrupted=True)
+        self._stop_status()
+        timeout = _track_timeout(self.graph)
+        self.stop_at_ns = self.t_ns + round((timeout + DRAIN_AFTER_TIMEOUT_S) * 1e9)
+        self.say(f"[launcher] keeping the clock for the command timeout ({timeout:.2f} s) and the brake, "
+                 "then stopping the rest (a second signal stops at once)")
+
+    def _record_hangs(self) -> None:
+        """--on-hang wait: each hang with how long the node stayed silent (into summary.json)."""
+        for h in self.outcome.hangs:
+            gap = self.liveness.max_silence.get(h["node"])
+            last = self.liveness.last.get(h["node"])
+            h["resumed"] = bool(last is not None and last > h["detected_at_s"])
+            h["longest_silence_s"] = round(gap if h["resumed"] and gap is not None
+                                           else self.outcome.sim_time_s - (last or 0.0), 3)
 
     def _on_status(self, m: Any) -> None:
         pid = dict(zip(m.keys, m.values)).get("pid")
@@ -553,12 +608,20 @@ class Launch:
             self.outcome.dead.append(c.name)
             self._fail(f"node '{c.name}' died (exit code {c.proc.returncode}) at t = {now:.2f} s; "
                        f"log: {self.sup.log_name(c)}")
-        for name, silent in self.liveness.check(now, exclude=self.outcome.dead):
+        for name, silent in self.liveness.check(now, exclude=[*self.outcome.dead, *self.stopping]):
             self.outcome.hung.append(name)
             what = (f"node '{name}' hung: no heartbeat for {silent:.2f} s (lease {self.settings.lease_s:g} s) "
                     f"at t = {now:.2f} s")
             if self.settings.on_hang == "wait":
                 self.say(f"[launcher] {what} (--on-hang wait: the run goes on)")
+                self.outcome.hangs.append({"node": name, "detected_at_s": round(now, 3),
+                                           "silent_at_detection_s": round(silent, 3)})
+                continue
+            if self.sup.children[name].kind == "evaluation":
+                # killed, it would take the run's trajectory with it: woken (a SIGSTOP) and
+                # stopped last as usual, so that it writes what it sampled (issue 27 row 7)
+                self.sup.resume(name)
+                self._fail(what + "; resumed (SIGCONT) to write its results, the rest stopped")
                 continue
             self.sup.kill(name)
             self._fail(what + "; killed")
@@ -575,7 +638,8 @@ class Launch:
         self.outcome.reasons.append(reason)
         if interrupted:
             self.outcome.status = "interrupted"
-            self.stop_at_ns = self.t_ns
+            if not self.stopping:
+                self.stop_at_ns = self.t_ns
             return
         if self.failed_at is None:
             self.failed_at = self.t_ns / 1e9
@@ -585,14 +649,27 @@ class Launch:
             self.say(f"[launcher] keeping the clock for the command timeout ({timeout:.2f} s), then stopping the rest")
 
 
-def run_graph(graph: Any, transport: str, work_dir: Path, record: str | Path | None = None,
-              progress: Callable[[float, float], None] | None = None, rate: float = 1.0,
-              echo: Callable[[str], None] | None = None, run_info: Mapping[str, Any] | None = None,
-              lease_s: float = DEFAULT_LEASE_S, on_hang: str = "fail",
-              bus_hooks: Sequence[Callable[[Any], Any]] = ()) -> Outcome:
-    """Run every node of ``graph`` in its own process on ``transport``; see :class:`Launch`."""
-    settings = LaunchSettings(rate=rate, lease_s=lease_s, on_hang=on_hang)
-    return Launch(graph, transport, work_dir, settings, record, progress, echo, run_info, bus_hooks).execute()
+def _call_hook(hook: Callable[..., Any], bus: Any, clock_ns: Callable[[], int]) -> None:
+    """A bus hook; one that takes ``clock_ns`` (the Foxglove view) gets the launcher's simulated
+    clock, which its bus (on the wall clock: it drives /clock) cannot give (issue 27 row 25)."""
+    import inspect
+
+    try:
+        takes = "clock_ns" in inspect.signature(hook).parameters
+    except (TypeError, ValueError):
+        takes = False
+    if takes:
+        hook(bus, clock_ns=clock_ns)
+    else:
+        hook(bus)
+
+
+def run_graph(plan: RunPlan, progress: Callable[[float, float], None] | None = None,
+              echo: Callable[[str], None] | None = None, bus_hooks: Sequence[Callable[[Any], Any]] = ()) -> Outcome:
+    """Run every node of the plan's graph in its own process on its transport, with its launch
+    settings, recording and output folder; see :class:`Launch`."""
+    return Launch(plan.graph, plan.options.transport, plan.work_dir, plan.launch, plan.record, progress, echo,
+                  plan.run_info(), bus_hooks).execute()
 
 
 def _publication_reader(bus: Any) -> Any:
@@ -620,7 +697,7 @@ def _start_recorder(bus: Any, record: str | Path, run_info: Mapping[str, Any] | 
 
     table: dict[str, tuple[type, tuple[QoS, ...]]] = {}
     # one row per writer where the backend can say (dds): one offered_qos_profiles entry each
-    for info in getattr(bus, "publications", bus.topics)():
+    for info in (getattr(bus, "publications", None) or bus.topics)():  # lazily: not every backend has both
         try:
             cls = get_type(info.type_name)
         except KeyError:

@@ -43,6 +43,8 @@ def _answer(conn: Connection) -> None:
         return
     try:
         conn.send((True, [str(p) for p in plot_run(table, Path(out_dir), title, names)]))
+    except OSError as exc:  # a full disk: raised as an OSError in the parent (the output folder names the file)
+        conn.send((False, ("OSError", exc.errno, exc.strerror, exc.filename)))
     except Exception as exc:  # reported to the parent, which raises it
         conn.send((False, f"{type(exc).__name__}: {exc}"))
 
@@ -51,6 +53,10 @@ def _serve(conns: Sequence[Connection], parents: Sequence[Connection]) -> None:
     """The first helper: imports matplotlib, then forks one copy of itself per further group."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it ends this process
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the parent's terminate() ends it quietly
+    # SIGTERM was blocked across the fork (BackgroundFigures): one sent before this point (a bad
+    # --config ends the run at once) was held, not run through the parent's handler, which
+    # printed a "Terminated" traceback from the helper (issue 27 row 22); now it ends it quietly
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
     for conn in parents:  # the parent's ends, inherited by fork: closed, so that the parent's
         conn.close()  # close() reaches every helper as an end of file (no helper outlives it)
     gc.freeze()  # the parent's objects stay shared: no copy-on-write from this process's collector
@@ -85,6 +91,7 @@ class BackgroundFigures:
             return
         ctx = multiprocessing.get_context("fork")
         pipes = [ctx.Pipe() for _ in self.groups]
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})  # inherited by the helper: see _serve
         try:
             self._proc = ctx.Process(target=_serve, args=([p[1] for p in pipes], [p[0] for p in pipes]),
                                      daemon=True)
@@ -92,6 +99,8 @@ class BackgroundFigures:
             self._conns = [p[0] for p in pipes]
         except OSError:
             self._proc = None
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
         for p in pipes:
             p[1].close()
 
@@ -117,6 +126,8 @@ class BackgroundFigures:
                 local += names
                 continue
             if not ok:
+                if isinstance(res, tuple) and res[0] == "OSError":
+                    raise OSError(*res[1:])
                 raise RuntimeError(f"drawing the figures failed: {res}")
             done += [Path(p) for p in res]
         if local:
