@@ -23,8 +23,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_layouts_name_every_state_once() -> None:
-    assert FUSED_LAYOUT.n == 14 and SLIP_LAYOUT.n == 4
-    assert FUSED_LAYOUT.indices("x", "theta_k") == (0, 13)
+    assert FUSED_LAYOUT.n == 15 and SLIP_LAYOUT.n == 4
+    assert FUSED_LAYOUT.indices("x", "theta_k", "b_k") == (0, 13, 14)
     with pytest.raises(ValueError):
         StateLayout(("a", "a"))
     with pytest.raises(ValueError):
