@@ -27,7 +27,7 @@ ROBOT = RobotParams()
 @pytest.fixture(scope="module")
 def design() -> TubeDesign:
     # the book's model (2.28), instantaneous input: the tube's theory on the linear model
-    return design_tube_mpc(MpcParams(track_response=()), ROBOT)
+    return design_tube_mpc(MpcParams(track_response=(), track_response_omega=()), ROBOT)
 
 
 @pytest.fixture(scope="module")

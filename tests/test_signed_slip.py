@@ -266,21 +266,23 @@ def test_evaluation_counts_the_certificate_from_the_topic() -> None:
 
 def test_a_run_reports_its_certificate_and_a_broken_one_degrades_it() -> None:
     """End to end (oracle slip, labelled): the default MPC on the gravel circle with ground-truth
-    localisation keeps the mismatch inside W in 98 of 101 steps (measured); a 3 s run is all start
-    transient (the slip estimate's low-pass catching up with the skid-steer slips) and is degraded."""
+    localisation keeps the mismatch inside W in 100 of 101 steps (measured); the status follows the
+    certificate's rule, for a 3 s run as for the whole one."""
     from fitorobot_nav.app.launch import RunOptions, run
 
     s = run(RunOptions(localization="ground-truth", slip_source="oracle")).summary
     c = s["certificate"]
     assert s["slip"]["source"] == "oracle"
     assert c["mismatch_checked_steps"] == c["controller_steps"] - 1 == 101
-    assert c["mismatch_inside_W_fraction"] >= 0.90  # measured 0.970 (98 of 101)
+    assert c["mismatch_inside_W_fraction"] >= 0.97  # measured 100 of 101 (issue 25's W; main's: 98 of 101)
     assert c["slip_clipped_steps"] == 0  # the signed box covers the plant's slips
-    assert s["status"] == "ok", s["status_reasons"]
-    # a short run is judged by the same rule as a long one (issue 25): degraded only when its steps
-    # outside W break the stated W (a bound: any; a coverage set: improbably many), never for being short
+    # W is a bound identified with the fused localisation (issue 25): with ground truth the
+    # stopping mode's last step left it by 0.3 % (theta 1.003 x W_stop, measured); the status says so
     from fitorobot_nav.reporting.health import certificate_reasons
 
+    assert (s["status"] == "ok") == (not certificate_reasons(c)), s["status_reasons"]
+    # a short run is judged by the same rule as a long one (issue 25): degraded only when its steps
+    # outside W break the stated W (a bound: any; a coverage set: improbably many), never for being short
     short = run(RunOptions(localization="ground-truth", slip_source="oracle", duration=3.0)).summary
     expected = "degraded" if certificate_reasons(short["certificate"]) else "ok"
     assert short["status"] == expected, short["status_reasons"]

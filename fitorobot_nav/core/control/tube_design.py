@@ -439,7 +439,8 @@ def design_tube_mpc(params: MpcParams, robot: RobotParams) -> TubeDesign:
     if not (e_ok and u_ok):
         report["status"] = "assumption_4_violated"
         raise TubeDesignError("Assumption 4 fails: a tightened set E - R_i or U - K R_i is empty "
-                              f"(smallest state margin {e_tight.min():.4g}; reduce W, the horizon or the reference range)",
+                              f"(smallest state margin {e_tight.min():.4g}; reduce mpc_controller.w_max, horizon or v_ref_range, or "
+                              "enlarge e_max / e_theta_max_deg)",
                               report)
     # terminal cost (LMI on the A_v vertices) and terminal set (5.21)
     t0 = time.perf_counter()

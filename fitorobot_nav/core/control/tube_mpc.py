@@ -361,20 +361,28 @@ class _Osqp:
         return QpResult(z, status, iters)
 
 
-def localisation_box(cov_xy: FloatArray, var_yaw: float, heading: float, confidence: float) -> FloatArray:
+def sidak_z(confidence: float) -> float:
+    """z of a 3-component box at joint level ``confidence``: Phi^-1((1 + p^(1/3)) / 2)."""
+    from statistics import NormalDist
+
+    return float(NormalDist().inv_cdf(0.5 * (1.0 + confidence ** (1.0 / 3.0))))
+
+
+def localisation_box(cov_xy: FloatArray, var_yaw: float, heading: float, confidence: float,
+                     z: float | None = None) -> FloatArray:
     """Half-widths (e_x, e_y, e_theta) of the box L holding the localisation error in the error frame
     of (2.9) with probability >= ``confidence`` for a Gaussian error with the filter's covariance:
     the position covariance rotated into the robot's frame (e = R(theta) (p_ref - p)), each
     component at z sigma, z = Phi^-1((1 + p^(1/3)) / 2) (Sidak's inequality: the joint coverage of
     the three intervals is at least the product of their levels, whatever the correlation)."""
-    from statistics import NormalDist
-
+    if z is None:
+        z = sidak_z(confidence)
     c, s_ = math.cos(heading), math.sin(heading)
-    rot = np.array([[c, s_], [-s_, c]])
-    cov_e = rot @ np.asarray(cov_xy, dtype=float) @ rot.T
-    z = NormalDist().inv_cdf(0.5 * (1.0 + confidence ** (1.0 / 3.0)))
-    var = np.array([cov_e[0, 0], cov_e[1, 1], var_yaw], dtype=float)
-    return np.asarray(z * np.sqrt(np.maximum(var, 0.0)), dtype=float)
+    sxx, sxy, syy = float(cov_xy[0][0]), 0.5 * (float(cov_xy[0][1]) + float(cov_xy[1][0])), float(cov_xy[1][1])
+    # diagonal of R Sigma R', R = [[c, s], [-s, c]] (scalars: this runs every step)
+    vx = c * c * sxx + 2.0 * c * s_ * sxy + s_ * s_ * syy
+    vy = s_ * s_ * sxx - 2.0 * c * s_ * sxy + c * c * syy
+    return np.array([z * math.sqrt(max(vx, 0.0)), z * math.sqrt(max(vy, 0.0)), z * math.sqrt(max(var_yaw, 0.0))])
 
 
 class StopMode:
@@ -433,6 +441,7 @@ class TubeMpcController:
         self._w_box = design.params.w_box
         self._w_rest_box = design.params.w_rest_box
         self._w_stop_box = design.params.w_stop_box
+        self._z = sidak_z(self.prm.w_loc_confidence)
         # the chain's solver levels, in order (tests replace one to force the next)
         self.solvers: list[QpSolver] = [_Osqp(self, warm=True), _Osqp(self, warm=False),
                                         DenseSecondSolver(self.prm.fallback_solver)]
@@ -484,8 +493,11 @@ class TubeMpcController:
     def set_localisation_covariance(self, cov_xy: FloatArray, var_yaw: float, heading: float) -> None:
         """The fused filter's pose covariance for this step (w_online; the controller node feeds
         it from /odom): the box L_k of :func:`localisation_box`; non-finite or absent: none."""
-        box = localisation_box(cov_xy, var_yaw, heading, self.prm.w_loc_confidence)
-        self._loc_box = box if self.prm.w_online and bool(np.all(np.isfinite(box))) else None
+        if not self.prm.w_online:
+            self._loc_box = None
+            return
+        box = localisation_box(cov_xy, var_yaw, heading, self.prm.w_loc_confidence, self._z)
+        self._loc_box = box if math.isfinite(box[0] + box[1] + box[2]) else None
 
     def _tighten_for_localisation(self, lb: FloatArray, u: FloatArray) -> None:
         """E - R_i - L_k on x_1..x_N (bounds only, in place): the true error is the measured one
@@ -497,8 +509,8 @@ class TubeMpcController:
             return
         n = self.n
         s = 3 * n  # the state rows follow the dynamics rows
-        lb[s:s + 3 * n] += np.tile(box, n)
-        u[s:s + 3 * n] -= np.tile(box, n)
+        lb[s:s + 3 * n].reshape(n, 3)[:] += box
+        u[s:s + 3 * n].reshape(n, 3)[:] -= box
 
     def solve(self, e0: FloatArray, v_ref: FloatArray, past: FloatArray | None = None
               ) -> tuple[FloatArray | None, str, dict[str, float]]:
@@ -708,5 +720,5 @@ def make_mpc_controller(ctx: ControllerContext) -> TubeMpcController:
 
 
 __all__ = ["FALLBACKS", "PREPARER", "SECOND_SOLVERS", "DenseSecondSolver", "QpData", "QpProblem", "QpResult",
-           "QpSolver", "TubeMpcController", "build_qp", "localisation_box", "dense_problem", "make_mpc_controller",
+           "QpSolver", "TubeMpcController", "build_qp", "localisation_box", "sidak_z", "dense_problem", "make_mpc_controller",
            "second_solver_available", "solve_clarabel", "solve_piqp", "update_qp"]
