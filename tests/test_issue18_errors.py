@@ -56,11 +56,11 @@ def test_bad_ros_domain_id_is_one_line_exit_2(value: str, command: str, tmp_path
     assert not (tmp_path / "o").exists()
 
 
-def test_transport_rclpy_without_ros2_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    import importlib.util
+def test_transport_rclpy_without_ros2_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
 
-    if importlib.util.find_spec("rclpy") is not None:
-        pytest.skip("ROS 2 is installed here")
+    monkeypatch.setitem(sys.modules, "rclpy", None)  # no ROS 2, even where the ros2 extra is installed
     rc, _, err = _cli(["run", "--transport", "rclpy", "--duration", "1", "--quiet", "--out", str(tmp_path / "o")], capsys)
     assert rc == 2 and "needs ROS 2" in _one_line(err)
     from fitorobot_nav.runtime.rclpy_backend import _rclpy
@@ -120,9 +120,9 @@ def test_a_failed_run_never_replaces_a_complete_earlier_output(tmp_path: Path,
     from fitorobot_nav.app import launch
     from fitorobot_nav.app.launcher import Outcome
 
-    def failed(opts: Any, cfg: Any, out_dir: Any, **kw: Any) -> tuple[Outcome, None]:
-        (Path(out_dir) / "nodes").mkdir(parents=True)
-        (Path(out_dir) / "nodes" / "controller.log").write_text("the controller's last words\n")
+    def failed(plan: Any, **kw: Any) -> tuple[Outcome, None]:
+        plan.work_dir.mkdir(parents=True)
+        (plan.work_dir / "controller.log").write_text("the controller's last words\n")
         return Outcome(status="failed", reasons=["node 'controller' died (exit code -9) at t = 3.70 s"],
                        sim_time_s=5.2), None
 
@@ -130,6 +130,9 @@ def test_a_failed_run_never_replaces_a_complete_earlier_output(tmp_path: Path,
     out = tmp_path / "out"
     out.mkdir()
     (out / "summary.json").write_text(json.dumps({"status": "ok", "sim_time_s": 10.0}))
+    from fitorobot_nav.reporting.output import mark_as_ours
+
+    mark_as_ours(out)  # an earlier run of ours
     for command in (["run", "--quiet"], ["launch"]):
         rc, stdout, err = _cli([*command, "--transport", "dds", "--duration", "10", "--out", str(out)], capsys)
         assert rc == 1 and "Traceback" not in err, err
@@ -243,7 +246,10 @@ def test_replay_rate_out_of_range_and_the_shipped_bags_reproduce_in_full(tmp_pat
     n = s["reproduction"]["slip"]["recorded"]
     assert s["reproduction"]["slip"]["replayed"] == n and n >= 90
     s["reproduction"]["slip"]["replayed"], s["replay"]["missing_topics"] = 0, ["/radar/velocity"]
-    assert replay_problems(s) == [f"/slip: replayed 0 of the {n} recorded messages (missing from the bag: /radar/velocity)"]
+    assert replay_problems(s) == [
+        "the bag has no messages on /radar/velocity, which the replayed localiser (wheel-odometry) needs: "
+        "its result is not a replay of wheel-odometry",
+        f"/slip: replayed 0 of the {n} recorded messages (missing from the bag: /radar/velocity)"]
 
 
 # ---------------------------------------------------------------- 9, 12: node

@@ -30,7 +30,9 @@ from fitorobot_msgs_py import (
     SlipEstimate,
     Twist,
     nanoseconds_from_time,
+    yaw_from_quaternion,
 )
+from fitorobot_msgs_py import Path as NavPath
 from fitorobot_nav.core.metrics import COV_COLUMNS, NEES_COLUMNS, nees, run_metrics
 from fitorobot_nav.core.models import RobotParams, track_speeds, tracking_error
 from fitorobot_nav.nodes.common import (
@@ -38,7 +40,7 @@ from fitorobot_nav.nodes.common import (
     STATUS_TOPIC,
     RejectCounter,
     StatusReporter,
-    node_parameters,
+    node_inputs,
     pose_of,
     subscribe_finite,
 )
@@ -58,6 +60,21 @@ SAMPLED_COLUMNS = (
 COLUMNS = (*SAMPLED_COLUMNS, *NEES_COLUMNS)
 # the 6x6 row-major pose covariance of nav_msgs/Odometry: xx, xy, yy, yaw-yaw
 _COV_INDEX = (0, 1, 7, 35)
+
+
+#: columns trajectory.csv carries when the run has them (a terrain map)
+OPTIONAL_COLUMNS = ("soil_r", "soil_l", "soil_share_r", "soil_share_l")
+
+
+@dataclass(frozen=True)
+class NavigationInputs:
+    """What the navigation metrics need besides topics: the planner's path topic and the
+    terrain map (the evaluation, like the plant, may read it; nothing else does)."""
+
+    path_topic: str = "/planner/path"
+    terrain_map: str = ""
+    terrains_dir: str = ""
+    contact_length_m: float = 0.8
 
 
 @dataclass(frozen=True)
@@ -86,6 +103,18 @@ class _Series:
         k = bisect.bisect_right(self.ns, t_ns)
         return self.vals[k - 1] if k else default
 
+    def age_ns(self, t_ns: int) -> int | None:
+        """How old the latest value stamped <= t_ns is (None: no value yet)."""
+        k = bisect.bisect_right(self.ns, t_ns)
+        return t_ns - self.ns[k - 1] if k else None
+
+    def frozen_after_ns(self, floor_ns: int) -> int:
+        """Older than this, the series has stopped (its source is stopped or dead): 3 of its
+        median intervals, at least ``floor_ns``."""
+        if len(self.ns) < 3:
+            return floor_ns
+        return max(floor_ns, 3 * int(np.median(np.diff(self.ns))))
+
 
 class _LocaliserStats:
     def __init__(self) -> None:
@@ -113,8 +142,12 @@ class EvaluationNode:
     def __init__(self, node: NodeHandle, params: EvaluationParams, robot: RobotParams,
                  extra_odom_topics: tuple[str, ...] = (), *, plan_duration_s: float = math.inf,
                  localiser_vision: bool = False, diagnostics_topic: str = "/localiser/diagnostics",
-                 extra_localisers: dict[str, str] | None = None, output_path: str = "") -> None:
+                 extra_localisers: dict[str, str] | None = None, output_path: str = "",
+                 navigation: NavigationInputs | None = None) -> None:
         self.node, self.robot = node, robot
+        self.rate_hz = params.rate_hz
+        self.frozen_truth_rows = 0  # ticks left out of the table: the ground truth had stopped
+        self._setup_navigation(navigation or NavigationInputs())
         self.plan_duration_s, self.localiser_vision, self.output_path = plan_duration_s, localiser_vision, output_path
         # controller diagnostics (non-stale ticks) and node counters, from topics
         self.compute_ms: list[float] = []
@@ -323,6 +356,11 @@ class EvaluationNode:
             return 0.0
         return float(dict(zip(m.keys, m.values)).get(key, 0.0))
 
+    def _track_energy(self) -> float | None:
+        m = self.node_status.get("plant")
+        got = dict(zip(m.keys, m.values)) if m is not None else {}
+        return float(got["track_energy_j"]) if "track_energy_j" in got else None
+
     def _now_ns(self) -> int:
         return round(self.node.now() * 1e9)
 
@@ -336,6 +374,86 @@ class EvaluationNode:
 
     def _tick(self) -> None:
         self._ticks.append(self._now_ns())
+
+    # -- navigation: the followed path, the outcome, the soil under each track (issue 23)
+    def _setup_navigation(self, nav: NavigationInputs) -> None:
+        self.nav = nav
+        self._paths: list[tuple[float, np.ndarray]] = []
+        self._path_times: list[np.ndarray] = []
+        self.terrain_map = None
+        if nav.terrain_map:
+            from fitorobot_nav.core.sim.terrain_map import load_terrain_map
+
+            self.terrain_map, _ = load_terrain_map(nav.terrain_map, nav.terrains_dir)
+        self.node.create_subscription(NavPath, nav.path_topic, self._on_path, QOS_LATCHED_READER)
+
+    def _on_path(self, m: NavPath) -> None:
+        geo = np.asarray([[p.pose.position.x, p.pose.position.y, yaw_from_quaternion(p.pose.orientation)]
+                          for p in m.poses], dtype=float).reshape(-1, 3)
+        t = nanoseconds_from_time(m.header.stamp) / 1e9
+        times = np.asarray([nanoseconds_from_time(p.header.stamp) / 1e9 for p in m.poses], dtype=float)
+        keep = [k for k, p in enumerate(self._paths) if p[0] < t]
+        self._paths = [self._paths[k] for k in keep] + [(t, geo)]
+        self._path_times = [self._path_times[k] for k in keep] + [times]
+
+    def followed_path(self) -> np.ndarray:
+        """(m, 3) x, y, theta: the planner's paths in force, each until the next re-plan."""
+        parts = []
+        for k, (_t0, geo) in enumerate(self._paths):
+            if k + 1 < len(self._paths):
+                # the poses' stamps are their reference times: keep those before the re-plan
+                geo = geo[self._path_times[k] < self._paths[k + 1][0]]
+            parts.append(geo)
+        return np.concatenate(parts) if parts else np.zeros((0, 3))
+
+    def soil_columns(self, table: dict[str, np.ndarray]) -> dict[str, Any]:
+        """soil_r, soil_l (the soil with the largest share under each track) and each track's
+        share of it, from the true pose and the terrain map (none without a map)."""
+        tm = self.terrain_map
+        if tm is None or len(table["t"]) == 0:
+            return {}
+        pose = np.column_stack([table["x_true"], table["y_true"], table["th_true"]])
+        shares = np.stack([tm.track_shares(p, self.robot.b, self.nav.contact_length_m) for p in pose])
+        dom = np.argmax(shares, axis=-1)
+        names = np.asarray(tm.soil_names, dtype=object)
+        return {"soil_r": names[dom[:, 0]], "soil_l": names[dom[:, 1]],
+                "soil_share_r": shares[:, 0].max(-1), "soil_share_l": shares[:, 1].max(-1)}
+
+    def navigation(self, table: dict[str, np.ndarray]) -> dict[str, Any]:
+        """The run's navigation outcome (the planner's checkers on /node_status), the path
+        metrics from the true pose, the track energy and (with a terrain map) the slip
+        estimate per soil and its settling after each transition."""
+        from fitorobot_nav.core.navigation import OUTCOME_BY_CODE, OUTCOMES
+        from fitorobot_nav.core.path_metrics import slip_by_soil
+
+        code = self.counter("planner", "outcome")
+        outcome = OUTCOME_BY_CODE.get(code, "running")
+        if outcome == "running":
+            outcome = "timed_out"
+        t_out = self.counter("planner", "outcome_t")
+        goal = (self.counter("planner", "goal_x"), self.counter("planner", "goal_y"), self.counter("planner", "goal_theta"))
+        err, name = OUTCOMES[outcome]
+        out: dict[str, Any] = {"outcome": outcome, "nav2_error_code": err, "nav2_error_name": name,
+                               "outcome_time_s": t_out if outcome != "timed_out" else None,
+                               "time_to_goal_s": t_out if outcome == "goal_reached" else None,
+                               "goal": list(goal), "replans": int(self.counter("planner", "replans")),
+                               "refused_plans": int(self.counter("planner", "refused_plans"))}
+        n = len(table["t"])
+        if n:
+            xt, yt, tht = table["x_true"][-1], table["y_true"][-1], table["th_true"][-1]
+            out["final_position_error_m"] = float(math.hypot(xt - goal[0], yt - goal[1]))
+            out["final_heading_error_deg"] = float(abs(math.degrees(math.remainder(tht - goal[2], 2 * math.pi))))
+        # the path followed, re-plans included: each published path up to the next one's start
+        out["followed_path"] = self.followed_path().tolist()
+        out["track_energy_j"] = self._track_energy()
+        if "soil_r" in table:
+            full = np.column_stack([table["soil_share_r"] > 0.999, table["soil_share_l"] > 0.999])
+            soils = [[str(a), str(b)] for a, b in zip(table["soil_r"], table["soil_l"])]
+            true = np.column_stack([table["slip_r_true"], table["slip_l_true"]])
+            est = np.column_stack([table["slip_r_est"], table["slip_l_est"]])
+            out["terrain"] = {"map": self.nav.terrain_map,
+                              **slip_by_soil(table["t"], soils, full, true, est)}
+        return out
 
     def results(self) -> dict[str, Any]:
         """The measured blocks of summary.json (same keys and order as the summary)."""
@@ -355,11 +473,14 @@ class EvaluationNode:
             "slip": {**metrics["slip"], "messages": self.slip_counts["messages"],
                      "held_messages": self.slip_counts["held"], "invalid_messages": self.slip_counts["invalid"]},
             "plant": metrics["plant"],
+            # the dynamic plant's track energy (None on the kinematic plant), for the path block
+            "track_energy_j": self._track_energy(),
             "compute": compute,
             "constraints": {"state_violations": metrics["state_violations"], "input_violations": int(self.saturations)},
             "faults": {"rejected_messages": int(rejected),
                        "command_timeouts": int(self.counter("track_loops", "command_timeouts")),
-                       "evaluation_rejected_messages": int(self.rejected.count)},
+                       "evaluation_rejected_messages": int(self.rejected.count),
+                       "frozen_truth_samples": int(self.frozen_truth_rows)},
             # input ages as the controller saw them (stale: older than controller.input_timeout_s)
             "inputs": self.input_health(),
             "vision": self.localiser.counts() if self.localiser_vision else {},
@@ -369,6 +490,7 @@ class EvaluationNode:
             "track_saturated_steps": int(self.counter("track_loops", "saturated_steps")),
             "nodes_reporting": sorted(self.node_status),
             "localisers": {"main": self.localiser.counts(), **{n: s.counts() for n, s in self.localisers.items()}},
+            "navigation": self.navigation(table),
         }
 
     def close(self) -> None:
@@ -392,9 +514,15 @@ class EvaluationNode:
         rows: list[list[float]] = []
         extra: dict[str, list[np.ndarray]] = {tp: [] for tp in self._extra}
         zero, nan7 = np.zeros(2), np.full(7, np.nan)
+        # a frozen truth (the plant stopped, issue 27 row 8) is no sample: its rows are left out
+        frozen = self._gt.frozen_after_ns(round(1.5e9 / self.rate_hz))
+        self.frozen_truth_rows = 0
         for t_ns in self._ticks:
             r, gt = self._ref.at(t_ns), self._gt.at(t_ns)
             if r is None or gt is None:
+                continue
+            if (self._gt.age_ns(t_ns) or 0) > frozen:
+                self.frozen_truth_rows += 1
                 continue
             ref, v_r_ref, v_l_ref = r
             est = self._odom.at(t_ns, nan7)
@@ -408,6 +536,7 @@ class EvaluationNode:
         out = {c: a[:, k] for k, c in enumerate(SAMPLED_COLUMNS)}
         true = a[:, 4:7]
         out.update(nees(true, a[:, 7:10], np.column_stack([out[c] for c in COV_COLUMNS])))
+        out.update(self.soil_columns(out))
         for tp, prow in extra.items():
             pc = np.asarray(prow, dtype=float).reshape(-1, 7)
             out[f"pose@{tp}"], out[f"cov@{tp}"] = pc[:, :3], pc[:, 3:]
@@ -415,23 +544,37 @@ class EvaluationNode:
         return out
 
 
-def make_node(node: NodeHandle) -> EvaluationNode:
-    """Factory: the node's own section plus ``robot``, ``plan_duration_s``,
-    ``localiser_vision``, ``diagnostics_topic`` (of the main localiser),
-    ``extra_localisers`` / ``extra_odom_topics`` / ``extra_diagnostics_topics``
-    (parallel lists, side-by-side localisers) and ``output_path``."""
-    params, x = node_parameters(node, EvaluationParams, {
-        "robot": RobotParams, "plan_duration_s": None, "localiser_vision": None, "diagnostics_topic": None,
-        "extra_localisers": None, "extra_odom_topics": None, "extra_diagnostics_topics": None, "output_path": None})
-    names = list(x["extra_localisers"] or [])
-    odom = list(x["extra_odom_topics"] or [])
-    diag = list(x["extra_diagnostics_topics"] or [])
-    if not len(names) == len(odom) == len(diag):
-        from fitorobot_nav.params import ConfigError
+@dataclass(frozen=True)
+class EvaluationInputs:
+    """The evaluation's run-level inputs (beside its own section), filled in by the run plan:
+    what it listens to (the main localiser's diagnostics, the side-by-side localisers'
+    topics as parallel lists, the planner's path topic), the terrain map it may read and
+    where it writes its results."""
 
-        raise ConfigError(f"{node.name}: extra_localisers, extra_odom_topics and extra_diagnostics_topics differ in length")
-    return EvaluationNode(
-        node, params, x["robot"], tuple(odom),
-        plan_duration_s=float(x["plan_duration_s"]) if x["plan_duration_s"] is not None else math.inf,
-        localiser_vision=bool(x["localiser_vision"]), diagnostics_topic=str(x["diagnostics_topic"] or "/localiser/diagnostics"),
-        extra_localisers=dict(zip(names, diag)), output_path=str(x["output_path"] or ""))
+    robot: RobotParams = field(default_factory=RobotParams)
+    plan_duration_s: float = math.inf
+    localiser_vision: bool = False  # the main localiser is a vision one (its frame counts are reported)
+    diagnostics_topic: str = "/localiser/diagnostics"
+    extra_localisers: tuple[str, ...] = ()
+    extra_odom_topics: tuple[str, ...] = ()
+    extra_diagnostics_topics: tuple[str, ...] = ()
+    output_path: str = ""
+    terrain_map: str = ""
+    terrains_dir: str = ""
+    contact_length_m: float = 0.8
+    path_topic: str = "/planner/path"
+
+    def __post_init__(self) -> None:
+        if not len(self.extra_localisers) == len(self.extra_odom_topics) == len(self.extra_diagnostics_topics):
+            raise ValueError("extra_localisers, extra_odom_topics and extra_diagnostics_topics differ in length")
+
+
+def make_node(node: NodeHandle) -> EvaluationNode:
+    """Factory: the node's own section and its :class:`EvaluationInputs`."""
+    params, x = node_inputs(node, EvaluationParams, EvaluationInputs)
+    return EvaluationNode(node, params, x.robot, x.extra_odom_topics, plan_duration_s=x.plan_duration_s,
+                          localiser_vision=x.localiser_vision, diagnostics_topic=x.diagnostics_topic,
+                          extra_localisers=dict(zip(x.extra_localisers, x.extra_diagnostics_topics)),
+                          output_path=x.output_path,
+                          navigation=NavigationInputs(path_topic=x.path_topic, terrain_map=x.terrain_map,
+                                                      terrains_dir=x.terrains_dir, contact_length_m=x.contact_length_m))

@@ -1,5 +1,5 @@
 """The fused localiser (``localiser.method: fused``): the visual odometry's per-frame
-measurements, the encoders, the gyro and the radar into :class:`~fitorobot_nav.core.fused.FusedFilter`.
+measurements, the encoders, the gyro and the radar into :class:`~fitorobot_nav.core.estimation.fused.FusedFilter`.
 
 Plain core code: the localiser node converts messages and calls it. The VO keeps its own
 matching and integrity checks (score, second peak, encoder gate, threshold filter): a match
@@ -17,9 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from fitorobot_nav.core.fused import CameraMeasurement, FusedFilter, FusedParams, FusedUpdate
+from fitorobot_nav.core.estimation.fused import CameraMeasurement, FusedFilter, FusedParams, FusedUpdate
+from fitorobot_nav.core.estimation.slip_filter import SlipFilterParams, SlipModel
 from fitorobot_nav.core.models import RobotParams
-from fitorobot_nav.core.slip_filter import SlipFilterParams, SlipModel
 from fitorobot_nav.core.vision.odometry import VisualOdometry, VOParams, VOResult
 
 FloatArray = NDArray[np.float64]
@@ -85,7 +85,8 @@ class FusedLocalizer:
         if self._t_frame is None or t <= self._t_frame or angles is None:
             r0 = self.vo.update(ground, pan, 1.0)  # the first frame: the reference images
             self._t_frame = t
-            cam = CameraMeasurement(compass_key_renewed=r0.compass_key_renewed)
+            cam = CameraMeasurement(compass_key_renewed=r0.compass_key_renewed,
+                                    compass_key_sigma_rad=self.params.compass_key_sigma_px / self.vo_params.pan_camera.fx)
             f.close_window(t, cam)
             return None
         dt = t - self._t_frame
@@ -99,7 +100,8 @@ class FusedLocalizer:
             forward_m=r.camera_forward_m, lateral_m=r.camera_lateral_m,
             sigma_forward_m=sf * g.metres_per_px_u, sigma_lateral_m=sl * g.metres_per_px_v,
             compass_dtheta=r.compass_dtheta if self.uses_compass else None, compass_keyed=r.compass_keyed,
-            compass_sigma_rad=self.params.compass_sigma_px / pg.fx, compass_key_renewed=r.compass_key_renewed)
+            compass_sigma_rad=self.params.compass_sigma_px / pg.fx, compass_key_renewed=r.compass_key_renewed,
+            compass_key_sigma_rad=self.params.compass_key_sigma_px / pg.fx)
         self.frames += 1
         return FusedFrame(vo=r, update=f.close_window(t, cam), camera=cam, dt=dt)
 
