@@ -115,7 +115,13 @@ def certificate_sentence(m: Measured) -> str:
             f"the tube certificate (the one-step mismatch inside W) holds in {c['mismatch_inside_W_steps']} of "
             f"{c['mismatch_checked_steps']} steps ({100 * c['mismatch_inside_W_fraction']:.1f} %); the "
             f"{len(out)} steps outside W are at t = {_times(out)} s (the plan ends at {m.plan_s:.2f} s); no step's "
-            "reference leaves the design's box")
+            "reference leaves the design's box"
+            if out else
+            # issue 25: W a bound, the stop inside the design (a certified stopping mode)
+            f"the tube certificate (the one-step mismatch inside W{' a bound' if c.get('W_coverage_level') == 1.0 else ''}) "
+            f"holds in {c['mismatch_inside_W_steps']} of {c['mismatch_checked_steps']} steps, and no step leaves the "
+            f"certified ranges (summary `certificate.params_clipped_steps` {c['params_clipped_steps']}; the start and "
+            "the final stop run in the stopping mode, docs/mpc.md)")
 
 
 def _results_default(runs: Mapping[str, Measured]) -> str:

@@ -260,7 +260,18 @@ def _path_block(graph: GraphPlan, table: Mapping[str, np.ndarray], res: Mapping[
     from fitorobot_nav.core.metrics import path_following_stats
 
     true_pose = np.column_stack([table["x_true"], table["y_true"], table["th_true"]])
-    stats = path_following_stats(table["t"], true_pose, path_from_poses(graph.trajectory.pose))
+    nav = res.get("navigation") or {}
+    # the path followed (the planner's publications, re-plans included), else the plan's poses
+    followed = np.asarray(nav.get("followed_path") or [], dtype=float).reshape(-1, 3)
+    path = followed if len(followed) >= 2 else path_from_poses(graph.trajectory.pose)
+    stats = path_following_stats(table["t"], true_pose, path)
+    if nav.get("outcome"):
+        # one outcome: Nav2's goal and progress checkers in the planner (docs/planning.md)
+        stats.update(outcome=nav["outcome"], goal_reached=nav["outcome"] == "goal_reached",
+                     time_to_goal_s=nav.get("time_to_goal_s"))
+        for k in ("final_position_error_m", "final_heading_error_deg"):
+            if nav.get(k) is not None:
+                stats[k] = nav[k]  # to the goal the checkers used (a /goal_pose's, after a re-plan)
     return {**stats, "track_energy_j": res.get("track_energy_j")}
 
 
@@ -274,6 +285,7 @@ def _result(plan: RunPlan, res: Mapping[str, Any], table: dict[str, np.ndarray],
     inputs = res.get("inputs", {})
     status, reasons = run_status(inputs, res.get("certificate"))
     nav = dict(res.get("navigation") or {})
+    nav.pop("followed_path", None)  # in the path block's figures, not in summary.json
     nav.update(graph.path_info)
     status, reasons = navigation_status(nav, status, reasons)
     summary: dict[str, Any] = {

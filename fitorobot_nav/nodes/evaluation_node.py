@@ -379,6 +379,7 @@ class EvaluationNode:
     def _setup_navigation(self, nav: NavigationInputs) -> None:
         self.nav = nav
         self._paths: list[tuple[float, np.ndarray]] = []
+        self._path_times: list[np.ndarray] = []
         self.terrain_map = None
         if nav.terrain_map:
             from fitorobot_nav.core.sim.terrain_map import load_terrain_map
@@ -390,7 +391,20 @@ class EvaluationNode:
         geo = np.asarray([[p.pose.position.x, p.pose.position.y, yaw_from_quaternion(p.pose.orientation)]
                           for p in m.poses], dtype=float).reshape(-1, 3)
         t = nanoseconds_from_time(m.header.stamp) / 1e9
-        self._paths = [p for p in self._paths if p[0] < t] + [(t, geo)]
+        times = np.asarray([nanoseconds_from_time(p.header.stamp) / 1e9 for p in m.poses], dtype=float)
+        keep = [k for k, p in enumerate(self._paths) if p[0] < t]
+        self._paths = [self._paths[k] for k in keep] + [(t, geo)]
+        self._path_times = [self._path_times[k] for k in keep] + [times]
+
+    def followed_path(self) -> np.ndarray:
+        """(m, 3) x, y, theta: the planner's paths in force, each until the next re-plan."""
+        parts = []
+        for k, (_t0, geo) in enumerate(self._paths):
+            if k + 1 < len(self._paths):
+                # the poses' stamps are their reference times: keep those before the re-plan
+                geo = geo[self._path_times[k] < self._paths[k + 1][0]]
+            parts.append(geo)
+        return np.concatenate(parts) if parts else np.zeros((0, 3))
 
     def soil_columns(self, table: dict[str, np.ndarray]) -> dict[str, Any]:
         """soil_r, soil_l (the soil with the largest share under each track) and each track's
@@ -410,7 +424,7 @@ class EvaluationNode:
         metrics from the true pose, the track energy and (with a terrain map) the slip
         estimate per soil and its settling after each transition."""
         from fitorobot_nav.core.navigation import OUTCOME_BY_CODE, OUTCOMES
-        from fitorobot_nav.core.path_metrics import path_following, slip_by_soil
+        from fitorobot_nav.core.path_metrics import slip_by_soil
 
         code = self.counter("planner", "outcome")
         outcome = OUTCOME_BY_CODE.get(code, "running")
@@ -429,12 +443,9 @@ class EvaluationNode:
             xt, yt, tht = table["x_true"][-1], table["y_true"][-1], table["th_true"][-1]
             out["final_position_error_m"] = float(math.hypot(xt - goal[0], yt - goal[1]))
             out["final_heading_error_deg"] = float(abs(math.degrees(math.remainder(tht - goal[2], 2 * math.pi))))
-            pose = np.column_stack([table["x_true"], table["y_true"], table["th_true"]])
-            until = t_out if outcome == "goal_reached" else math.inf
-            pf = path_following(table["t"], pose, self._paths, until)
-            out["path"] = {k: v for k, v in pf.items() if not k.startswith("_")}
-        energy = self.node_status.get("plant")
-        out["track_energy_j"] = self.counter("plant", "track_energy_j") if energy is not None and "track_energy_j" in energy.keys else None
+        # the path followed, re-plans included: each published path up to the next one's start
+        out["followed_path"] = self.followed_path().tolist()
+        out["track_energy_j"] = self._track_energy()
         if "soil_r" in table:
             full = np.column_stack([table["soil_share_r"] > 0.999, table["soil_share_l"] > 0.999])
             soils = [[str(a), str(b)] for a, b in zip(table["soil_r"], table["soil_l"])]

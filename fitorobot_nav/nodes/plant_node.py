@@ -102,7 +102,6 @@ class PlantNode:
         self._effort_t: float | None = None
         self.effort_timeouts = 0
         self.plant = make_plant(params.model, robot, terrain, params.plant, params.vehicle, rng)
-        self.track_energy_j = 0.0
         self.encoders = Encoders(params.plant.encoder)
         self.rng = rng
         self.effort = np.zeros(2)
@@ -168,7 +167,6 @@ class PlantNode:
         self._watchdog()
         s = self.plant.step(self.effort)
         self._k += 1
-        self._add_track_energy(s)
         if self.gyro is not None:
             self._publish_imu(s.real_velocities(self.robot.b)[1])
         if self.cameras is not None:
@@ -200,17 +198,6 @@ class PlantNode:
             self.pub_slip_sensor.publish(_slip_msg(t, measured_slip(s.slip, self.params.plant.slip_sensor, self.rng,
                                                                        0.0 if self.params.model == "kinematic" else -0.99), True))
 
-
-    def _add_track_energy(self, s: Any) -> None:
-        """Track energy, the sum of |thrust x track speed| dt (the dynamic plant's thrust
-        from its motor droop, V = V0 - v_max T / F_stall); on /node_status every 0.5 s."""
-        droop = getattr(getattr(self.plant, "body", None), "droop", None)
-        if droop is None:
-            return
-        thrust = (self.plant._v0 - s.track_speed) / droop  # type: ignore[union-attr]
-        self.track_energy_j += float(np.sum(np.abs(thrust * s.track_speed))) * self.params.plant.dt
-        if self._k % max(1, round(0.5 / self.params.plant.dt)) == 0:
-            self.status.set("track_energy_j", self.track_energy_j)
 
     def _publish_imu(self, omega: float) -> None:
         """The gyro's samples over the last physics step (Gyro.measure_step), each stamped at

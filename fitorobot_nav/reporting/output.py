@@ -382,16 +382,9 @@ def navigation_rows(nav: Mapping[str, Any]) -> list[tuple[str, str]]:
              + (f" at t = {t:.1f} s" if t is not None else "")
              + (f", final error {nav['final_position_error_m']:.3f} m / {nav['final_heading_error_deg']:.1f} deg"
                 if "final_position_error_m" in nav else ""))]
-    p = nav.get("path") or {}
-    if p:
-        rows.append(("cross-track mean / p95 / max", f"{p['cross_track_mean_m']:.3f} / {p['cross_track_p95_m']:.3f} / "
-                     f"{p['cross_track_max_m']:.3f} m; heading to the path {p['heading_error_mean_deg']:.2f} / "
-                     f"{p['heading_error_p95_deg']:.2f} / {p['heading_error_max_deg']:.2f} deg"))
     for c in nav.get("smoothed_corners") or []:
         rows.append(("corner smoothed", f"point {c['point']} ({c['x']:.2f}, {c['y']:.2f}): {c['problem']}; "
                      f"the curve passes {c['deviation_m']:.2f} m from it"))
-    if nav.get("track_energy_j") is not None:
-        rows.append(("track energy", f"{nav['track_energy_j'] / 1000:.2f} kJ"))
     ter = nav.get("terrain") or {}
     for soil, d in sorted((ter.get("per_soil") or {}).items()):
         r, lft = d.get("right_mean_abs_error_pp"), d.get("left_mean_abs_error_pp")
