@@ -213,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
                 rc = cli_main(argv_run)
         finally:
             sys.setprofile(None)
-    if rc not in (0, 3):  # 3: a one-second run is marked degraded, which does not matter here
+    if rc not in (0, 3, 4):  # a one-second run is marked degraded or timed out: it does not matter here
         print(f"the run exited {rc}", file=sys.stderr)
         return rc
     if args.list:
