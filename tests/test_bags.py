@@ -135,7 +135,9 @@ def test_qos_metadata_is_rosbag2_yaml(recorded: tuple[Path, Tap, Any]) -> None:
         assert all(list(i) == [
             "history", "depth", "reliability", "durability", "deadline", "lifespan", "liveliness",
             "liveliness_lease_duration", "avoid_ros_namespace_conventions"] for i in items)
-        if topic == "/node_status":  # latched counters: reliable, transient local, depth 1
+        # latched: the nodes' counters and the path the planner follows (a late subscriber,
+        # a path follower or a viewer, gets it): reliable, transient local, depth 1
+        if topic in ("/node_status", "/planner/path"):
             qs = parse_qos(text)
             assert all(q.durability == QosDurability.TRANSIENT_LOCAL and q.depth == 1 for q in qs)
             continue
