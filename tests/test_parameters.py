@@ -265,12 +265,11 @@ def test_the_heartbeat_period_of_a_launched_node_is_a_listed_parameter(tmp_path:
 
     from cyclonedds.domain import DomainParticipant
 
-    from fitorobot_nav.app.launch import RunOptions, build_graph, load_config
     from fitorobot_nav.app.launcher import HEARTBEAT_PARAMETER, write_parameter_file
+    from fitorobot_nav.app.plan import RunOptions, make_plan
     from fitorobot_nav.runtime.dds import DdsTransport, free_domain
 
-    cfg = load_config()
-    graph = build_graph(RunOptions(transport="dds").resolved(cfg), cfg, use_sim_time=True)
+    graph = make_plan(RunOptions(transport="dds"), out_dir=Path(str(tmp_path))).graph
     spec = next(s for s in graph.nodes if s.kind == "planner")
     pfile = write_parameter_file(Path(str(tmp_path)) / "planner.yaml", spec.name,
                                  {**spec.parameters, HEARTBEAT_PARAMETER: 0.25})

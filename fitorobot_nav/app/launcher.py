@@ -48,6 +48,9 @@ READY_TIMEOUT_S = 180.0
 STOP_TIMEOUT_S = 15.0
 #: after a failure the clock runs for the track loops' command timeout plus this [sim s]
 DRAIN_AFTER_TIMEOUT_S = 1.0
+#: after Ctrl-C or SIGTERM the clock runs for the command timeout plus this [sim s]: the brake
+#: from full speed (the plant's track dynamics, tau 0.25 s, and its drivers) to below 0.05 m/s
+BRAKE_AFTER_TIMEOUT_S = 1.5
 #: the node runner's heartbeat period [s], written into each node's parameter file by the launcher
 HEARTBEAT_PARAMETER = "heartbeat_period_s"
 #: a node on sim time says so when no /clock has come for this long [wall s]
@@ -547,7 +550,7 @@ class Launch:
                    "then all nodes stopped", interrupted=True)
         self._stop_status()
         timeout = _track_timeout(self.graph)
-        self.stop_at_ns = self.t_ns + round((timeout + DRAIN_AFTER_TIMEOUT_S) * 1e9)
+        self.stop_at_ns = self.t_ns + round((timeout + BRAKE_AFTER_TIMEOUT_S) * 1e9)
         self.say(f"[launcher] keeping the clock for the command timeout ({timeout:.2f} s) and the brake, "
                  "then stopping the rest (a second signal stops at once)")
 

@@ -55,7 +55,9 @@ FIGURE_KEYS: dict[str, tuple[str, ...]] = {
     "localization": ("final_position_error_m", "mean_abs_heading_error_deg", "mean_position_error_m",
                      "nees_heading_inside_95_pct", "nees_heading_mean", "nees_position_inside_95_pct",
                      "nees_position_mean", "nees_samples", "nees_skipped", "position_error_within_2sigma_pct",
-                     "relative_error_pct"),
+                     "relative_error_pct", "nees_heading_anees_inside", "nees_heading_median",
+                     "nees_heading_one_sided_95_pct", "nees_position_anees_inside", "nees_position_median",
+                     "nees_position_one_sided_95_pct"),
     "plant": ("cameras_rendered", "max_abs_sideslip_deg", "mean_abs_lateral_velocity_mps"),
     "slip": ("estimated_mean_pct", "held_messages", "invalid_messages", "mae_left_pp", "mae_right_pp", "messages",
              "sign_ok_left", "sign_ok_right", "true_mean_left_pct", "true_mean_right_pct"),
@@ -66,7 +68,8 @@ FIGURE_KEYS: dict[str, tuple[str, ...]] = {
     "vision": ("flagged_frames", "frames", "lost_frames", "outliers", "rejected_by_reason.*"),
     "certificate": ("controller_steps", "mismatch_checked_steps", "mismatch_inside_W_fraction",
                     "mismatch_inside_W_steps", "mismatch_outside_W_steps", "params_clipped_steps",
-                    "range_checked_steps", "slip_clipped_steps", "speed_clipped_steps"),
+                    "range_checked_steps", "slip_clipped_steps", "speed_clipped_steps", "W_coverage_level",
+                    "localisation_part", "worst_exceedance"),
 }
 FIGURE_SCALARS = ("distance_m", "reference_length_m", "sim_time_s", "wall_time_s", "track_saturated_steps")
 DEFAULT_FIGURES = ("tracking.mean_abs_ex_m", "tracking.mean_abs_ey_m", "tracking.mean_abs_eth_deg",

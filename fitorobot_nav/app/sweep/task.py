@@ -20,7 +20,7 @@ WALL_CLOCK_PREFIXES = ("compute.",)
 WALL_CLOCK_COLUMNS = ("wall_time_s", "task_wall_s")
 # summary blocks that are not figures of a run (inputs: its parameters, its labels)
 _NOT_FIGURES = ("parameters", "status_reasons", "config_file", "profile", "scenario", "controller", "terrain",
-                "transport", "seed", "status", "localization_method", "versions")
+                "transport", "seed", "status", "localization_method", "versions", "path_file")
 # a count that a run without the event leaves out of the block
 _ZERO_IF_MISSING = ("controller_status.",)
 
