@@ -5,7 +5,7 @@ client lists and gets every parameter of NODE and tries to set one (`ros2 param`
 
     python tests/rclpy_listener.py OUT.json SECONDS [--params controller] [--until N]
 
-``--until N``: stop early once /odom has arrived and N nodes are listed (and, with --params,
+``--until N``: stop early once /odom (or /cmd_vel) has arrived and N nodes are listed (and, with --params,
 the parameters were read).
 
 Run by tests/test_jazzy_discovery.py inside network namespaces; the project is not imported
@@ -52,6 +52,7 @@ def main(out_path: str, seconds: float, params_of: str | None, until: int | None
     subs: list[Any] = []
     nodes: set[str] = set()
     types: dict[str, list[str]] = {}
+    publishers: dict[str, int] = {}
 
     def subscribe(topic: str, type_name: str) -> None:
         cls = message_class(type_name)
@@ -80,14 +81,15 @@ def main(out_path: str, seconds: float, params_of: str | None, until: int | None
             nodes |= {n for n, _ in node.get_node_names_and_namespaces() if not n.startswith("_")}
             for topic, tnames in node.get_topic_names_and_types():
                 types[topic] = tnames
+                publishers[topic] = max(publishers.get(topic, 0), node.count_publishers(topic))
                 if topic not in seen and topic not in SKIP and len(tnames) == 1:
                     subscribe(topic, tnames[0])
             if params_of and params_of in nodes and not params:
                 params = parameters(node, params_of)
             if until is not None and len(nodes - {"jazzy_user"}) >= until and (params or not params_of) and (
-                    params_of or seen.get("/odom", {}).get("count", 0) > 0):
+                    params_of or any(seen.get(t, {}).get("count", 0) > 0 for t in ("/odom", "/cmd_vel"))):
                 break
-    json.dump({"nodes": sorted(nodes - {"jazzy_user"}), "topics": types, "seen": seen, "parameters": params}, open(out_path, "w"))
+    json.dump({"nodes": sorted(nodes - {"jazzy_user"}), "topics": types, "publishers": publishers, "seen": seen, "parameters": params}, open(out_path, "w"))
     node.destroy_node()
     rclpy.shutdown()
 

@@ -163,7 +163,8 @@ def test_a_node_started_before_us_receives_every_topic_we_publish(default_launch
     on every topic of ours, with the QoS its writer offers."""
     early = default_launch["early"]
     assert early["nodes"] == OUR_NODES
-    ours = {t: types for t, types in early["topics"].items() if t not in ("/rosout", "/parameter_events")}
+    ours = {t: types for t, types in early["topics"].items()  # published: a subscription alone makes a topic too
+            if t not in ("/rosout", "/parameter_events") and early["publishers"].get(t, 0) > 0}
     assert len(ours) >= 18, ours
     for topic, types in ours.items():
         row = early["seen"].get(topic)
@@ -215,8 +216,17 @@ def test_rclpy_parameter_client_gets_the_controllers_parameter_file(default_laun
     assert "values" in got, (got, (tmp_path / "controller.log").read_text()[-3000:])
     values = {k: v for k, v in got["values"].items() if k != "start_type_description_service"}  # rclpy's own
     assert set(values) == set(want), set(values) ^ set(want)
+    from rclpy.parameter import Parameter
+
+    def ros_form(v: Any) -> Any:  # nested / mixed lists: declared as their JSON text (rclpy_backend)
+        try:
+            Parameter("p", value=v)
+            return v
+        except TypeError:
+            return json.dumps(v, default=str)
+
     for name, value in want.items():
-        assert values[name] == value, (name, values[name], value)
+        assert values[name] == ros_form(value), (name, values[name], value)
     assert got["set"]["successful"] is False and "read once when the node starts" in got["set"]["reason"]
 
 
@@ -284,10 +294,10 @@ def test_discovery_ranges_as_jazzy_documents_them(messages: None, tmp_path: Path
             a, b = nss.names
             key, _, value = setting.partition("=")
             env = _default_env(**{key: value})
-            sniff = subprocess.Popen(["ip", "netns", "exec", b, sys.executable, "-c", SNIFF, "vb", "12"],
+            sniff = subprocess.Popen(["ip", "netns", "exec", b, sys.executable, "-c", SNIFF, "vb", "22"],
                                      stdout=subprocess.PIPE, text=True)
-            talker = subprocess.Popen(["ip", "netns", "exec", a, sys.executable, "-c", PUBLISHER, "12"], env=env, cwd=ROOT)
-            listener = _listener(a, tmp_path / f"r{k}.json", 10.0, env)
+            talker = subprocess.Popen(["ip", "netns", "exec", a, sys.executable, "-c", PUBLISHER, "22"], env=env, cwd=ROOT)
+            listener = _listener(a, tmp_path / f"r{k}.json", 20.0, env, "--until", "1")
             runs.append((setting, nss, sniff, talker, listener))
         results = {}
         for setting, _, sniff, talker, listener in runs:

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import heapq
 import importlib
+import json
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -147,9 +148,10 @@ class _Subscription:
 class _NodeHandle(ScheduledNode):
     _bus: RclpyTransport
 
-    def __init__(self, bus: RclpyTransport, ros_node: Any) -> None:
+    def __init__(self, bus: RclpyTransport, ros_node: Any, structured: Mapping[str, Any] | None = None) -> None:
         self.ros: Any = ros_node
         flat = {n: p.value for n, p in ros_node._parameters.items() if not _own_parameter(n)}
+        flat.update(structured or {})
         use_sim_time = bool(ros_node.get_parameter("use_sim_time").value)
         super().__init__(bus, ros_node.get_name(), {"use_sim_time": use_sim_time, **nested_parameters(flat)})
         ros_node.add_on_set_parameters_callback(self._refuse_set)
@@ -298,12 +300,22 @@ class RclpyTransport:
 
         flat = flat_parameters(dict(parameters or {}))
         flat.pop("use_sim_time", None)
-        overrides = [Parameter(k, value=list(v) if isinstance(v, tuple) else v) for k, v in flat.items() if _ros_value(v)]
+        overrides, structured = [], {}
+        for k, v in flat.items():
+            if not _ros_value(v):
+                continue
+            try:
+                overrides.append(Parameter(k, value=list(v) if isinstance(v, tuple) else v))
+            except TypeError:
+                # nested or mixed lists, which ROS 2 parameters cannot hold: declared as their
+                # JSON text (as the DDS backend's parameter services show them), the node gets the value
+                overrides.append(Parameter(k, value=json.dumps(v, default=str)))
+                structured[k] = v
         if self.use_sim_time is not None:
             overrides.append(Parameter("use_sim_time", value=bool(self.use_sim_time)))
         ros = Node(name, context=self._context, parameter_overrides=overrides,
                    automatically_declare_parameters_from_overrides=True)
-        h = _NodeHandle(self, ros)
+        h = _NodeHandle(self, ros, structured)
         if self.use_sim_time is None and h.parameters["use_sim_time"] and not self._sim:
             self._sim = True  # from the node's parameter file (ros2 run ... --params-file)
             self._start_clock()
