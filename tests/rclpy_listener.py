@@ -5,7 +5,7 @@ client lists and gets every parameter of NODE and tries to set one (`ros2 param`
 
     python tests/rclpy_listener.py OUT.json SECONDS [--params controller] [--until N]
 
-``--until N``: stop early once /odom (or /cmd_vel) has arrived and N nodes are listed (and, with --params,
+``--until N``: stop early once /odom has arrived and N nodes are listed (and, with --params,
 the parameters were read).
 
 Run by tests/test_jazzy_discovery.py inside network namespaces; the project is not imported
@@ -87,7 +87,7 @@ def main(out_path: str, seconds: float, params_of: str | None, until: int | None
             if params_of and params_of in nodes and not params:
                 params = parameters(node, params_of)
             if until is not None and len(nodes - {"jazzy_user"}) >= until and (params or not params_of) and (
-                    params_of or any(seen.get(t, {}).get("count", 0) > 0 for t in ("/odom", "/cmd_vel"))):
+                    params_of or seen.get("/odom", {}).get("count", 0) > 0):
                 break
     json.dump({"nodes": sorted(nodes - {"jazzy_user"}), "topics": types, "publishers": publishers, "seen": seen, "parameters": params}, open(out_path, "w"))
     node.destroy_node()

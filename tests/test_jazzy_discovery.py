@@ -297,7 +297,7 @@ def test_discovery_ranges_as_jazzy_documents_them(messages: None, tmp_path: Path
             sniff = subprocess.Popen(["ip", "netns", "exec", b, sys.executable, "-c", SNIFF, "vb", "22"],
                                      stdout=subprocess.PIPE, text=True)
             talker = subprocess.Popen(["ip", "netns", "exec", a, sys.executable, "-c", PUBLISHER, "22"], env=env, cwd=ROOT)
-            listener = _listener(a, tmp_path / f"r{k}.json", 20.0, env, "--until", "1")
+            listener = _listener(a, tmp_path / f"r{k}.json", 20.0, env)
             runs.append((setting, nss, sniff, talker, listener))
         results = {}
         for setting, _, sniff, talker, listener in runs:
