@@ -25,10 +25,19 @@ FIGS = (("path.mean_abs_cross_track_m", "mean cross-track [m]", 1.0, 3),
         ("path.p95_abs_cross_track_m", "p95 cross-track [m]", 1.0, 3),
         ("path.mean_abs_heading_error_deg", "heading error [deg]", 1.0, 2),
         ("path.time_to_goal_s", "time to goal [s]", 1.0, 1),
-        ("path.track_energy_j", "energy [kJ]", 1e-3, 2))
+        ("path.track_energy_j", "energy [kJ]", 1e-3, 2),
+        ("path.final_position_error_m", "final error [m]", 1.0, 3),
+        ("declared_s", "declared at [s]", 1.0, 1))
+PERIOD_S = 0.05  # the followers' period: the declared time is the run's end less the stopped ticks
 FOLLOWERS = ("rpp", "rpp-tuned", "mppi", "mppi-tuned")
 TARGETS = (("rpp", 0.5), ("mppi", 0.7), ("rpp-tuned", 0.5), ("mppi-tuned", 0.7))
 CT = "path.mean_abs_cross_track_m"
+
+
+def _declared(r: Mapping[str, Any]) -> float:
+    """When a follower's own goal check stopped it: the run's end less its goal_reached ticks."""
+    n = _num(r.get("controller_status.goal_reached"))
+    return _num(r.get("sim_time_s")) - n * PERIOD_S if math.isfinite(n) and n > 0 else math.nan
 
 
 def _num(v: str | None) -> float:
@@ -68,7 +77,8 @@ def tables(runs: Sequence[Mapping[str, str]]) -> str:
                   "|---" * (len(FIGS) + 2) + "|"]
         for c in ctrls:
             rows = [r for r in sel if r["controller"] == c]
-            st = describe_columns({f: [_num(r.get(f)) for r in rows] for f, _, _, _ in FIGS})
+            st = describe_columns({f: [_declared(r) if f == "declared_s" else _num(r.get(f)) for r in rows]
+                                   for f, _, _, _ in FIGS})
             goals = sum(_num(r.get("path.goal_reached")) == 1.0 for r in rows)
             declared = sum(_num(r.get("controller_status.goal_reached")) > 0 for r in rows)
             dec = f", declared {declared}" if c in FOLLOWERS else ""
