@@ -5,6 +5,7 @@ Nav2's followers as ratios with the paired interval of MPC - k x follower (k = 0
 0.7 for MPPI: the issue's targets).
 
     python3 -m fitorobot_nav.reporting.nav2_table OUT_DIR [--splice docs/results.md] [--command TEXT]
+    python3 -m fitorobot_nav.reporting.nav2_table --spec SPEC --store STORE [--seeds N] [--splice ...]
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ def _declared(r: Mapping[str, Any]) -> float:
     return _num(r.get("sim_time_s")) - n * PERIOD_S if math.isfinite(n) and n > 0 else math.nan
 
 
-def _num(v: str | None) -> float:
+def _num(v: Any) -> float:
     try:
         return float(v) if v not in (None, "") else math.nan
     except ValueError:
@@ -61,7 +62,7 @@ def _fmt(st: Mapping[str, float], scale: float, nd: int) -> str:
     return f"{m:.{nd}f}"
 
 
-def tables(runs: Sequence[Mapping[str, str]]) -> str:
+def tables(runs: Sequence[Mapping[str, Any]]) -> str:
     contexts = sorted({(r["scenario"], r["terrain"]) for r in runs})
     seeds = sorted({int(r["seed"]) for r in runs})
     lines = [f"Seeds {seeds[0]}-{seeds[-1]} ({len(seeds)} per cell); means with 95 % bootstrap intervals "
@@ -91,7 +92,7 @@ def tables(runs: Sequence[Mapping[str, str]]) -> str:
     return "\n".join(lines)
 
 
-def ratio_table(sel: Sequence[Mapping[str, str]], pooled: bool = False) -> str:
+def ratio_table(sel: Sequence[Mapping[str, Any]], pooled: bool = False) -> str:
     """MPC's mean cross-track error over each follower's, and the paired interval of MPC - k x it
     (pairs: the same seed; ``pooled``: the same route, terrain and seed)."""
     by: dict[str, dict[Any, float]] = {}
@@ -118,8 +119,28 @@ def ratio_table(sel: Sequence[Mapping[str, str]], pooled: bool = False) -> str:
     return "\n".join(out)
 
 
-def block(out: Path, command: str) -> str:
-    return f"{BEGIN}\n\n`{command}`\n\n{tables(read_runs(out))}\n{END}\n"
+def read_store(spec_path: Path, store: Path, n_seeds: int | None = None) -> list[dict[str, Any]]:
+    """The runs of ``spec_path``'s cells that are in the run store (a sweep's ``--store``), its
+    first ``n_seeds`` seeds: what a partly run sweep has measured."""
+    import json
+
+    from fitorobot_nav.app.sweep.spec import load_spec, run_key
+
+    spec = load_spec(spec_path)
+    seeds = spec.seeds[:n_seeds] if n_seeds else spec.seeds
+    keys = {run_key(c.digest, sd): (dict(c.values), sd) for c in spec.cells for sd in seeds}
+    rows = []
+    for f in sorted(store.glob("*.json")):
+        d = json.loads(f.read_text())
+        if d.get("key") in keys and d.get("status") != "failed":
+            values, sd = keys[d["key"]]
+            rows.append({**values, "seed": sd, "status": d["status"], **d["figures"]})
+    return rows
+
+
+def block(out: Path, command: str, rows: Sequence[Mapping[str, Any]] | None = None) -> str:
+    runs = rows if rows is not None else read_runs(out)
+    return f"{BEGIN}\n\n`{command}`\n\n{tables(runs)}\n{END}\n"
 
 
 def splice(doc: str, generated: str) -> str:
@@ -131,11 +152,17 @@ def splice(doc: str, generated: str) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("out", help="the sweep's output folder (runs.csv)")
+    ap.add_argument("out", nargs="?", default=None, help="the sweep's output folder (runs.csv)")
+    ap.add_argument("--spec", default=None, help="with --store: the spec whose stored runs to table")
+    ap.add_argument("--store", default=None, help="a sweep's run store (a partly run sweep)")
+    ap.add_argument("--seeds", type=int, default=None, help="with --store: the spec's first N seeds")
     ap.add_argument("--splice", default=None, help="replace the generated block in this markdown file")
     ap.add_argument("--command", default="fitorobot-nav sweep config/sweeps/nav2.yaml", help="the command shown")
     a = ap.parse_args(argv)
-    text = block(Path(a.out), a.command)
+    rows = read_store(Path(a.spec), Path(a.store), a.seeds) if a.store else None
+    if rows is None and a.out is None:
+        ap.error("give the sweep's output folder, or --spec and --store")
+    text = block(Path(a.out or "."), a.command, rows)
     if a.splice:
         p = Path(a.splice)
         p.write_text(splice(p.read_text(encoding="utf-8"), text), encoding="utf-8")
