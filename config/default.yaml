@@ -104,8 +104,8 @@ rpp_controller:
   ros__parameters: {}
 rpp_tuned_controller:
   ros__parameters:
-    desired_linear_vel: 0.5   # of {0.5, 0.6}
-    lookahead_dist: 0.45      # of {0.3, 0.45, 0.6}: least mean cross-track, 0.0248 m (default 0.6: 0.0293 m)
+    desired_linear_vel: 0.6   # of {0.5, 0.6}
+    lookahead_dist: 0.6       # of {0.3, 0.45, 0.6}: least mean cross-track, 0.0244 m (Nav2's 0.5 m/s: 0.0293 m)
 mppi_controller:
   ros__parameters: {}
 mppi_tuned_controller:
