@@ -247,7 +247,7 @@ def test_mppi_follows_a_straight_path_on_the_unicycle():
 
 
 def test_headline_ratio_table_on_synthetic_runs():
-    from fitorobot_nav.reporting.nav2_table import ratio_table
+    from fitorobot_nav.app.nav2_table import ratio_table
 
     rows = []
     for seed in range(6):
