@@ -502,26 +502,30 @@ class _PartTimer:
         return timed
 
 
-# the parts of the default run timed inside the loop: (node attribute path, method, part);
-# a path missing on another configuration is skipped
+# the parts of the default run timed inside the loop: (node attribute paths, the first found,
+# "|" between them; method; part); a path missing on another configuration is skipped
 _INNER_PARTS = (
     ("plant.plant", "step", "plant.terramechanics_step"),
     ("plant.cameras", "measure", "plant.cameras_render"),
     ("plant.cameras", "advance", "plant.suspension"),
     ("plant", "_publish_imu", "plant.imu"),
-    ("localiser.fused.vo", "update", "localiser.vo"),
-    ("localiser.fused.filter", "on_encoders", "localiser.fused_predict"),
-    ("localiser.fused.filter", "close_window", "localiser.fused_window"),
+    ("localiser.loc.core.vo|localiser.fused.vo", "update", "localiser.vo"),
+    ("localiser.loc.core.filter|localiser.fused.filter", "on_encoders", "localiser.fused_predict"),
+    ("localiser.loc.core.filter|localiser.fused.filter", "close_window", "localiser.fused_window"),
     ("controller.controller", "step", "controller.step"),
 )
 
 
-def _attribute(obj: Any, path: str) -> Any:
-    for name in path.split("."):
-        obj = getattr(obj, name, None)
-        if obj is None:
-            return None
-    return obj
+def _attribute(root: Any, paths: str) -> Any:
+    for path in paths.split("|"):
+        obj = root
+        for name in path.split("."):
+            obj = getattr(obj, name, None)
+            if obj is None:
+                break
+        if obj is not None:
+            return obj
+    return None
 
 
 def loop_parts(options: Any = None, clock: Callable[[], int] = time.perf_counter_ns,
@@ -555,7 +559,7 @@ def loop_parts(options: Any = None, clock: Callable[[], int] = time.perf_counter
             for sub in subs:
                 sub.callback = pt.wrap(f"{sub.node}.on{topic.replace('/', '.')}", sub.callback)
         for path, meth, part in _INNER_PARTS:
-            obj = _attribute(nodes, path) if "." in path else nodes.get(path)
+            obj = _attribute(nodes, path)
             if obj is not None and hasattr(obj, meth):
                 setattr(obj, meth, pt.wrap(part, getattr(obj, meth)))
 
