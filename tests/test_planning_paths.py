@@ -364,3 +364,20 @@ def test_split_ground_yaws_the_plant() -> None:
     # measured: gravel 0.0000 rad, split +0.03 rad over ~5.7 m
     assert abs(headings[0]) < 1e-3
     assert headings[1] > 0.01
+
+
+def test_bogged_ends_failed_to_make_progress_exit_4(tmp_path: Path) -> None:
+    """The bogged scenario: the robot high-centres in the snow patch (x 10-16 m) and stops;
+    the run ends failed_to_make_progress (Nav2 105), exit code 4, never ok."""
+    r = subprocess.run([sys.executable, "-m", "fitorobot_nav", "run", "--quiet", "--scenario", "bogged",
+                        "--out", str(tmp_path / "out")], capture_output=True, text=True, cwd=ROOT, timeout=900)
+    assert r.returncode == 4, r.stderr[-2000:]
+    import json
+
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    nav = s["navigation"]
+    assert s["status"] == "failed_to_make_progress" and nav["outcome"] == "failed_to_make_progress"
+    assert nav["nav2_error_code"] == 105 and nav["nav2_error_name"] == "FAILED_TO_MAKE_PROGRESS"
+    # stopped in the patch: measured 11.0 m travelled, the robot at x = 10.5-11.0 m
+    assert 9.5 < s["distance_m"] < 13.0
+    assert "failed_to_make_progress" in r.stderr

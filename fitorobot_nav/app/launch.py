@@ -470,6 +470,9 @@ def navigation_status(nav: Mapping[str, Any], status: str, reasons: list[str]) -
     outcome = nav.get("outcome")
     if outcome in (None, "goal_reached") or status == "failed":
         return status, reasons
+    if outcome == "timed_out" and nav.get("cut_short"):
+        # --duration ended the run before its plan: the goal was not asked for (a partial run)
+        return status, reasons
     why = {"failed_to_make_progress": "the robot did not move {r} m within {a} s (Nav2 FAILED_TO_MAKE_PROGRESS)",
            "timed_out": "the run ended before the goal checker saw the goal reached"}[outcome]
     pc = nav.get("progress_checker", {})
@@ -679,6 +682,9 @@ def _result(opts: RunOptions, graph: GraphPlan, res: Mapping[str, Any], table: d
     nav = dict(res.get("navigation") or {})
     nav.pop("followed_path", None)  # in the path block's figures, not in summary.json
     nav.update(graph.path_info)
+    # a run whose duration ends before its plan does (--duration shorter than the plan) is
+    # "cut short": its outcome is still timed_out, its status is not changed for it
+    nav["cut_short"] = bool(graph.duration < graph.trajectory.duration)
     status, reasons = navigation_status(nav, status, reasons)
     summary: dict[str, Any] = {
         # "degraded": finished, but not a measurement of the stack (reasons in status_reasons)

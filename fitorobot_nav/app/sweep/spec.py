@@ -43,7 +43,7 @@ if TYPE_CHECKING:
 
 TOP_KEYS = ("name", "description", "run", "factors", "cells", "seeds", "figures", "compare")
 OPTION_KEYS = ("scenario", "controller", "terrain", "localization", "slip_source", "duration", "initial_error",
-               "profile", "config")
+               "profile", "config", "path")
 # the summary's blocks of figures (task.flatten), for checking `figures` before running
 FIGURE_BLOCKS = ("tracking", "path", "localization", "plant", "slip", "compute", "constraints", "faults", "inputs", "vision",
                  "controller_status", "controller_diagnostics_max", "certificate", "navigation")
@@ -174,6 +174,17 @@ def _check_option(err: _Err, path: str, key: str, value: Any, spec_dir: Path) ->
     elif key == "config":
         if value is not None and (not isinstance(value, str) or not (spec_dir / value).is_file()):
             raise err(path, value, f"must name a YAML overlay file (relative to {spec_dir}), or null")
+    elif key == "path":  # waypoints (docs/planning.md), relative to the spec's folder; checked like run --path
+        from fitorobot_nav.app.paths import load_waypoints, split_bag_spec
+
+        if value is not None:
+            if not isinstance(value, str):
+                raise err(path, value, "must name a path file (YAML, CSV or BAG.mcap:TOPIC), or null")
+            f, topic = split_bag_spec(value)
+            try:
+                load_waypoints(str(spec_dir / f) + (f":{topic}" if topic else ""))
+            except ConfigError as exc:
+                raise err(path, value, str(exc)) from None
 
 
 def _dotted(err: _Err, path: str, key: str) -> tuple[str, tuple[str, ...]]:
@@ -436,7 +447,7 @@ def _build_cell(idx: int, values: tuple[tuple[str, Any], ...], every: Mapping[st
     ter = load_terrain(opts.terrain)
     if terrain:
         ter = from_mapping(type(ter), terrain, where="terrain", base=ter)
-    scenario = load_scenario(opts.scenario)
+    scenario = load_scenario(opts.scenario, opts.path or None)
     duration = _run_duration(opts, scenario, cfg, plans)
     digest = _cell_digest(opts, cfg, ter, scenario, duration)
     return Cell(index=idx, values=values, options=options, profile=profile, overlay=overlay, terrain=terrain,
@@ -480,6 +491,13 @@ def _split_settings(every: Mapping[str, Any], spec_dir: Path, file_overlays: dic
         options["initial_error"] = (float(ex), float(ey), math.radians(eth))
     if options.get("duration") is not None:
         options["duration"] = float(options["duration"])
+    if options.get("path"):
+        from fitorobot_nav.app.paths import split_bag_spec
+
+        f, topic = split_bag_spec(options["path"])
+        options["path"] = str((spec_dir / f).resolve()) + (f":{topic}" if topic else "")
+    elif "path" in options:
+        options["path"] = ""
     return options, overlay, terrain
 
 
@@ -488,7 +506,7 @@ def _run_duration(opts: RunOptions, scenario: Scenario, cfg: StackConfig, plans:
     from fitorobot_nav.app.config_checks import check_duration
     from fitorobot_nav.core.planning import plan
 
-    pkey = (opts.scenario, cfg.robot.b, cfg.planner.grid_dt)
+    pkey = (opts.scenario, opts.path, cfg.robot.b, cfg.planner.grid_dt)
     if pkey not in plans:  # what build_graph will plan, once per path
         try:
             plans[pkey] = plan(scenario, cfg.robot.b, cfg.planner.grid_dt).duration
