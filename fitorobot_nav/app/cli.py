@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import math
 import os
@@ -74,7 +75,8 @@ def _foxglove_arg(p: argparse.ArgumentParser, what: str = "serve every topic liv
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from fitorobot_nav.app.launch import RunFailed, RunOptions, run
+    from fitorobot_nav.app import launch
+    from fitorobot_nav.app.plan import LaunchSettings, RunOptions, make_plan
     from fitorobot_nav.reporting.output import OutputFolder, summary_table, write_json, write_trajectory_csv
 
     opts = RunOptions(
@@ -85,20 +87,20 @@ def cmd_run(args: argparse.Namespace) -> int:
         slip_source=args.slip_source, ground_camera_outages=_outage_spans(args.ground_camera_outage),
         path=args.path or "",
     )
-    opts.validate()
-    cfg = _applicable(args, opts)
-    record = _check_record(args)
+    record = _check_record(args)  # the options are validated once, by make_plan
     from fitorobot_nav.reporting.figure_worker import BackgroundFigures
 
-    # checked before simulating; moved into place at the end. The figure helper imports
-    # matplotlib on the other core while the run simulates.
-    with OutputFolder(args.out) as out, BackgroundFigures() as figures:
+    # checked before simulating; moved into place at the end. The plan (the configuration
+    # loaded, every option checked: a bad one is one line, exit 2) is made before the figure
+    # helper starts; it imports matplotlib on the other core while the run simulates.
+    with OutputFolder(args.out) as out, contextlib.ExitStack() as helpers:
+        plan = make_plan(opts, record=record, launch=LaunchSettings(rate=args.rate), out_dir=out.path)
+        figures = helpers.enter_context(BackgroundFigures())
         progress = None if args.quiet else _progress_bar(f"{opts.scenario}/{opts.controller}/{opts.terrain}")
         view = _foxglove(args)
         try:
-            result = run(opts, cfg, progress=progress, out_dir=out.path, record=record, rate=args.rate,
-                         bus_hooks=[view.attach] if view is not None else ())
-        except RunFailed as exc:
+            result = launch.execute(plan, progress, bus_hooks=[view.attach] if view is not None else ())
+        except launch.RunFailed as exc:
             return _keep_incomplete(out, exc.summary(), None if exc.result is None else exc.result.table, "run")
         finally:
             if view is not None:
@@ -114,27 +116,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(_wrote(folder, ["summary.json", "trajectory.csv", *(p.name for p in plots)]))
     _print_recording(result.summary)
     return _recording_status(result.summary, _run_status(result.summary))
-
-
-def _applicable(args: argparse.Namespace, opts: Any) -> Any:
-    """The configuration, loaded before any helper process starts (a bad --config is one line,
-    exit 2), and the options that cannot apply refused (exit 2) rather than silently ignored:
-    --rate paces the multi-process transports only; an outage that starts after the run ends."""
-    from fitorobot_nav.app.launch import load_config
-
-    cfg = load_config(opts.config, opts.profile)
-    if opts.transport == "inproc" and args.rate != 1.0:
-        raise ConfigError(f"--rate {args.rate:g}: applies to --transport dds|rclpy only (an in-process run "
-                          "is not paced: it runs as fast as it can)")
-    if opts.duration is not None:
-        for a, b in opts.ground_camera_outages:
-            if a >= opts.duration:
-                raise ConfigError(f"--ground-camera-outage {a:g}:{b:g}: starts after the run ends "
-                                  f"(--duration {opts.duration:g} s): it would have no effect")
-            if b > opts.duration:
-                print(f"fitorobot-nav: warning: --ground-camera-outage {a:g}:{b:g}: the run ends at "
-                      f"{opts.duration:g} s, before the outage does", file=sys.stderr)
-    return cfg
 
 
 def _with_terrain_map(table: Any, summary: dict) -> Any:  # type: ignore[type-arg]
@@ -278,30 +259,30 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def cmd_launch(args: argparse.Namespace) -> int:
     """Every configured node as a process (dds, rclpy) or in this process (inproc); the same
     output folder rules and exit codes as ``run``."""
-    from fitorobot_nav.app.launch import RunFailed, RunOptions, RunResult, load_config, run, run_processes
+    from fitorobot_nav.app import launch
+    from fitorobot_nav.app.plan import LaunchSettings, RunOptions, make_plan
     from fitorobot_nav.reporting.output import OutputFolder, summary_table, write_json, write_trajectory_csv
 
     opts = RunOptions(transport=args.transport, duration=args.duration, config=args.config, seed=args.seed,
                       controller=args.controller, path=args.path or "")
-    opts.validate()
     record = _check_record(args)
-    cfg = load_config(opts.config)
-    result: RunResult | None
+    result: launch.RunResult | None
     with OutputFolder(args.out) as out:
+        plan = make_plan(opts, launch.load_config(opts.config), record=record,
+                         launch=LaunchSettings(args.rate, args.lease, args.on_hang), out_dir=out.path)
         view = _foxglove(args)
         hooks = [view.attach] if view is not None else []
         try:
             if args.transport == "inproc":
-                result = run(opts, cfg, record=record, bus_hooks=hooks)
+                result = launch.execute(plan, bus_hooks=hooks)
             else:
-                outcome, result = run_processes(opts, cfg, out.path, record=record, rate=args.rate,
-                                                lease_s=args.lease, on_hang=args.on_hang, bus_hooks=hooks)
+                outcome, result = launch.run_processes(plan, bus_hooks=hooks)
         finally:
             if view is not None:
                 view.close()
         if args.transport != "inproc":
             if outcome.status != "ok":
-                failed = RunFailed(opts, outcome, result)
+                failed = launch.RunFailed(opts, outcome, result)
                 return _keep_incomplete(out, failed.summary(), None if result is None else result.table, "launch")
         assert result is not None
         print(summary_table(result.summary), flush=True)
@@ -637,7 +618,7 @@ def _add_bench(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     b.add_argument("--quick", action="store_true", help="fewer repetitions (smoke test)")
     b.add_argument("--only", nargs="+", metavar="PROVIDER", default=None,
                    help="run only these providers (transport linear lmi mpc slip vo fused run cli experiment "
-                        "sweep plant replay); default: all")
+                        "sweep plant replay loop); default: all")
     b.set_defaults(func=cmd_bench)
 
 
@@ -662,7 +643,14 @@ def _add_design(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     d.set_defaults(func=cmd_design)
 
 
-def build_parser() -> argparse.ArgumentParser:
+_COMMANDS = ("run", "launch", "node", "replay", "experiment", "sweep", "bench", "design")
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole parser; with ``command`` (one of _COMMANDS) only that command's options are
+    built, the others are placeholders: a command's options import what their choices list
+    (``run``'s: app.launch and with it most of the stack, 0.5-1 s), which no other command
+    needs to parse its own."""
     fmt = _HelpFormatter
     p = argparse.ArgumentParser(prog="fitorobot-nav", description="Slip-compensating navigation stack for tracked robots",
                                 epilog="Errors in options or parameters exit with status 2 and a message. "
@@ -672,15 +660,20 @@ def build_parser() -> argparse.ArgumentParser:
                                        "(beside a complete earlier output, as OUT.incomplete).",
                                 formatter_class=fmt)
     sub = p.add_subparsers(dest="command", required=True)
-    _add_run(sub, fmt)
-    _add_launch(sub, fmt)
-    _add_node(sub, fmt)
-    _add_replay(sub, fmt)
-    _add_experiment(sub, fmt)
-    _add_sweep(sub, fmt)
-    _add_bench(sub, fmt)
-    _add_design(sub, fmt)
+    adders = (_add_run, _add_launch, _add_node, _add_replay, _add_experiment, _add_sweep, _add_bench, _add_design)
+    for name, add in zip(_COMMANDS, adders):
+        if command is None or command == name:
+            add(sub, fmt)
+        else:
+            sub.add_parser(name, add_help=False)  # not the command given: never parsed
     return p
+
+
+def _command_of(argv: Sequence[str] | None) -> str | None:
+    """The command named on the command line (its first word), or None (build every command's
+    options: the top-level help, an unknown command's error)."""
+    words = list(sys.argv[1:] if argv is None else argv)
+    return words[0] if words and words[0] in _COMMANDS else None
 
 
 class Terminated(KeyboardInterrupt):
@@ -713,7 +706,7 @@ def _main(argv: Sequence[str] | None) -> int:
     try:
         from fitorobot_nav.core.control.errors import LmiDesignError, TubeDesignError
 
-        parser = build_parser()
+        parser = build_parser(_command_of(argv))
         args, extra = parser.parse_known_args(argv)
         if args.command == "node":  # every option is the node runner's own (--help included)
             args.node_args, extra = [*extra, *args.node_args], []

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import signal
 import subprocess
@@ -34,10 +33,10 @@ from typing import Any
 import numpy as np
 import yaml
 
+from fitorobot_nav.app.plan import LaunchSettings, RunPlan
 from fitorobot_nav.exitcodes import EXIT_FAILED, STATUS_EXIT
 from fitorobot_nav.runtime.api import QoS, make_process_transport
 from fitorobot_nav.runtime.supervision import (
-    DEFAULT_LEASE_S,
     HEARTBEAT_TOPIC,
     Liveness,
     WriterWatch,
@@ -313,14 +312,16 @@ class Supervisor:
         if c.proc.poll() is None:
             c.proc.send_signal(signal.SIGCONT)
 
-    def stop(self, names: Sequence[str] | None = None, started: Collection[str] | None = None) -> None:
+    def stop(self, names: Sequence[str] | None = None, started: Collection[str] | None = None,
+             signum: int | None = None) -> None:
         """SIGINT to the nodes that are up (they close cleanly); SIGTERM to those still
         starting (``started`` excludes them), which CPython would otherwise answer with a
-        KeyboardInterrupt traceback from inside an import."""
+        KeyboardInterrupt traceback from inside an import; ``signum``: this signal to all."""
         chosen = [self.children[n] for n in (names if names is not None else list(self.children))]
         for c in chosen:
             if c.proc.poll() is None:
-                c.proc.send_signal(signal.SIGINT if started is None or c.name in started else signal.SIGTERM)
+                c.proc.send_signal(signum if signum is not None else
+                                   signal.SIGINT if started is None or c.name in started else signal.SIGTERM)
         limit = time.monotonic() + STOP_TIMEOUT_S
         for c in chosen:
             try:
@@ -333,36 +334,17 @@ class Supervisor:
                 t.join(timeout=2.0)
 
 
-@dataclass(frozen=True)
-class LaunchSettings:
-    """How a launch runs and what it tolerates. ``lease_s``: a node silent this long (sim s)
-    is hung; ``on_hang``: "fail" (stop the run) or "wait" (report it, keep going)."""
-
-    rate: float = 1.0
-    lease_s: float = DEFAULT_LEASE_S
-    on_hang: str = "fail"
-
-    def __post_init__(self) -> None:
-        from fitorobot_nav.params import ConfigError
-
-        if not (math.isfinite(self.rate) and 1e-3 <= self.rate <= 1000.0):
-            raise ConfigError(f"--rate {self.rate} out of range [0.001, 1000]")
-        if not (math.isfinite(self.lease_s) and 0.1 <= self.lease_s <= 60.0):
-            raise ConfigError(f"--lease {self.lease_s} out of range [0.1, 60] s")
-        if self.on_hang not in ("fail", "wait"):
-            raise ConfigError(f"--on-hang {self.on_hang!r} is not one of: fail, wait")
-
-
 class Launch:
     """One multi-process run as a small state machine: :meth:`start` (processes up, every
     node reported), :meth:`run` (the clock, supervised), :meth:`drain` (the last ticks, the
     recording closed or kept as ``.part``, every node stopped), :meth:`report` (the results
     read, the typed :class:`Outcome`). :meth:`execute` runs the four in order."""
 
-    def __init__(self, graph: Any, transport: str, work_dir: Path, settings: LaunchSettings = LaunchSettings(),
+    def __init__(self, graph: Any, transport: str, work_dir: Path, settings: LaunchSettings | None = None,
                  record: str | Path | None = None, progress: Callable[[float, float], None] | None = None,
                  echo: Callable[[str], None] | None = None, run_info: Mapping[str, Any] | None = None,
                  bus_hooks: Sequence[Callable[[Any], Any]] = ()) -> None:
+        settings = settings if settings is not None else LaunchSettings()
         self.graph, self.transport, self.work_dir, self.settings = graph, transport, work_dir, settings
         self.bus_hooks = tuple(bus_hooks)  # called with the launcher's transport once the nodes are up
         self.record, self.progress, self.run_info = record, progress, run_info
@@ -558,7 +540,9 @@ class Launch:
         for n in self.stopping:
             if n in self.sup.children:
                 self.sup.children[n].reported = True  # stopped on purpose: not a death
-        self.sup.stop([n for n in self.stopping if n in self.sup.children], self.ready)
+        # SIGTERM: the clock runs, so the controller may be inside an OSQP solve, which answers
+        # SIGINT with a KeyboardInterrupt ("Solver interrupted"); the node runner stops on both
+        self.sup.stop([n for n in self.stopping if n in self.sup.children], self.ready, signum=signal.SIGTERM)
         self._fail(f"{what} at t = {self.t_ns / 1e9:.2f} s: the controller stopped, the tracks braked, "
                    "then all nodes stopped", interrupted=True)
         self._stop_status()
@@ -684,14 +668,12 @@ def _call_hook(hook: Callable[..., Any], bus: Any, clock_ns: Callable[[], int]) 
         hook(bus)
 
 
-def run_graph(graph: Any, transport: str, work_dir: Path, record: str | Path | None = None,
-              progress: Callable[[float, float], None] | None = None, rate: float = 1.0,
-              echo: Callable[[str], None] | None = None, run_info: Mapping[str, Any] | None = None,
-              lease_s: float = DEFAULT_LEASE_S, on_hang: str = "fail",
-              bus_hooks: Sequence[Callable[[Any], Any]] = ()) -> Outcome:
-    """Run every node of ``graph`` in its own process on ``transport``; see :class:`Launch`."""
-    settings = LaunchSettings(rate=rate, lease_s=lease_s, on_hang=on_hang)
-    return Launch(graph, transport, work_dir, settings, record, progress, echo, run_info, bus_hooks).execute()
+def run_graph(plan: RunPlan, progress: Callable[[float, float], None] | None = None,
+              echo: Callable[[str], None] | None = None, bus_hooks: Sequence[Callable[[Any], Any]] = ()) -> Outcome:
+    """Run every node of the plan's graph in its own process on its transport, with its launch
+    settings, recording and output folder; see :class:`Launch`."""
+    return Launch(plan.graph, plan.options.transport, plan.work_dir, plan.launch, plan.record, progress, echo,
+                  plan.run_info(), bus_hooks).execute()
 
 
 def _publication_reader(bus: Any) -> Any:

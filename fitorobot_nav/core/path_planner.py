@@ -31,10 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from fitorobot_nav.core.control.base import ReferenceState
 from fitorobot_nav.core.dubins import dubins_path, tangent_polygon
 from fitorobot_nav.core.models import unicycle_step
-from fitorobot_nav.core.planning import PathLimits, Scenario, Trajectory
+from fitorobot_nav.core.planning import PathLimits, ReferenceState, Scenario, Trajectory, plan
 
 __all__ = ["PathLimits", "PathError", "PathStart", "PathPlan", "plan_path", "plan_goal", "plan_scenario"]
 
@@ -474,6 +473,14 @@ def plan_goal(start: PathStart, goal: tuple[float, float, float], limits: PathLi
             break
     assert plan is not None
     return plan
+
+
+def plan_trajectory(scenario: Scenario, b: float, dt: float = 0.01) -> Trajectory:
+    """The reference of any scenario: a path or a goal through :func:`plan_scenario`, the
+    book's segments through :func:`fitorobot_nav.core.planning.plan`."""
+    if scenario.waypoints or scenario.goal is not None:
+        return plan_scenario(scenario, b, dt).trajectory
+    return plan(scenario, b, dt)
 
 
 def plan_scenario(scenario: Scenario, b: float, dt: float = 0.01) -> PathPlan:

@@ -16,8 +16,29 @@ from typing import Any
 
 import numpy as np
 
-from fitorobot_nav.core.control.base import ReferenceState
 from fitorobot_nav.core.models import unicycle_step
+
+
+@dataclass(frozen=True)
+class ReferenceState:
+    """The reference robot at one instant (2.7)-(2.8)."""
+
+    t: float
+    x: float
+    y: float
+    theta: float
+    v_r: float  # right track reference speed v_r^rf [m/s]
+    v_l: float  # left track reference speed v_l^rf [m/s]
+
+    def v(self) -> float:
+        return 0.5 * (self.v_r + self.v_l)
+
+    def omega(self, b: float) -> float:
+        return (self.v_r - self.v_l) / b
+
+    @property
+    def pose(self) -> np.ndarray:
+        return np.array([self.x, self.y, self.theta])
 
 
 @dataclass(frozen=True)
@@ -155,17 +176,18 @@ class Trajectory:
 
 
 def plan(scenario: Scenario, b: float, dt: float = 0.01) -> Trajectory:
-    """Time-parametrise a scenario with the acceleration limit and integrate (2.7); a
-    scenario with a path or a goal goes to the path planner (core.path_planner).
+    """Time-parametrise a scenario with the acceleration limit and integrate (2.7) (a
+    scenario with a path or a goal: core.path_planner.plan_trajectory).
 
     Speeds of each segment are scaled by one factor s(t) <= 1 (keeping the
     curvature), s = min(1, a t / v_0, sqrt(2 a d_left) / v) so the reference starts
     and stops at rest.
     """
     if scenario.waypoints or scenario.goal is not None:
-        from fitorobot_nav.core.path_planner import plan_scenario
-
-        return plan_scenario(scenario, b, dt).trajectory
+        # the path planner sits above this module (it builds on Trajectory and PathLimits):
+        # core.path_planner.plan_trajectory takes every kind of scenario
+        raise ValueError(f"scenario {scenario.name!r} is a path or a goal: plan it with "
+                         "core.path_planner.plan_trajectory (or plan_scenario)")
     segs = scenario.segments
     lengths = [_segment_length(s, b) for s in segs]
     total = float(sum(lengths))

@@ -12,8 +12,6 @@ checkers run on /odom; the outcome is the ``outcome`` counter on /node_status.
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -35,21 +33,18 @@ from fitorobot_nav.core.path_planner import (
     PathStart,
     plan_goal,
     plan_path,
-    plan_scenario,
     validate_points,
 )
-from fitorobot_nav.core.planning import PathLimits, Scenario, Segment, Trajectory, plan
+from fitorobot_nav.core.planning import PathLimits, Segment, Trajectory
 from fitorobot_nav.nodes.common import (
     RejectCounter,
     StatusReporter,
     header,
-    node_parameters,
+    node_inputs,
     odometry_msg,
     pose_of,
-    require,
     subscribe_finite,
 )
-from fitorobot_nav.params import ConfigError, from_mapping, to_mapping
 from fitorobot_nav.runtime.api import QOS_LATCHED, NodeHandle
 
 
@@ -105,11 +100,11 @@ class PlannerNode:
     checkers on the estimate (/odom) and reports the outcome on /node_status."""
 
     def __init__(self, node: NodeHandle, params: PlannerNodeParams, trajectory: Trajectory,
-                 plan: PathPlan | None = None) -> None:
+                 plan: PathPlan | None = None, followed: FollowedPath | None = None) -> None:
         self.node, self.params, self.trajectory = node, params, trajectory
         self.t0 = 0.0
         self.b = trajectory.b
-        self.followed = FollowedPath.of(trajectory, 0.0, plan)
+        self.followed = followed if followed is not None else FollowedPath.of(trajectory, 0.0, plan)
         self.pub = node.create_publisher(Odometry, "/reference")
         self.pub_path = node.create_publisher(NavPath, params.path_topic, QOS_LATCHED)
         self.rejected = RejectCounter()
@@ -215,53 +210,83 @@ class PlannerNode:
 PATH_TOPIC = "/planner/path"
 
 
-def scenario_parameters(scenario: Scenario) -> dict[str, Any]:
-    """A scenario as ROS 2 parameters (parallel arrays: every value a valid parameter type;
-    a waypoint without its own speed has speed -1)."""
-    seg = scenario.segments
-    out: dict[str, Any] = {"name": scenario.name, "accel": float(scenario.accel),
-                           "start_pose": [float(v) for v in scenario.start_pose],
-                           "v_r": [s.v_r for s in seg], "v_l": [s.v_l for s in seg],
-                           "length_m": [s.length_m for s in seg], "angle_deg": [s.angle_deg for s in seg]}
-    if scenario.waypoints or scenario.goal is not None:
-        wp = scenario.waypoints
-        out.update(waypoints_x=[float(p[0]) for p in wp], waypoints_y=[float(p[1]) for p in wp],
-                   waypoints_speed=[float(p[2]) if math.isfinite(p[2]) else -1.0 for p in wp],
-                   goal=[float(v) for v in scenario.goal] if scenario.goal is not None else [],
-                   limits=to_mapping(scenario.limits), path_source=scenario.path_source)
-    return out
+@dataclass(frozen=True)
+class TrajectoryInputs:
+    """The planned reference (:class:`~fitorobot_nav.core.planning.Trajectory`) as parameters:
+    the run plan plans it once and hands the same samples to the planner and the controller
+    (parallel arrays: every value a valid ROS 2 parameter type)."""
+
+    name: str = ""
+    dt: float = field(default=0.01, metadata={"range": (1e-4, 0.1)})
+    b: float = 0.5  # the robot's track gauge the reference was planned with [m]
+    t: tuple[float, ...] = (0.0,)
+    x: tuple[float, ...] = (0.0,)
+    y: tuple[float, ...] = (0.0,)
+    theta: tuple[float, ...] = (0.0,)
+    v_r: tuple[float, ...] = (0.0,)
+    v_l: tuple[float, ...] = (0.0,)
+    segment_index: tuple[int, ...] = ()
+    # (v_r, v_l, length_m, angle_deg) of each scenario segment
+    segments: tuple[tuple[float, float, float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        n = len(self.t)
+        if not n or any(len(a) != n for a in (self.x, self.y, self.theta, self.v_r, self.v_l)):
+            raise ValueError("t, x, y, theta, v_r and v_l must be non-empty and of the same length")
+
+    @classmethod
+    def of(cls, tr: Trajectory) -> TrajectoryInputs:
+        return cls(name=tr.name, dt=float(tr.dt), b=float(tr.b), t=_floats(tr.t), x=_floats(tr.pose[:, 0]),
+                   y=_floats(tr.pose[:, 1]), theta=_floats(tr.pose[:, 2]), v_r=_floats(tr.tracks[:, 0]),
+                   v_l=_floats(tr.tracks[:, 1]), segment_index=tuple(int(k) for k in tr.segment_index),
+                   segments=tuple((s.v_r, s.v_l, s.length_m, s.angle_deg) for s in tr.segments))
+
+    def trajectory(self) -> Trajectory:
+        return Trajectory(dt=self.dt, t=np.asarray(self.t, dtype=float),
+                          pose=np.column_stack([self.x, self.y, self.theta]).astype(float),
+                          tracks=np.column_stack([self.v_r, self.v_l]).astype(float), b=self.b, name=self.name,
+                          segment_index=np.asarray(self.segment_index, dtype=int),
+                          segments=tuple(Segment(*s) for s in self.segments))
 
 
-def scenario_from_parameters(p: Mapping[str, Any]) -> Scenario:
-    try:
-        cols = [list(p[k]) for k in ("v_r", "v_l", "length_m", "angle_deg")]
-        if len({len(c) for c in cols}) != 1:
-            raise ValueError("v_r, v_l, length_m and angle_deg must have the same length")
-        segs = tuple(Segment(float(a), float(b), float(c), float(d)) for a, b, c, d in zip(*cols))
-        start = tuple(float(v) for v in p.get("start_pose", (0.0, 0.0, 0.0)))
-        wp = tuple((float(x), float(y), float(v) if float(v) > 0 else math.nan)
-                   for x, y, v in zip(p.get("waypoints_x", ()), p.get("waypoints_y", ()), p.get("waypoints_speed", ())))
-        goal = tuple(float(v) for v in p.get("goal", ())) or None
-        limits = from_mapping(PathLimits, p.get("limits") or {}, where="scenario.limits")
-        return Scenario(name=str(p.get("name", "scenario")), segments=segs, accel=float(p.get("accel", 0.5)),
-                        start_pose=start, waypoints=wp, goal=goal, limits=limits,  # type: ignore[arg-type]
-                        path_source=str(p.get("path_source", "")))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ConfigError(f"parameter 'scenario' is not a valid scenario: {exc}") from None
+def _floats(a: Any) -> tuple[float, ...]:
+    return tuple(float(v) for v in a)
 
 
-def trajectory_from_parameters(p: Mapping[str, Any] | None, b: float, grid_dt: float) -> Trajectory:
-    """The planned reference from the ``scenario`` parameter (planned in each node that
-    needs it: deterministic, so the planner and the controller's preview agree)."""
-    return plan(scenario_from_parameters(require(p, "scenario")), b, grid_dt)
+@dataclass(frozen=True)
+class PathInputs:
+    """A path or goal scenario's geometric path as the path planner made it (arc length,
+    pose and reference time of each sample); empty for a scripted scenario."""
+
+    s: tuple[float, ...] = ()
+    x: tuple[float, ...] = ()
+    y: tuple[float, ...] = ()
+    theta: tuple[float, ...] = ()
+    t: tuple[float, ...] = ()
+
+    @classmethod
+    def of(cls, plan: PathPlan | None) -> PathInputs:
+        if plan is None:
+            return cls()
+        return cls(_floats(plan.s), _floats(plan.x), _floats(plan.y), _floats(plan.theta), _floats(plan.t))
+
+    def followed(self) -> FollowedPath | None:
+        if not self.s:
+            return None
+        return FollowedPath(*(np.asarray(a, dtype=float) for a in (self.s, self.x, self.y, self.theta, self.t)))
+
+
+@dataclass(frozen=True)
+class PlannerInputs:
+    """The planner's run-level inputs (beside its own section), filled in by the run plan."""
+
+    robot: RobotParams = field(default_factory=RobotParams)
+    reference: TrajectoryInputs = field(default_factory=TrajectoryInputs)
+    followed_path: PathInputs = field(default_factory=PathInputs)  # ("path" is the section's: its limits)
 
 
 def make_node(node: NodeHandle) -> PlannerNode:
-    """Factory: the node's own section plus ``robot`` and ``scenario``."""
-    params, x = node_parameters(node, PlannerNodeParams, {"robot": RobotParams, "scenario": None})
-    scenario = scenario_from_parameters(require(x["scenario"], "scenario"))
-    b = x["robot"].b
-    if scenario.waypoints or scenario.goal is not None:
-        path_plan = plan_scenario(scenario, b, params.grid_dt)
-        return PlannerNode(node, params, path_plan.trajectory, path_plan)
-    return PlannerNode(node, params, plan(scenario, b, params.grid_dt))
+    """Factory: the node's own section and its :class:`PlannerInputs` (the reference the run
+    plan planned, and a path scenario's geometric path)."""
+    params, x = node_inputs(node, PlannerNodeParams, PlannerInputs)
+    return PlannerNode(node, params, x.reference.trajectory(), followed=x.followed_path.followed())

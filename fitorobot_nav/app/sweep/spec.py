@@ -504,7 +504,7 @@ def _split_settings(every: Mapping[str, Any], spec_dir: Path, file_overlays: dic
 def _run_duration(opts: RunOptions, scenario: Scenario, cfg: StackConfig, plans: dict[tuple[Any, ...], float]) -> float:
     """The simulated duration of a run: the option, or the plan's + 2 s (each path planned once); checked."""
     from fitorobot_nav.app.config_checks import check_duration
-    from fitorobot_nav.core.planning import plan
+    from fitorobot_nav.core.path_planner import plan_trajectory as plan
 
     pkey = (opts.scenario, opts.path, cfg.robot.b, cfg.planner.grid_dt)
     if pkey not in plans:  # what build_graph will plan, once per path

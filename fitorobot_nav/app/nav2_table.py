@@ -4,7 +4,7 @@ config/sweeps/nav2.yaml: per route and terrain, every controller's path figures 
 Nav2's followers as ratios with the paired interval of MPC - k x follower (k = 0.5 for RPP,
 0.7 for MPPI: the issue's targets).
 
-    python3 -m fitorobot_nav.reporting.nav2_table OUT_DIR [--splice docs/results.md] [--command TEXT]
+    python3 -m fitorobot_nav.app.nav2_table OUT_DIR [--splice docs/results.md] [--command TEXT]
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from typing import Any
 
 from fitorobot_nav.app.sweep.stats import describe_columns
 
-BEGIN = "<!-- nav2 headline: generated, begin (python3 -m fitorobot_nav.reporting.nav2_table) -->"
+BEGIN = "<!-- nav2 headline: generated, begin (python3 -m fitorobot_nav.app.nav2_table) -->"
 END = "<!-- nav2 headline: generated, end -->"
 ORDER = ("oc", "fl", "lmi", "mpc", "rpp", "rpp-tuned", "mppi", "mppi-tuned")
 FIGS = (("path.mean_abs_cross_track_m", "mean cross-track [m]", 1.0, 3),
