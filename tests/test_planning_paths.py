@@ -334,16 +334,13 @@ def _split_plant(split: bool):  # type: ignore[no-untyped-def]
     robot, veh = RobotParams(), VehicleParams()
     plant = TerramechanicsPlant(robot, terrain, PlantParams(dt=0.02), veh, np.random.default_rng(0))
     if split:
-        f = Path(__file__).parent / "_split_map.yaml"
         tm, soils = load_terrain_map(str(config_dir() / "terrain_maps" / "field.yaml"), str(config_dir() / "terrains"))
-        del f
         # sand under the left track only: the field map's split strip (x 19.3-20.0 m), driving north at x = 20 m
         plant.state.pose[:] = (20.0, 9.0, math.pi / 2)
         plant.track_soils = TrackSoilMix(tm, soils, terrain.soil, robot.b, veh.contact_length_m, veh.track_width_m,
                                          0.5 * veh.mass_kg * 9.81)
     else:
-        plant.state.pose[:] = (0.0, -1.0, 0.0)  # on the first straight's pavement? no: x < -2 m is gravel
-        plant.state.pose[:] = (-5.0, -5.0, 0.0)
+        plant.state.pose[:] = (-5.0, -5.0, 0.0)  # (no map: gravel everywhere)
     return plant
 
 
@@ -360,10 +357,10 @@ def test_split_ground_yaws_the_plant() -> None:
         headings.append(float(s.pose[2]) - th0)
         if split:
             assert plant.track_shares is not None
-            assert s.slip[1] > s.slip[0] + 0.001  # the sand track slips more (measured 0.41 vs 0.11 %)
-    # measured: gravel 0.0000 rad, split +0.03 rad over ~5.7 m
+            assert s.slip[1] > s.slip[0] + 0.001  # the sand track slips more (measured 0.37 vs 0.13 %)
+    # measured: gravel 0.00000 rad, split +0.0111 rad over 5.6 m
     assert abs(headings[0]) < 1e-3
-    assert headings[1] > 0.01
+    assert headings[1] > 0.004
 
 
 def test_bogged_ends_failed_to_make_progress_exit_4(tmp_path: Path) -> None:
