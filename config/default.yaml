@@ -83,22 +83,23 @@ mpc_controller:
     nominal_slip: [0.10, 0.10]  # Assumption 2, book 5.4
     slip_range: [-0.30, 0.25]   # certified signed slips (the box of lmi_controller); worst case of (2.33)
     v_ref_range: [0.2, 0.7]     # [m/s] A_v polytope (5.9)-(5.10); covers the circle and the U-shape
-    # W [m, m, deg], a BOUND (issue 25): `fitorobot-nav design tube-w --seeds 1 --first-seed 100`
-    # (circle and U-shape on sand, gravel, grass, pavement; the default fused localisation; the
-    # MPC's own one-step mismatch with this prediction): 1.2 x max |w| per component of 1540
-    # steps (a new residual exceeds their max with probability <= 1/1541 before the margin).
-    # Per mode of the predicting step: the MPC (w_max), the stopping mode moving (w_stop), at rest
-    # (w_rest: the fused estimate still settles by up to 35 mm per period after the robot stops).
-    w_max: [0.0161, 0.0158, 3.77]
-    w_stop: [0.0364, 0.0045, 1.07]
-    w_rest: [0.0426, 0.0027, 0.77]
+    # W [m, m, deg], a BOUND (issue 25): `fitorobot-nav design tube-w --seeds 2 --first-seed 100`
+    # (circle and U-shape on sand, gravel, grass, pavement, seeds 100-101; the default fused
+    # localisation; the MPC's own one-step mismatch with this prediction): 1.2 x max |w| per
+    # component of 3080 steps (a new residual exceeds their max with probability <= 1/3081 before
+    # the margin). Per mode of the predicting step: the MPC (w_max; its w_x from one step, 35.9 mm
+    # on the gravel circle seed 100, the others <= 15 mm), the stopping mode moving (w_stop), at rest
+    # (w_rest: the fused estimate still settles by up to 36 mm per period after the robot stops).
+    w_max: [0.0431, 0.0184, 3.70]
+    w_stop: [0.0305, 0.0023, 1.30]
+    w_rest: [0.0437, 0.0013, 1.30]
     w_coverage: 1.0             # W is a bound: one step outside fails the certificate
-    # E x 1.6 against the book's 5.4 (0.5 m, 0.5 m, 20 deg): with the bounded W Assumption 4 fails
-    # at the book's E (e_theta margin -3.5 deg at N = 10); the smallest feasible scale is 1.57
-    # (`design tube-w`, e_scale_needed). At 1.6: E - R_10 keeps 8.5 deg of e_theta, Omega - R_N
-    # an inradius of 13 mm, the stopping mode an entry box of 0.17 m / 0.17 m / 6.9 deg.
-    e_max: [0.8, 0.8]           # E [m]
-    e_theta_max_deg: 32.0
+    # E x 2.05 against the book's 5.4 (0.5 m, 0.5 m, 20 deg): with the bounded W Assumption 4 or
+    # Omega - R_N fails at smaller E; the smallest feasible scale is 2.01 (`design tube-w`,
+    # e_scale_needed). At 2.05: E - R_10 keeps 11.3 deg of e_theta, Omega - R_N an inradius of
+    # 15 mm, the stopping mode an entry box of 0.25 m / 0.25 m / 9.9 deg.
+    e_max: [1.025, 1.025]       # E [m]
+    e_theta_max_deg: 41.0
     q_m: [1.0, 1.0, 1.0e-4]     # Q_M (book 5.4)
     r_m: [1.0, 1.0]             # R_M (book 5.4)
 # Nav2's path followers (docs/nav2.md): Regulated Pure Pursuit and MPPI re-implemented from

@@ -51,7 +51,7 @@ class MpcParams:
                                      "it is clipped to it and counted as params_clipped"})
     v_ref_range: tuple[float, float] = field(default=(0.2, 0.7), metadata={
         "range": (0.0, 10.0), "doc": "[min, max] reference track speed [m/s] of the A_v polytope (5.9)-(5.10); book: [0.1, 1.4]"})
-    w_max: tuple[float, float, float] = field(default=(0.0161, 0.0158, 3.77), metadata={
+    w_max: tuple[float, float, float] = field(default=(0.0431, 0.0184, 3.70), metadata={
         "range": (0.0, 10.0), "doc": "W = {|w_x| <= w_max[0] m, |w_y| <= w_max[1] m, |w_th| <= w_max[2] deg} "
                                      "(`design tube-w` on the dynamic plant, four terrains, fused localisation: "
                                      "1.2 x max of the MPC's own residuals, a bound; docs/mpc.md); book 5.4: "
@@ -60,8 +60,8 @@ class MpcParams:
         "what w_max is: 1.0 = a bound (one step outside fails the certificate: the run is degraded); p < 1 = a set "
         "covering a fraction p of the residuals (a coverage figure: degraded only when the steps outside are "
         "improbable at p, binomial tail < 1e-3)")})
-    e_max: tuple[float, float] = field(default=(0.8, 0.8), metadata={"range": (1e-3, 100.0), "doc": "state box E for e_x, e_y [m] (2.31); book 5.4: 0.5 (x 1.6 for the bounded W: docs/mpc.md)"})
-    e_theta_max_deg: float = field(default=32.0, metadata={"range": (0.1, 180.0), "doc": "state box E for e_theta [deg] (2.31); book 5.4: 20"})
+    e_max: tuple[float, float] = field(default=(1.025, 1.025), metadata={"range": (1e-3, 100.0), "doc": "state box E for e_x, e_y [m] (2.31); book 5.4: 0.5 (x 2.05 for the bounded W: docs/mpc.md)"})
+    e_theta_max_deg: float = field(default=41.0, metadata={"range": (0.1, 180.0), "doc": "state box E for e_theta [deg] (2.31); book 5.4: 20"})
     q_m: tuple[float, float, float] = field(default=(1.0, 1.0, 1e-4), metadata={"range": (0.0, 1e6), "doc": "diag Q_M of (5.22) (book 5.4)"})
     r_m: tuple[float, float] = field(default=(1.0, 1.0), metadata={"range": (1e-6, 1e6), "doc": "diag R_M of (5.22) (book 5.4)"})
     q_lqr: tuple[float, float, float] = field(default=(1.0, 1.0, 0.1), metadata={"range": (1e-9, 1e6), "doc": "diag Q of the LQR giving K^n (5.13) and of the terminal-cost LMI"})
@@ -77,10 +77,10 @@ class MpcParams:
     track_response_omega: tuple[float, ...] = field(default=(-0.44, -0.04, -0.01), metadata={
         "range": (-1.0, 1.0), "doc": "the same for the turn rate omega: the tracks under the turning resistance reach "
                                      "a new differential slowly (first interval 56 %, about a 0.2 s lag)"})
-    w_stop: tuple[float, float, float] = field(default=(0.0364, 0.0045, 1.07), metadata={
+    w_stop: tuple[float, float, float] = field(default=(0.0305, 0.0023, 1.30), metadata={
         "range": (0.0, 10.0), "doc": "W of the stopping mode while the reference moves [m, m, deg] (the decelerating "
                                      "robot, the estimate settling as it stops); its finite tube (docs/mpc.md)"})
-    w_rest: tuple[float, float, float] = field(default=(0.0426, 0.0027, 0.77), metadata={
+    w_rest: tuple[float, float, float] = field(default=(0.0437, 0.0013, 1.30), metadata={
         "range": (0.0, 10.0), "doc": "W at rest [m, m, deg]: the one-step mismatch while the reference and the hold "
                                      "(zero track speeds) keep the robot still (the estimate settling, the tracks "
                                      "coasting down); the stopping mode's certificate (docs/mpc.md)"})
