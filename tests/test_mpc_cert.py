@@ -116,13 +116,13 @@ def test_track_response_prediction_against_the_plant_step_response():
 
 def test_stop_phase_certified_by_monte_carlo():
     """From every corner of the certified entry box alpha E, with any sequence of speeds in the stop
-    box [0, v_lo] (the reference at rest in any period), W's corners while moving and W_rest's at
+    box [0, v_lo] (the reference at rest in any period), W_stop's corners while moving and W_rest's at
     rest, the stopping mode's law keeps e in E and |C u| inside U for stop_steps steps. Independent
     of the design's box propagation: the true switched system, simulated."""
     prm = MpcParams()
     d = design_tube_mpc(prm, ROBOT)
     stop = d.report["stop_mode"]
-    assert stop["certified"] and stop["alpha"] > 0.05  # measured alpha 0.165 at W_rest of the config
+    assert stop["certified"] and stop["alpha"] > 0.08  # measured alpha 0.242 with the configured W_stop, W_rest
     k_s = stop_gains(prm, ROBOT.b)["K_n"]
     np.testing.assert_allclose(d.stop_gain, k_s)
     bd = np.array([[prm.ts, 0], [0, 0], [0, prm.ts]])
@@ -138,10 +138,10 @@ def test_stop_phase_certified_by_monte_carlo():
                 v = np.zeros(2) if rest else rng.uniform(0, prm.v_ref_range[0], 2)
                 u = np.zeros(2) if rest else k_s @ e
                 worst_input = max(worst_input, float(np.max(np.abs(c @ u)) / room))
-                w = rng.choice([-1, 1], 3) * (prm.w_rest_box if rest else prm.w_box)
+                w = rng.choice([-1, 1], 3) * (prm.w_rest_box if rest else prm.w_stop_box)
                 e = nominal_error_matrix(tuple(v), prm.nominal_slip, prm.ts, ROBOT.b) @ e + bd @ u + w
                 worst_state = max(worst_state, float(np.max(np.abs(e) / prm.e_box)))
-    assert worst_state <= 1.0 and worst_input <= 1.0  # measured 0.78 / 0.13 (the box tube is conservative)
+    assert worst_state <= 1.0 and worst_input <= 1.0  # measured 0.37 / 0.43 (the box tube is conservative)
 
 
 def test_the_stop_is_inside_the_design_on_the_default_run():
@@ -175,7 +175,7 @@ def test_tube_design_json_verifies_independently(tube_json):
         acl = a[j] + bd @ k[j]
         dec = acl.T @ p @ acl - p + q + k[j].T @ r @ k[j]
         worst = max(worst, float(np.linalg.eigvalsh(0.5 * (dec + dec.T)).max()))
-    assert worst <= 1e-6 * np.linalg.norm(p)  # measured ~ -1e-3 relative
+    assert worst <= 1e-6 * np.linalg.norm(p)  # measured +9.2e-8 (3.8e-9 of |P|: the LMI solver's tolerance)
     assert np.linalg.eigvalsh(np.array(cd["S_terminal"])).min() >= 1.0 - 1e-6
     h_mat, h_vec = np.array(cd["terminal_set"]["H"]), np.array(cd["terminal_set"]["h"])
     h_w = np.abs(h_mat) @ w  # support of the box W along each facet normal
@@ -214,7 +214,7 @@ def test_lmi_design_json_verifies_independently(tmp_path: Path):
         for j in range(len(a)):
             m = acl.T @ p[j] @ acl + base
             worst = max(worst, float(np.linalg.eigvalsh(0.5 * (m + m.T)).max()) / np.linalg.norm(p[i]))
-    assert worst <= 1e-6  # measured: see docs/lmi.md
+    assert worst <= 1e-6  # measured -1.25e-5 (relative to |S_i^-1|): decreasing at all 256 pairs
     e = np.array(cd["E_half_widths"])
     assert np.all(np.diagonal(s, axis1=1, axis2=2) <= e**2 + 1e-9)
 

@@ -284,5 +284,5 @@ def test_a_run_reports_its_certificate_and_a_broken_one_degrades_it() -> None:
     # a short run is judged by the same rule as a long one (issue 25): degraded only when its steps
     # outside W break the stated W (a bound: any; a coverage set: improbably many), never for being short
     short = run(RunOptions(localization="ground-truth", slip_source="oracle", duration=3.0)).summary
-    expected = "degraded" if certificate_reasons(short["certificate"]) else "ok"
-    assert short["status"] == expected, short["status_reasons"]
+    tube_reasons = [r for r in short["status_reasons"] if "tube" in r]  # (a 3 s run also times out: its own reason)
+    assert tube_reasons == certificate_reasons(short["certificate"]), short["status_reasons"]
