@@ -48,6 +48,9 @@ READY_TIMEOUT_S = 180.0
 STOP_TIMEOUT_S = 15.0
 #: after a failure the clock runs for the track loops' command timeout plus this [sim s]
 DRAIN_AFTER_TIMEOUT_S = 1.0
+#: after Ctrl-C or SIGTERM the clock runs for the command timeout plus this [sim s]: the brake
+#: from full speed (the plant's track dynamics, tau 0.25 s, and its drivers) to below 0.05 m/s
+BRAKE_AFTER_TIMEOUT_S = 1.5
 #: the node runner's heartbeat period [s], written into each node's parameter file by the launcher
 HEARTBEAT_PARAMETER = "heartbeat_period_s"
 #: a node on sim time says so when no /clock has come for this long [wall s]
@@ -312,14 +315,16 @@ class Supervisor:
         if c.proc.poll() is None:
             c.proc.send_signal(signal.SIGCONT)
 
-    def stop(self, names: Sequence[str] | None = None, started: Collection[str] | None = None) -> None:
+    def stop(self, names: Sequence[str] | None = None, started: Collection[str] | None = None,
+             signum: int | None = None) -> None:
         """SIGINT to the nodes that are up (they close cleanly); SIGTERM to those still
         starting (``started`` excludes them), which CPython would otherwise answer with a
-        KeyboardInterrupt traceback from inside an import."""
+        KeyboardInterrupt traceback from inside an import; ``signum``: this signal to all."""
         chosen = [self.children[n] for n in (names if names is not None else list(self.children))]
         for c in chosen:
             if c.proc.poll() is None:
-                c.proc.send_signal(signal.SIGINT if started is None or c.name in started else signal.SIGTERM)
+                c.proc.send_signal(signum if signum is not None else
+                                   signal.SIGINT if started is None or c.name in started else signal.SIGTERM)
         limit = time.monotonic() + STOP_TIMEOUT_S
         for c in chosen:
             try:
@@ -538,12 +543,14 @@ class Launch:
         for n in self.stopping:
             if n in self.sup.children:
                 self.sup.children[n].reported = True  # stopped on purpose: not a death
-        self.sup.stop([n for n in self.stopping if n in self.sup.children], self.ready)
+        # SIGTERM: the clock runs, so the controller may be inside an OSQP solve, which answers
+        # SIGINT with a KeyboardInterrupt ("Solver interrupted"); the node runner stops on both
+        self.sup.stop([n for n in self.stopping if n in self.sup.children], self.ready, signum=signal.SIGTERM)
         self._fail(f"{what} at t = {self.t_ns / 1e9:.2f} s: the controller stopped, the tracks braked, "
                    "then all nodes stopped", interrupted=True)
         self._stop_status()
         timeout = _track_timeout(self.graph)
-        self.stop_at_ns = self.t_ns + round((timeout + DRAIN_AFTER_TIMEOUT_S) * 1e9)
+        self.stop_at_ns = self.t_ns + round((timeout + BRAKE_AFTER_TIMEOUT_S) * 1e9)
         self.say(f"[launcher] keeping the clock for the command timeout ({timeout:.2f} s) and the brake, "
                  "then stopping the rest (a second signal stops at once)")
 
