@@ -30,7 +30,9 @@ from fitorobot_msgs_py import (
     SlipEstimate,
     Twist,
     nanoseconds_from_time,
+    yaw_from_quaternion,
 )
+from fitorobot_msgs_py import Path as NavPath
 from fitorobot_nav.core.metrics import COV_COLUMNS, NEES_COLUMNS, nees, run_metrics
 from fitorobot_nav.core.models import RobotParams, track_speeds, tracking_error
 from fitorobot_nav.nodes.common import (
@@ -38,7 +40,7 @@ from fitorobot_nav.nodes.common import (
     STATUS_TOPIC,
     RejectCounter,
     StatusReporter,
-    node_parameters,
+    node_inputs,
     pose_of,
     subscribe_finite,
 )
@@ -58,6 +60,21 @@ SAMPLED_COLUMNS = (
 COLUMNS = (*SAMPLED_COLUMNS, *NEES_COLUMNS)
 # the 6x6 row-major pose covariance of nav_msgs/Odometry: xx, xy, yy, yaw-yaw
 _COV_INDEX = (0, 1, 7, 35)
+
+
+#: columns trajectory.csv carries when the run has them (a terrain map)
+OPTIONAL_COLUMNS = ("soil_r", "soil_l", "soil_share_r", "soil_share_l")
+
+
+@dataclass(frozen=True)
+class NavigationInputs:
+    """What the navigation metrics need besides topics: the planner's path topic and the
+    terrain map (the evaluation, like the plant, may read it; nothing else does)."""
+
+    path_topic: str = "/planner/path"
+    terrain_map: str = ""
+    terrains_dir: str = ""
+    contact_length_m: float = 0.8
 
 
 @dataclass(frozen=True)
@@ -86,6 +103,18 @@ class _Series:
         k = bisect.bisect_right(self.ns, t_ns)
         return self.vals[k - 1] if k else default
 
+    def age_ns(self, t_ns: int) -> int | None:
+        """How old the latest value stamped <= t_ns is (None: no value yet)."""
+        k = bisect.bisect_right(self.ns, t_ns)
+        return t_ns - self.ns[k - 1] if k else None
+
+    def frozen_after_ns(self, floor_ns: int) -> int:
+        """Older than this, the series has stopped (its source is stopped or dead): 3 of its
+        median intervals, at least ``floor_ns``."""
+        if len(self.ns) < 3:
+            return floor_ns
+        return max(floor_ns, 3 * int(np.median(np.diff(self.ns))))
+
 
 class _LocaliserStats:
     def __init__(self) -> None:
@@ -113,8 +142,12 @@ class EvaluationNode:
     def __init__(self, node: NodeHandle, params: EvaluationParams, robot: RobotParams,
                  extra_odom_topics: tuple[str, ...] = (), *, plan_duration_s: float = math.inf,
                  localiser_vision: bool = False, diagnostics_topic: str = "/localiser/diagnostics",
-                 extra_localisers: dict[str, str] | None = None, output_path: str = "") -> None:
+                 extra_localisers: dict[str, str] | None = None, output_path: str = "",
+                 navigation: NavigationInputs | None = None) -> None:
         self.node, self.robot = node, robot
+        self.rate_hz = params.rate_hz
+        self.frozen_truth_rows = 0  # ticks left out of the table: the ground truth had stopped
+        self._setup_navigation(navigation or NavigationInputs())
         self.plan_duration_s, self.localiser_vision, self.output_path = plan_duration_s, localiser_vision, output_path
         # controller diagnostics (non-stale ticks) and node counters, from topics
         self.compute_ms: list[float] = []
@@ -124,6 +157,10 @@ class EvaluationNode:
                      "params_clipped_steps": 0, "speed_clipped_steps": 0, "slip_clipped_steps": 0,
                      "range_checked_steps": 0}
         self.diag_max: dict[str, float] = {}
+        self._exceedances: list[dict[str, Any]] = []  # steps whose mismatch left W (issue 25)
+        self._w_coverage: float | None = None
+        self._loc_cov: dict[str, Any] = {"steps": 0, "inside": 0, "inside_x": 0, "inside_y": 0, "inside_theta": 0,
+                                         "confidence": float("nan")}
         self.node_status: dict[str, NodeStatus] = {}
         self.localiser = _LocaliserStats()
         self.localisers = {name: _LocaliserStats() for name in (extra_localisers or {})}
@@ -212,6 +249,8 @@ class EvaluationNode:
         cert = self.cert
         cert["controller_steps"] += 1
         cert["params_clipped_steps"] += int(bool(m.params_clipped))
+        self._record_exceedance(m)
+        self._count_localisation_coverage(m)
         for k, v in zip(m.keys, m.values):
             if k == "mismatch_margin":
                 cert["mismatch_checked_steps"] += 1
@@ -221,11 +260,68 @@ class EvaluationNode:
                 # a controller with certified parameter ranges (LMI, MPC) reports both keys
                 cert["range_checked_steps"] += int(k == "slip_clipped")
 
+    def _record_exceedance(self, m: ControllerDiagnostics) -> None:
+        """Each step whose one-step mismatch left W: when (stamp), which component and by how much
+        (|w| / W_j), kept for the summary (issue 25); and what W is (w_coverage: 1 = a bound)."""
+        d = dict(zip(m.keys, m.values))
+        if "w_coverage" in d:
+            self._w_coverage = float(d["w_coverage"])
+        if float(d.get("mismatch_margin", 0.0)) >= -1e-9:
+            return
+        ratios = {name: float(d.get(f"mismatch_ratio_{c}", 0.0)) for c, name in (("x", "x"), ("y", "y"), ("t", "theta"))}
+        comp = max(ratios, key=lambda c: ratios[c])
+        self._exceedances.append({"t_s": round(nanoseconds_from_time(m.header.stamp) * 1e-9, 3),
+                                  "step": self.cert["controller_steps"], "component": comp,
+                                  "ratio_to_W": round(ratios[comp], 3),
+                                  "stop_mode": bool(d.get("stop_mode", 0.0) > 0.5)})
+
+    def _count_localisation_coverage(self, m: ControllerDiagnostics) -> None:
+        """ORACLE (evaluation only): is the true localisation error inside the box L_k the tube MPC
+        took from the filter's covariance (loc_box_*, at loc_confidence)? The estimate the step
+        used (latest /odom stamped <= the step) against the ground truth at the estimate's stamp,
+        in the error frame of (2.9): delta = R(theta_est) (p_true - p_est), theta_true - theta_est."""
+        d = dict(zip(m.keys, m.values))
+        if "loc_box_x" not in d:
+            return
+        t_ns = nanoseconds_from_time(m.header.stamp)
+        k = bisect.bisect_right(self._odom.ns, t_ns)
+        if not k:
+            return
+        est_ns, est = self._odom.ns[k - 1], self._odom.vals[k - 1]
+        gt = self._gt.at(est_ns)
+        if gt is None:
+            return
+        c, s_ = math.cos(est[2]), math.sin(est[2])
+        dx, dy = gt[0] - est[0], gt[1] - est[1]
+        delta = np.array([c * dx + s_ * dy, -s_ * dx + c * dy, math.remainder(gt[2] - est[2], math.tau)])
+        box = np.array([d["loc_box_x"], d["loc_box_y"], d["loc_box_t"]])
+        cov = self._loc_cov
+        cov["steps"] += 1
+        cov["inside"] += int(bool(np.all(np.abs(delta) <= box)))
+        for j, name in enumerate(("x", "y", "theta")):
+            cov[f"inside_{name}"] += int(abs(delta[j]) <= box[j])
+        cov["confidence"] = float(d.get("loc_confidence", float("nan")))
+
+    def localisation_coverage(self) -> dict[str, Any] | None:
+        """The online W's localisation part: its stated confidence and the measured coverage (oracle)."""
+        c = self._loc_cov
+        if not c["steps"]:
+            return None
+        n = c["steps"]
+        return {"confidence": c["confidence"], "steps": n, "coverage": c["inside"] / n,
+                **{f"coverage_{k}": c[f"inside_{k}"] / n for k in ("x", "y", "theta")},
+                "oracle": "ground truth, evaluation only"}
+
     def certificate(self) -> dict[str, Any]:
         c: dict[str, Any] = dict(self.cert)
         n = c["mismatch_checked_steps"]
         c["mismatch_inside_W_steps"] = n - c["mismatch_outside_W_steps"]
         c["mismatch_inside_W_fraction"] = (c["mismatch_inside_W_steps"] / n) if n else None
+        ex = self._exceedances
+        c["W_coverage_level"] = self._w_coverage  # 1.0: W is a bound
+        c["exceedances"] = ex[:50]
+        c["worst_exceedance"] = max(ex, key=lambda r: r["ratio_to_W"]) if ex else None
+        c["localisation_part"] = self.localisation_coverage()
         return c
 
     def _count_input_health(self, m: ControllerDiagnostics) -> None:
@@ -279,6 +375,86 @@ class EvaluationNode:
     def _tick(self) -> None:
         self._ticks.append(self._now_ns())
 
+    # -- navigation: the followed path, the outcome, the soil under each track (issue 23)
+    def _setup_navigation(self, nav: NavigationInputs) -> None:
+        self.nav = nav
+        self._paths: list[tuple[float, np.ndarray]] = []
+        self._path_times: list[np.ndarray] = []
+        self.terrain_map = None
+        if nav.terrain_map:
+            from fitorobot_nav.core.sim.terrain_map import load_terrain_map
+
+            self.terrain_map, _ = load_terrain_map(nav.terrain_map, nav.terrains_dir)
+        self.node.create_subscription(NavPath, nav.path_topic, self._on_path, QOS_LATCHED_READER)
+
+    def _on_path(self, m: NavPath) -> None:
+        geo = np.asarray([[p.pose.position.x, p.pose.position.y, yaw_from_quaternion(p.pose.orientation)]
+                          for p in m.poses], dtype=float).reshape(-1, 3)
+        t = nanoseconds_from_time(m.header.stamp) / 1e9
+        times = np.asarray([nanoseconds_from_time(p.header.stamp) / 1e9 for p in m.poses], dtype=float)
+        keep = [k for k, p in enumerate(self._paths) if p[0] < t]
+        self._paths = [self._paths[k] for k in keep] + [(t, geo)]
+        self._path_times = [self._path_times[k] for k in keep] + [times]
+
+    def followed_path(self) -> np.ndarray:
+        """(m, 3) x, y, theta: the planner's paths in force, each until the next re-plan."""
+        parts = []
+        for k, (_t0, geo) in enumerate(self._paths):
+            if k + 1 < len(self._paths):
+                # the poses' stamps are their reference times: keep those before the re-plan
+                geo = geo[self._path_times[k] < self._paths[k + 1][0]]
+            parts.append(geo)
+        return np.concatenate(parts) if parts else np.zeros((0, 3))
+
+    def soil_columns(self, table: dict[str, np.ndarray]) -> dict[str, Any]:
+        """soil_r, soil_l (the soil with the largest share under each track) and each track's
+        share of it, from the true pose and the terrain map (none without a map)."""
+        tm = self.terrain_map
+        if tm is None or len(table["t"]) == 0:
+            return {}
+        pose = np.column_stack([table["x_true"], table["y_true"], table["th_true"]])
+        shares = np.stack([tm.track_shares(p, self.robot.b, self.nav.contact_length_m) for p in pose])
+        dom = np.argmax(shares, axis=-1)
+        names = np.asarray(tm.soil_names, dtype=object)
+        return {"soil_r": names[dom[:, 0]], "soil_l": names[dom[:, 1]],
+                "soil_share_r": shares[:, 0].max(-1), "soil_share_l": shares[:, 1].max(-1)}
+
+    def navigation(self, table: dict[str, np.ndarray]) -> dict[str, Any]:
+        """The run's navigation outcome (the planner's checkers on /node_status), the path
+        metrics from the true pose, the track energy and (with a terrain map) the slip
+        estimate per soil and its settling after each transition."""
+        from fitorobot_nav.core.navigation import OUTCOME_BY_CODE, OUTCOMES
+        from fitorobot_nav.core.path_metrics import slip_by_soil
+
+        code = self.counter("planner", "outcome")
+        outcome = OUTCOME_BY_CODE.get(code, "running")
+        if outcome == "running":
+            outcome = "timed_out"
+        t_out = self.counter("planner", "outcome_t")
+        goal = (self.counter("planner", "goal_x"), self.counter("planner", "goal_y"), self.counter("planner", "goal_theta"))
+        err, name = OUTCOMES[outcome]
+        out: dict[str, Any] = {"outcome": outcome, "nav2_error_code": err, "nav2_error_name": name,
+                               "outcome_time_s": t_out if outcome != "timed_out" else None,
+                               "time_to_goal_s": t_out if outcome == "goal_reached" else None,
+                               "goal": list(goal), "replans": int(self.counter("planner", "replans")),
+                               "refused_plans": int(self.counter("planner", "refused_plans"))}
+        n = len(table["t"])
+        if n:
+            xt, yt, tht = table["x_true"][-1], table["y_true"][-1], table["th_true"][-1]
+            out["final_position_error_m"] = float(math.hypot(xt - goal[0], yt - goal[1]))
+            out["final_heading_error_deg"] = float(abs(math.degrees(math.remainder(tht - goal[2], 2 * math.pi))))
+        # the path followed, re-plans included: each published path up to the next one's start
+        out["followed_path"] = self.followed_path().tolist()
+        out["track_energy_j"] = self._track_energy()
+        if "soil_r" in table:
+            full = np.column_stack([table["soil_share_r"] > 0.999, table["soil_share_l"] > 0.999])
+            soils = [[str(a), str(b)] for a, b in zip(table["soil_r"], table["soil_l"])]
+            true = np.column_stack([table["slip_r_true"], table["slip_l_true"]])
+            est = np.column_stack([table["slip_r_est"], table["slip_l_est"]])
+            out["terrain"] = {"map": self.nav.terrain_map,
+                              **slip_by_soil(table["t"], soils, full, true, est)}
+        return out
+
     def results(self) -> dict[str, Any]:
         """The measured blocks of summary.json (same keys and order as the summary)."""
         table = self.table()
@@ -303,7 +479,8 @@ class EvaluationNode:
             "constraints": {"state_violations": metrics["state_violations"], "input_violations": int(self.saturations)},
             "faults": {"rejected_messages": int(rejected),
                        "command_timeouts": int(self.counter("track_loops", "command_timeouts")),
-                       "evaluation_rejected_messages": int(self.rejected.count)},
+                       "evaluation_rejected_messages": int(self.rejected.count),
+                       "frozen_truth_samples": int(self.frozen_truth_rows)},
             # input ages as the controller saw them (stale: older than controller.input_timeout_s)
             "inputs": self.input_health(),
             "vision": self.localiser.counts() if self.localiser_vision else {},
@@ -313,6 +490,7 @@ class EvaluationNode:
             "track_saturated_steps": int(self.counter("track_loops", "saturated_steps")),
             "nodes_reporting": sorted(self.node_status),
             "localisers": {"main": self.localiser.counts(), **{n: s.counts() for n, s in self.localisers.items()}},
+            "navigation": self.navigation(table),
         }
 
     def close(self) -> None:
@@ -336,9 +514,15 @@ class EvaluationNode:
         rows: list[list[float]] = []
         extra: dict[str, list[np.ndarray]] = {tp: [] for tp in self._extra}
         zero, nan7 = np.zeros(2), np.full(7, np.nan)
+        # a frozen truth (the plant stopped, issue 27 row 8) is no sample: its rows are left out
+        frozen = self._gt.frozen_after_ns(round(1.5e9 / self.rate_hz))
+        self.frozen_truth_rows = 0
         for t_ns in self._ticks:
             r, gt = self._ref.at(t_ns), self._gt.at(t_ns)
             if r is None or gt is None:
+                continue
+            if (self._gt.age_ns(t_ns) or 0) > frozen:
+                self.frozen_truth_rows += 1
                 continue
             ref, v_r_ref, v_l_ref = r
             est = self._odom.at(t_ns, nan7)
@@ -352,6 +536,7 @@ class EvaluationNode:
         out = {c: a[:, k] for k, c in enumerate(SAMPLED_COLUMNS)}
         true = a[:, 4:7]
         out.update(nees(true, a[:, 7:10], np.column_stack([out[c] for c in COV_COLUMNS])))
+        out.update(self.soil_columns(out))
         for tp, prow in extra.items():
             pc = np.asarray(prow, dtype=float).reshape(-1, 7)
             out[f"pose@{tp}"], out[f"cov@{tp}"] = pc[:, :3], pc[:, 3:]
@@ -359,23 +544,37 @@ class EvaluationNode:
         return out
 
 
-def make_node(node: NodeHandle) -> EvaluationNode:
-    """Factory: the node's own section plus ``robot``, ``plan_duration_s``,
-    ``localiser_vision``, ``diagnostics_topic`` (of the main localiser),
-    ``extra_localisers`` / ``extra_odom_topics`` / ``extra_diagnostics_topics``
-    (parallel lists, side-by-side localisers) and ``output_path``."""
-    params, x = node_parameters(node, EvaluationParams, {
-        "robot": RobotParams, "plan_duration_s": None, "localiser_vision": None, "diagnostics_topic": None,
-        "extra_localisers": None, "extra_odom_topics": None, "extra_diagnostics_topics": None, "output_path": None})
-    names = list(x["extra_localisers"] or [])
-    odom = list(x["extra_odom_topics"] or [])
-    diag = list(x["extra_diagnostics_topics"] or [])
-    if not len(names) == len(odom) == len(diag):
-        from fitorobot_nav.params import ConfigError
+@dataclass(frozen=True)
+class EvaluationInputs:
+    """The evaluation's run-level inputs (beside its own section), filled in by the run plan:
+    what it listens to (the main localiser's diagnostics, the side-by-side localisers'
+    topics as parallel lists, the planner's path topic), the terrain map it may read and
+    where it writes its results."""
 
-        raise ConfigError(f"{node.name}: extra_localisers, extra_odom_topics and extra_diagnostics_topics differ in length")
-    return EvaluationNode(
-        node, params, x["robot"], tuple(odom),
-        plan_duration_s=float(x["plan_duration_s"]) if x["plan_duration_s"] is not None else math.inf,
-        localiser_vision=bool(x["localiser_vision"]), diagnostics_topic=str(x["diagnostics_topic"] or "/localiser/diagnostics"),
-        extra_localisers=dict(zip(names, diag)), output_path=str(x["output_path"] or ""))
+    robot: RobotParams = field(default_factory=RobotParams)
+    plan_duration_s: float = math.inf
+    localiser_vision: bool = False  # the main localiser is a vision one (its frame counts are reported)
+    diagnostics_topic: str = "/localiser/diagnostics"
+    extra_localisers: tuple[str, ...] = ()
+    extra_odom_topics: tuple[str, ...] = ()
+    extra_diagnostics_topics: tuple[str, ...] = ()
+    output_path: str = ""
+    terrain_map: str = ""
+    terrains_dir: str = ""
+    contact_length_m: float = 0.8
+    path_topic: str = "/planner/path"
+
+    def __post_init__(self) -> None:
+        if not len(self.extra_localisers) == len(self.extra_odom_topics) == len(self.extra_diagnostics_topics):
+            raise ValueError("extra_localisers, extra_odom_topics and extra_diagnostics_topics differ in length")
+
+
+def make_node(node: NodeHandle) -> EvaluationNode:
+    """Factory: the node's own section and its :class:`EvaluationInputs`."""
+    params, x = node_inputs(node, EvaluationParams, EvaluationInputs)
+    return EvaluationNode(node, params, x.robot, x.extra_odom_topics, plan_duration_s=x.plan_duration_s,
+                          localiser_vision=x.localiser_vision, diagnostics_topic=x.diagnostics_topic,
+                          extra_localisers=dict(zip(x.extra_localisers, x.extra_diagnostics_topics)),
+                          output_path=x.output_path,
+                          navigation=NavigationInputs(path_topic=x.path_topic, terrain_map=x.terrain_map,
+                                                      terrains_dir=x.terrains_dir, contact_length_m=x.contact_length_m))
