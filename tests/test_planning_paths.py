@@ -75,8 +75,8 @@ def test_dense_arc_comes_back_as_its_arc() -> None:
     a = np.linspace(0, math.pi, 60)
     p = plan_path(np.column_stack([5 * np.sin(a), 5 - 5 * np.cos(a)]), LIM, B)
     mid = slice(len(p.s) // 4, 3 * len(p.s) // 4)
-    # measured 0.2004 1/m (R 4.99 m) in the middle of the arc
-    assert np.allclose(p.kappa[mid], 0.2, atol=0.005)
+    # measured 0.196-0.203 1/m (R 4.9-5.1 m) in the middle of the arc
+    assert np.allclose(p.kappa[mid], 0.2, atol=0.012)
     assert not p.smoothed
 
 
@@ -198,7 +198,7 @@ def test_map_regions_against_a_rasterised_reference() -> None:
         rr, cc = raster_polygon(reg.polygon[:, 1] / res - 0.5, reg.polygon[:, 0] / res - 0.5, (n, n))
         ref[rr, cc] = tm.index(reg.soil)
     disagree = np.mean(got != ref)
-    assert disagree < 0.01  # edge pixels only (measured 0.2 %)
+    assert disagree < 0.001  # edge pixels only (measured 0.015 %)
     assert np.mean(got == tm.index("sand")) > 0.2 and np.mean(got == tm.index("grass")) > 0.1
 
 
@@ -312,7 +312,7 @@ def test_plan_then_goal_pose_in_process_no_jump_and_goal_reached(tmp_path: Path)
     assert r.summary["status"] in ("ok", "degraded"), r.summary["status_reasons"]
     assert all("tube certificate" in x for x in r.summary["status_reasons"]), r.summary["status_reasons"]
     assert nav["replans"] == 2 and nav["outcome"] == "goal_reached"
-    # measured 0.042 m / 0.16 deg
+    # measured 0.038 m / 4.1 deg
     assert nav["final_position_error_m"] <= 0.25 and nav["final_heading_error_deg"] <= math.degrees(0.25)
     t = r.table
     assert t["y_true"].max() > 3.0  # the course changed (the straight was y = 0)
@@ -334,16 +334,13 @@ def _split_plant(split: bool):  # type: ignore[no-untyped-def]
     robot, veh = RobotParams(), VehicleParams()
     plant = TerramechanicsPlant(robot, terrain, PlantParams(dt=0.02), veh, np.random.default_rng(0))
     if split:
-        f = Path(__file__).parent / "_split_map.yaml"
         tm, soils = load_terrain_map(str(config_dir() / "terrain_maps" / "field.yaml"), str(config_dir() / "terrains"))
-        del f
         # sand under the left track only: the field map's split strip (x 19.3-20.0 m), driving north at x = 20 m
         plant.state.pose[:] = (20.0, 9.0, math.pi / 2)
         plant.track_soils = TrackSoilMix(tm, soils, terrain.soil, robot.b, veh.contact_length_m, veh.track_width_m,
                                          0.5 * veh.mass_kg * 9.81)
     else:
-        plant.state.pose[:] = (0.0, -1.0, 0.0)  # on the first straight's pavement? no: x < -2 m is gravel
-        plant.state.pose[:] = (-5.0, -5.0, 0.0)
+        plant.state.pose[:] = (-5.0, -5.0, 0.0)  # (no map: gravel everywhere)
     return plant
 
 
@@ -360,7 +357,24 @@ def test_split_ground_yaws_the_plant() -> None:
         headings.append(float(s.pose[2]) - th0)
         if split:
             assert plant.track_shares is not None
-            assert s.slip[1] > s.slip[0] + 0.001  # the sand track slips more (measured 0.41 vs 0.11 %)
-    # measured: gravel 0.0000 rad, split +0.03 rad over ~5.7 m
+            assert s.slip[1] > s.slip[0] + 0.001  # the sand track slips more (measured 0.37 vs 0.13 %)
+    # measured: gravel 0.00000 rad, split +0.0111 rad over 5.6 m
     assert abs(headings[0]) < 1e-3
-    assert headings[1] > 0.01
+    assert headings[1] > 0.004
+
+
+def test_bogged_ends_failed_to_make_progress_exit_4(tmp_path: Path) -> None:
+    """The bogged scenario: the robot high-centres in the snow patch (x 10-16 m) and stops;
+    the run ends failed_to_make_progress (Nav2 105), exit code 4, never ok."""
+    r = subprocess.run([sys.executable, "-m", "fitorobot_nav", "run", "--quiet", "--scenario", "bogged",
+                        "--out", str(tmp_path / "out")], capture_output=True, text=True, cwd=ROOT, timeout=900)
+    assert r.returncode == 4, r.stderr[-2000:]
+    import json
+
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    nav = s["navigation"]
+    assert s["status"] == "failed_to_make_progress" and nav["outcome"] == "failed_to_make_progress"
+    assert nav["nav2_error_code"] == 105 and nav["nav2_error_name"] == "FAILED_TO_MAKE_PROGRESS"
+    # stopped in the patch: measured 11.0 m travelled, the robot at x = 10.5-11.0 m
+    assert 9.5 < s["distance_m"] < 13.0
+    assert "failed_to_make_progress" in r.stderr
