@@ -305,7 +305,9 @@ def _speed_profile(s: FloatArray, kap: FloatArray, v_user: FloatArray, lim: Path
                    v0: float) -> FloatArray:
     ak = np.abs(kap)
     v_lim = np.minimum(v_user, lim.speed_mps)
-    v_lim = np.minimum(v_lim, lim.track_speed_max_mps / (1.0 + ak * b / 2.0))
+    # (a 0.2 % margin: the limit holds at the samples; between them speed and curvature both
+    # vary and their product may exceed it by a second-order amount, measured 0.03 %)
+    v_lim = np.minimum(v_lim, 0.998 * lim.track_speed_max_mps / (1.0 + ak * b / 2.0))
     v_lim = np.minimum(v_lim, np.sqrt(lim.lateral_accel_mps2 / np.maximum(ak, 1e-12)))
     # a re-plan starting faster than its limits slows down at decel_mps2 rather than at once
     v_lim = np.maximum(v_lim, np.sqrt(np.maximum(v0 * v0 - 2.0 * lim.decel_mps2 * s, 0.0)))
