@@ -8,12 +8,15 @@ Timings are wall-clock on a shared machine: compare ratios within one run.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import importlib
+import io
 import itertools
 import json
 import math
 import platform
+import sys
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -135,7 +138,8 @@ def bench_experiment_parallel(quick: bool) -> tuple[Samples, Ratios]:
     with tempfile.TemporaryDirectory() as tmp:
         for jobs in (1, n):
             t0 = time.perf_counter()
-            controllers.main(out_dir=Path(tmp) / f"j{jobs}", jobs=jobs, **kw)
+            with contextlib.redirect_stdout(io.StringIO()):  # its table is not the bench's output
+                controllers.main(out_dir=Path(tmp) / f"j{jobs}", jobs=jobs, **kw)
             walls[jobs] = 1000.0 * (time.perf_counter() - t0)
     return ({"experiment.controllers.jobs1.wall": [walls[1]], "experiment.controllers.jobsN.wall": [walls[n]]},
             {"experiment.parallel_speedup": walls[1] / walls[n], "experiment.parallel_jobs": float(n)})
@@ -256,6 +260,31 @@ def _mpc_config(cfg: Any, n: int) -> Any:
     return dataclasses.replace(cc, params=prm)
 
 
+def _bench_mpc_online_w(design: Any, traj: Any, rng: np.random.Generator, n_steps: int, samples: Samples) -> None:
+    """Issue 25: the N = 10 step with the online W (the filter's pose covariance fed each step, the
+    state tightenings shifted) beside the same step with the fixed W (w_online off)."""
+    import dataclasses
+
+    from fitorobot_nav.core.control.base import SlipEstimate
+    from fitorobot_nav.core.control.tube_mpc import TubeMpcController
+
+    times = 3.0 + (0.35 * np.arange(n_steps + 40)) % (traj.duration - 3.0 - 0.35 * 12)
+    refs = [traj.state(float(t)) for t in times]
+    errs = rng.normal(0, [0.03, 0.02, 0.02], (len(times), 3))
+    sig = np.abs(rng.normal(0.01, 0.003, (len(times), 3)))  # position / heading sigmas of the filter's size
+    for name, online in (("online_w", True), ("fixed_w", False)):
+        d = dataclasses.replace(design, params=dataclasses.replace(design.params, w_online=online))
+        ctrl = TubeMpcController(d, traj.preview)
+        k = itertools.count()
+
+        def step(c: TubeMpcController = ctrl, k: itertools.count[int] = k) -> object:  # type: ignore[type-arg]
+            j = next(k) % len(refs)
+            c.set_localisation_covariance(np.diag(sig[j, :2] ** 2), float(sig[j, 2] ** 2 / 25), float(refs[j].theta))
+            return c.step(errs[j], refs[j], SlipEstimate(0.1, 0.1))
+
+        samples[f"controller.mpc.step.n10.{name}"] = time_calls(step, n_steps)
+
+
 def bench_mpc(quick: bool) -> tuple[Samples, Ratios]:
     """The tube MPC's whole online step (linearisation update from the preview, OSQP QP,
     certificate) at N = 10 and 20, against rebuilding the same QP in cvxpy every step."""
@@ -297,6 +326,7 @@ def bench_mpc(quick: bool) -> tuple[Samples, Ratios]:
             cpu.append((time.thread_time_ns() - c0) / 1e6)
         samples[f"controller.mpc.step.n{n}.thread_cpu"] = cpu
         fallbacks[n] = sum(v for key, v in ctrl.counters.items() if key not in ("osqp", "mismatch_outside_W"))
+    _bench_mpc_online_w(designs[10], traj, rng, n_steps, samples)
     d10 = designs[10]
     v_ref = np.tile([0.6, 0.5], (10, 1))
     errs10 = rng.normal(0, [0.03, 0.02, 0.02], (64, 3))
@@ -311,7 +341,7 @@ def bench_mpc(quick: bool) -> tuple[Samples, Ratios]:
 def bench_slip_filter(quick: bool) -> tuple[Samples, Ratios]:
     """One update of the signed per-track slip filter with a frame's measurements (VO speed,
     compass yaw rate, gyro and radar window means): the localiser's per-frame cost of issue 15."""
-    from fitorobot_nav.core.slip_filter import SlipFilterParams, SlipSourcesParams, SlipTracker
+    from fitorobot_nav.core.estimation.slip_filter import SlipFilterParams, SlipSourcesParams, SlipTracker
 
     rng = np.random.Generator(np.random.PCG64(3))
     tr = SlipTracker(SlipFilterParams(), SlipSourcesParams(), 0.5, 0.15, timed=False)
@@ -344,7 +374,7 @@ class _FusedDrive:
     def period(self, t0: float) -> tuple[list[tuple[float, np.ndarray]], list[tuple[float, float]],
                                          list[tuple[float, float]], Any]:
         """(encoder readings, gyro samples, radar samples, camera measurement) of (t0, t0 + 0.2]."""
-        from fitorobot_nav.core.fused import CameraMeasurement
+        from fitorobot_nav.core.estimation.fused import CameraMeasurement
 
         v, w, dt, n = 0.55, 0.19 * (1 if (self.frame // 50) % 2 == 0 else -1), 0.2, 10
         i_r, i_l = 0.08, 0.12
@@ -401,13 +431,13 @@ def _fused_frames(f: Any, drive: _FusedDrive, frames: int, timed: bool) -> tuple
 
 
 def bench_fused(quick: bool) -> tuple[Samples, Ratios]:
-    """The fused localiser's filter (core/fused.py): one encoder prediction (50 Hz), one window
+    """The fused localiser's filter (core/estimation/fused.py): one encoder prediction (50 Hz), one window
     close with a frame's gyro, compass, radar and VO measurements (5 Hz), and the whole frame
     period (10 predictions, 30 gyro and radar samples, one window), measured on its own pass
     (no per-call timers inside). The frame pair's VO matching is not in it (`vo.frame_pair`:
     vo-vc and fused share it)."""
     from fitorobot_nav.app.launch import load_config
-    from fitorobot_nav.core.fused import FusedFilter
+    from fitorobot_nav.core.estimation.fused import FusedFilter
     from fitorobot_nav.core.vision import VOParams
 
     cfg = load_config().localiser
@@ -468,6 +498,40 @@ def bench_plant(quick: bool) -> tuple[Samples, Ratios]:
         samples[name] = time_calls(functools.partial(p.step, EFFORT), 300 if quick else 3000)
     return samples, {"plant.step_over_kinematic": float(np.median(samples["plant.step"])
                                                         / np.median(samples["plant.kinematic.step"]))}
+
+
+def bench_nav2(quick: bool) -> tuple[Samples, Ratios]:
+    """Nav2's followers (issue 24): one cycle of RPP and of MPPI at 2000 x 56 (with its thread
+    CPU time: the wall time on a loaded machine includes waiting for a core) on the book's
+    circle, beside ``controller.mpc.step.n10`` (provider mpc); and the run's realtime factor
+    with each (the circle, fused localisation, as `fitorobot-nav run --controller rpp|mppi`)."""
+    from fitorobot_nav.app.launch import RunOptions, load_config, load_trajectory, run
+    from fitorobot_nav.core.control.mppi import Mppi
+    from fitorobot_nav.core.control.path_follow import path_from_poses
+    from fitorobot_nav.core.control.rpp import RegulatedPurePursuit
+
+    cfg = load_config()
+    path = path_from_poses(load_trajectory("circle", cfg.robot).pose)
+    pose = np.array([0.3, 0.02, 0.1])
+    samples: Samples = {}
+    r = RegulatedPurePursuit(cfg.robot, cfg.controller_config("rpp").params)  # type: ignore[arg-type]
+    r.set_plan(path)
+    samples["controller.rpp.step"] = time_calls(lambda: r.command(pose, 0.45, 0.15), 500 if quick else 5000)
+    m = Mppi(cfg.robot, cfg.controller_config("mppi").params)  # type: ignore[arg-type]
+    m.set_plan(path)
+    n = 20 if quick else 200
+    samples["controller.mppi.step"] = time_calls(lambda: m.command(pose, 0.45, 0.15), n, warmup=5)
+    cpu = []
+    for _ in range(n):
+        c0 = time.thread_time_ns()
+        m.command(pose, 0.45, 0.15)
+        cpu.append((time.thread_time_ns() - c0) / 1e6)
+    samples["controller.mppi.step.thread_cpu"] = cpu
+    ratios: Ratios = {}
+    for name in ("rpp", "mppi"):
+        res = run(RunOptions(controller=name, duration=10.0 if quick else None))
+        ratios[f"run.realtime_factor.{name}"] = float(res.summary["sim_time_s"]) / float(res.summary["wall_time_s"])
+    return samples, ratios
 
 
 class _PartTimer:
@@ -710,6 +774,7 @@ PROVIDERS: Mapping[str, str] = {
     "sweep": "fitorobot_nav.app.bench:bench_sweep",
     "plant": "fitorobot_nav.app.bench:bench_plant",
     "replay": "fitorobot_nav.app.bench:bench_replay",
+    "nav2": "fitorobot_nav.app.bench:bench_nav2",
     "loop": "fitorobot_nav.app.bench:bench_loop",
 }
 
@@ -724,10 +789,13 @@ def collect(quick: bool = False, only: tuple[str, ...] = ()) -> dict:
     """Every provider's entries and ratios (``only``: those providers, by PROVIDERS name)."""
     entries: dict[str, dict[str, float]] = {}
     ratios: dict[str, float] = {}
-    for name, target in PROVIDERS.items():
-        if only and name not in only:
-            continue
-        mod, attr = target.split(":")
+    chosen = [n for n in PROVIDERS if not only or n in only]
+    t0 = time.perf_counter()
+    for k, name in enumerate(chosen):
+        # progress on stderr: the whole bench takes minutes (--quick about 80 s on 2 cores)
+        print(f"bench: {name} ({k + 1}/{len(chosen)}, {time.perf_counter() - t0:.0f} s so far)",
+              file=sys.stderr, flush=True)
+        mod, attr = PROVIDERS[name].split(":")
         samples, rat = getattr(importlib.import_module(mod), attr)(quick)
         for key, vals in samples.items():
             a = np.asarray(vals)
@@ -754,7 +822,9 @@ def _ratio_text(v: float) -> str:
     return f"{v:.0f}" if abs(v) >= 1000 else f"{v:.3g}"
 
 
-def main(out_dir: Path, quick: bool = False, only: tuple[str, ...] = ()) -> int:
+def main(out_dir: Path, quick: bool = False, only: tuple[str, ...] = (), shown_dir: Path | None = None) -> int:
+    """``shown_dir``: the folder named on the console (the final one, when ``out_dir`` is the
+    output folder's temporary copy)."""
     res = collect(quick, only)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "bench.json").write_text(json.dumps(res, indent=2) + "\n")
@@ -763,5 +833,5 @@ def main(out_dir: Path, quick: bool = False, only: tuple[str, ...] = ()) -> int:
         print(f"  {k:<{w}}  median {e['median_ms']:10.4f} ms   p99 {e['p99_ms']:10.4f} ms   n {e['n']}")
     for k, v in res["ratios"].items():
         print(f"  {k:<{w}}  {_ratio_text(v)}")
-    print(f"  wrote {out_dir / 'bench.json'}")
+    print(f"  wrote {(shown_dir or out_dir) / 'bench.json'}")
     return 0

@@ -8,6 +8,7 @@ heading says so)."""
 
 from __future__ import annotations
 
+import argparse
 import json
 from collections.abc import Iterable
 from pathlib import Path
@@ -17,6 +18,7 @@ import numpy as np
 
 from fitorobot_nav.app.experiments.parallel import run_tasks
 from fitorobot_nav.app.launch import RunOptions, run
+from fitorobot_nav.core.control import registry
 from fitorobot_nav.core.control.registry import controller_names
 
 # Section 4.4.1 / 5.4 (physical robot on gravel): mean +- std of e_x, e_y [m], e_th [deg]
@@ -57,7 +59,22 @@ def one_run(task: tuple[Any, ...]) -> dict[str, Any]:
             "controller_status": r.summary["controller_status"],
             "certificate": r.summary.get("certificate", {}),
             "lyapunov_level_max": r.summary["controller_diagnostics_max"].get("lyapunov_level"),
-            "track_saturated_steps": r.summary["track_saturated_steps"]}
+            "track_saturated_steps": r.summary["track_saturated_steps"],
+            # issue 23: the path-following figures beside the time-parametrised errors (2.9)
+            "navigation": navigation_figures(r.summary)}
+
+
+def navigation_figures(summary: dict[str, Any]) -> dict[str, Any]:
+    """A run's navigation outcome, cross-track / heading errors to the path, time to goal,
+    final errors and track energy (summary["navigation"])."""
+    nav = summary.get("navigation") or {}
+    pa = summary.get("path") or {}
+    return {"outcome": nav.get("outcome"), "time_to_goal_s": nav.get("time_to_goal_s"),
+            "final_position_error_m": nav.get("final_position_error_m"),
+            "final_heading_error_deg": nav.get("final_heading_error_deg"),
+            "track_energy_j": nav.get("track_energy_j"),
+            **{k: pa.get(k) for k in ("mean_abs_cross_track_m", "p95_abs_cross_track_m", "max_abs_cross_track_m",
+                                      "mean_abs_heading_error_deg")}}
 
 
 def run_matrix(controllers: Iterable[str], seeds: Iterable[int], quiet: bool = False,
@@ -89,8 +106,20 @@ def aggregate(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     # the tube certificate: the worst seed's share of steps with the mismatch inside W
                     "mismatch_inside_W_min": min((f for f in (r.get("certificate", {}).get("mismatch_inside_W_fraction")
                                                               for r in rs) if f is not None), default=None),
-                    "params_clipped_steps": int(sum(r.get("certificate", {}).get("params_clipped_steps", 0) for r in rs))})
+                    "params_clipped_steps": int(sum(r.get("certificate", {}).get("params_clipped_steps", 0) for r in rs)),
+                    **_navigation_means(rs)})
     return agg
+
+
+def _navigation_means(rs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Means over seeds of the path-following figures; how many seeds reached the goal."""
+    nav = [r.get("navigation") or {} for r in rs]
+    out: dict[str, Any] = {"goal_reached": sum(n.get("outcome") == "goal_reached" for n in nav)}
+    for k in ("mean_abs_cross_track_m", "p95_abs_cross_track_m", "max_abs_cross_track_m", "mean_abs_heading_error_deg",
+              "time_to_goal_s", "final_position_error_m", "track_energy_j"):
+        vals = [n[k] for n in nav if n.get(k) is not None]
+        out[k] = float(np.mean(vals)) if vals else None
+    return out
 
 
 def markdown(agg: list[dict[str, Any]], seeds: list[int], heading: str, setting: str) -> str:
@@ -123,13 +152,22 @@ def markdown(agg: list[dict[str, Any]], seeds: list[int], heading: str, setting:
     return "\n".join(lines) + "\n"
 
 
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Extra command-line options of ``experiment controllers`` (see cli.py)."""
+    p.add_argument("--controllers", nargs="+", default=None, choices=controller_names(), metavar="NAME",
+                   help="the controllers (default: the book's; Nav2's rpp, mppi and their -tuned variants "
+                        "on request, judged on the path: config/sweeps/nav2.yaml)")
+
+
 def main(out_dir: Path, seed: int = 0, quiet: bool = False, n_seeds: int = 3,
          controllers: Iterable[str] | None = None, with_vision: bool = True, jobs: int | None = None,
          duration: float | None = None, slip_source: str | None = None, config: str | None = None) -> int:
     from fitorobot_nav.reporting.plots import bar_chart
 
     seeds = list(range(seed, seed + n_seeds))
-    ctrls = list(controllers or controller_names())
+    # default: the book's controllers (Nav2's path followers, --controllers rpp mppi, are judged on the
+    # path, not on these tracking errors: config/sweeps/nav2.yaml)
+    ctrls = list(controllers or [n for n in controller_names() if not registry.spec(n).path_follower])
     src = slip_source or "auto"
     if src == "vision" and not with_vision:
         src = "auto"
