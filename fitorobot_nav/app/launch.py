@@ -91,6 +91,9 @@ def navigation_status(nav: Mapping[str, Any], status: str, reasons: list[str]) -
     outcome = nav.get("outcome")
     if outcome in (None, "goal_reached") or status == "failed":
         return status, reasons
+    if outcome == "timed_out" and nav.get("cut_short"):
+        # --duration ended the run before its plan: the goal was not asked for (a partial run)
+        return status, reasons
     why = {"failed_to_make_progress": "the robot did not move {r} m within {a} s (Nav2 FAILED_TO_MAKE_PROGRESS)",
            "timed_out": "the run ended before the goal checker saw the goal reached"}[outcome]
     pc = nav.get("progress_checker", {})
@@ -104,9 +107,14 @@ def navigation_status(nav: Mapping[str, Any], status: str, reasons: list[str]) -
 
 def build_graph(opts: RunOptions, cfg: StackConfig, terrain_override: TerrainParams | None = None,
                 scenario_override: Scenario | None = None,
-                extra_localisers: Mapping[str, LocaliserNodeParams] | None = None) -> GraphPlan:
+                extra_localisers: Mapping[str, LocaliserNodeParams] | None = None,
+                use_sim_time: bool | None = None) -> GraphPlan:
     """The node graph of a run (:func:`make_plan`'s ``graph``): every node's name, kind and
-    parameters; the multi-process form for a multi-process ``opts.transport``."""
+    parameters; the multi-process form (``use_sim_time``, the evaluation's output file) for a
+    multi-process ``opts.transport``, which ``use_sim_time``, if given, must agree with."""
+    if use_sim_time is not None and use_sim_time != (opts.transport != "inproc"):
+        raise ValueError(f"use_sim_time={use_sim_time} on transport {opts.transport!r}: the multi-process "
+                         "transports run on sim time, the in-process one on its own clock")
     return make_plan(opts, cfg, overrides=Overrides(terrain_override, scenario_override,
                                                     dict(extra_localisers or {}))).graph
 
@@ -282,6 +290,9 @@ def _result(plan: RunPlan, res: Mapping[str, Any], table: dict[str, np.ndarray],
     nav = dict(res.get("navigation") or {})
     nav.pop("followed_path", None)  # in the path block's figures, not in summary.json
     nav.update(graph.path_info)
+    # a run whose duration ends before its plan does (--duration shorter than the plan) is
+    # "cut short": its outcome is still timed_out, its status is not changed for it
+    nav["cut_short"] = bool(graph.duration < graph.trajectory.duration)
     status, reasons = navigation_status(nav, status, reasons)
     summary: dict[str, Any] = {
         # "degraded": finished, but not a measurement of the stack (reasons in status_reasons)

@@ -43,7 +43,7 @@ if TYPE_CHECKING:
 
 TOP_KEYS = ("name", "description", "run", "factors", "cells", "seeds", "figures", "compare")
 OPTION_KEYS = ("scenario", "controller", "terrain", "localization", "slip_source", "duration", "initial_error",
-               "profile", "config")
+               "profile", "config", "path")
 # the summary's blocks of figures (task.flatten), for checking `figures` before running
 FIGURE_BLOCKS = ("tracking", "path", "localization", "plant", "slip", "compute", "constraints", "faults", "inputs", "vision",
                  "controller_status", "controller_diagnostics_max", "certificate", "navigation")
@@ -55,7 +55,9 @@ FIGURE_KEYS: dict[str, tuple[str, ...]] = {
     "localization": ("final_position_error_m", "mean_abs_heading_error_deg", "mean_position_error_m",
                      "nees_heading_inside_95_pct", "nees_heading_mean", "nees_position_inside_95_pct",
                      "nees_position_mean", "nees_samples", "nees_skipped", "position_error_within_2sigma_pct",
-                     "relative_error_pct"),
+                     "relative_error_pct", "nees_heading_anees_inside", "nees_heading_median",
+                     "nees_heading_one_sided_95_pct", "nees_position_anees_inside", "nees_position_median",
+                     "nees_position_one_sided_95_pct"),
     "plant": ("cameras_rendered", "max_abs_sideslip_deg", "mean_abs_lateral_velocity_mps"),
     "slip": ("estimated_mean_pct", "held_messages", "invalid_messages", "mae_left_pp", "mae_right_pp", "messages",
              "sign_ok_left", "sign_ok_right", "true_mean_left_pct", "true_mean_right_pct"),
@@ -66,7 +68,8 @@ FIGURE_KEYS: dict[str, tuple[str, ...]] = {
     "vision": ("flagged_frames", "frames", "lost_frames", "outliers", "rejected_by_reason.*"),
     "certificate": ("controller_steps", "mismatch_checked_steps", "mismatch_inside_W_fraction",
                     "mismatch_inside_W_steps", "mismatch_outside_W_steps", "params_clipped_steps",
-                    "range_checked_steps", "slip_clipped_steps", "speed_clipped_steps"),
+                    "range_checked_steps", "slip_clipped_steps", "speed_clipped_steps", "W_coverage_level",
+                    "localisation_part", "worst_exceedance"),
 }
 FIGURE_SCALARS = ("distance_m", "reference_length_m", "sim_time_s", "wall_time_s", "track_saturated_steps")
 DEFAULT_FIGURES = ("tracking.mean_abs_ex_m", "tracking.mean_abs_ey_m", "tracking.mean_abs_eth_deg",
@@ -174,6 +177,17 @@ def _check_option(err: _Err, path: str, key: str, value: Any, spec_dir: Path) ->
     elif key == "config":
         if value is not None and (not isinstance(value, str) or not (spec_dir / value).is_file()):
             raise err(path, value, f"must name a YAML overlay file (relative to {spec_dir}), or null")
+    elif key == "path":  # waypoints (docs/planning.md), relative to the spec's folder; checked like run --path
+        from fitorobot_nav.app.paths import load_waypoints, split_bag_spec
+
+        if value is not None:
+            if not isinstance(value, str):
+                raise err(path, value, "must name a path file (YAML, CSV or BAG.mcap:TOPIC), or null")
+            f, topic = split_bag_spec(value)
+            try:
+                load_waypoints(str(spec_dir / f) + (f":{topic}" if topic else ""))
+            except ConfigError as exc:
+                raise err(path, value, str(exc)) from None
 
 
 def _dotted(err: _Err, path: str, key: str) -> tuple[str, tuple[str, ...]]:
@@ -436,7 +450,7 @@ def _build_cell(idx: int, values: tuple[tuple[str, Any], ...], every: Mapping[st
     ter = load_terrain(opts.terrain)
     if terrain:
         ter = from_mapping(type(ter), terrain, where="terrain", base=ter)
-    scenario = load_scenario(opts.scenario)
+    scenario = load_scenario(opts.scenario, opts.path or None)
     duration = _run_duration(opts, scenario, cfg, plans)
     digest = _cell_digest(opts, cfg, ter, scenario, duration)
     return Cell(index=idx, values=values, options=options, profile=profile, overlay=overlay, terrain=terrain,
@@ -480,6 +494,13 @@ def _split_settings(every: Mapping[str, Any], spec_dir: Path, file_overlays: dic
         options["initial_error"] = (float(ex), float(ey), math.radians(eth))
     if options.get("duration") is not None:
         options["duration"] = float(options["duration"])
+    if options.get("path"):
+        from fitorobot_nav.app.paths import split_bag_spec
+
+        f, topic = split_bag_spec(options["path"])
+        options["path"] = str((spec_dir / f).resolve()) + (f":{topic}" if topic else "")
+    elif "path" in options:
+        options["path"] = ""
     return options, overlay, terrain
 
 
@@ -488,7 +509,7 @@ def _run_duration(opts: RunOptions, scenario: Scenario, cfg: StackConfig, plans:
     from fitorobot_nav.app.config_checks import check_duration
     from fitorobot_nav.core.path_planner import plan_trajectory as plan
 
-    pkey = (opts.scenario, cfg.robot.b, cfg.planner.grid_dt)
+    pkey = (opts.scenario, opts.path, cfg.robot.b, cfg.planner.grid_dt)
     if pkey not in plans:  # what build_graph will plan, once per path
         try:
             plans[pkey] = plan(scenario, cfg.robot.b, cfg.planner.grid_dt).duration
