@@ -738,7 +738,7 @@ def bench_loop(quick: bool) -> tuple[Samples, Ratios]:
     for part, c in calls.items():
         ratios[f"loop.calls_per_sim_s.{part}"] = c / sim
     # messages delivered to subscriptions (each one went through the bus once per subscriber)
-    ratios["loop.calls_per_sim_s.messages"] = sum(c for part, c in calls.items() if ": /" in part) / sim
+    ratios["loop.calls_per_sim_s.messages"] = sum(c for part, c in calls.items() if ".on." in part) / sim
     return samples, ratios
 
 
