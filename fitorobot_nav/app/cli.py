@@ -618,7 +618,7 @@ def _add_bench(sub: Any, fmt: type[argparse.HelpFormatter]) -> None:
     b.add_argument("--quick", action="store_true", help="fewer repetitions (smoke test)")
     b.add_argument("--only", nargs="+", metavar="PROVIDER", default=None,
                    help="run only these providers (transport linear lmi mpc slip vo fused run cli experiment "
-                        "sweep plant replay loop); default: all")
+                        "sweep plant replay nav2 loop); default: all")
     b.set_defaults(func=cmd_bench)
 
 
