@@ -26,6 +26,9 @@ planner:
   ros__parameters:
     rate_hz: 20.0
     grid_dt: 0.01
+    # 0.05 m: a Nav2 planner's path on the 0.05 m costmap, what MPPI's pose offsets (PathAlign 20,
+    # PathFollow 6, PathAngle 4) are set for; at 0.1 m MPPI cuts the circle by 0.13 m (docs/nav2.md)
+    path_spacing_m: 0.05
 controller:
   ros__parameters:
     period_s: 0.35  # Ts of the book
