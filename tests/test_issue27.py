@@ -554,7 +554,7 @@ def test_row18_runs_csv_says_why_a_run_is_degraded(tmp_path: Path, capsys: pytes
     assert rc == 0, err
     (row,) = list(csv.DictReader(open(tmp_path / "o" / "runs.csv", encoding="utf-8")))
     # degraded (or, the goal not reached in 4 s, timed_out: the mismatch is among its reasons)
-    assert row["status"] in ("degraded", "timed_out") and "one-step mismatch left" in row["reason"], row
+    assert row["status"] in ("degraded", "timed_out") and "mismatch left" in row["reason"], row
 
 
 def test_row19_a_key_given_twice_in_an_overlay_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str],

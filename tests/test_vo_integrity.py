@@ -183,8 +183,8 @@ def test_vo_speed_cli_writes_one_row_per_cell(tmp_path):
     assert (out / "vo_speed.png").stat().st_size > 0 and "oracle" in (out / "results.md").read_text()
     with pytest.raises(SystemExit):
         main(["experiment", "vo-speed", "--terrain", "moon"])
-    with pytest.raises(SystemExit):
-        main(["experiment", "localization", "--speeds", "1.0"])  # an option it does not declare
+    # an option it does not declare: a user error, exit 2 with the message (issue 27, row 21)
+    assert main(["experiment", "localization", "--speeds", "1.0"]) == 2
 
 
 def test_motion_template_size_follows_the_predicted_shift():
