@@ -28,7 +28,6 @@ from fitorobot_nav.core.control.base import (
     ControlOutput,
     ReferenceState,
     SlipEstimate,
-    saturate_tracks,
 )
 from fitorobot_nav.core.control.path_follow import (
     FloatArray,
@@ -37,9 +36,10 @@ from fitorobot_nav.core.control.path_follow import (
     first_after_integrated_distance,
     goal_armed,
     not_a_path_step,
+    section_params,
+    twist_output,
 )
-from fitorobot_nav.core.models import RobotParams, track_speeds
-from fitorobot_nav.params import from_mapping
+from fitorobot_nav.core.models import RobotParams
 
 F32 = NDArray[np.float32]
 IntArray = NDArray[np.intp]
@@ -426,23 +426,15 @@ class Mppi:
             self._goal_reached = True
             return ControlOutput(0.0, 0.0, status="goal_reached", diagnostics={"goal_reached": 1.0})
         vc, wc, diag = self.command(pose, v, omega)
-        vr, vl = track_speeds(vc, wc, self.robot.b)
-        vr_s, vl_s, sat = saturate_tracks(vr, vl, self.robot.v_max)
-        return ControlOutput(vr_s, vl_s, saturated=sat, diagnostics={**diag, "goal_reached": 0.0})
-
-
-def _params(ctx: ControllerContext, section: str) -> MppiParams:
-    cfg = ctx.options.get("config")
-    params = getattr(cfg, "params", None)
-    return params if isinstance(params, MppiParams) else from_mapping(MppiParams, {}, section)
+        return twist_output(self.robot, vc, wc, "ok", diag)
 
 
 def make_mppi(ctx: ControllerContext) -> Mppi:
-    return Mppi(ctx.robot, _params(ctx, "mppi_controller"), name="mppi")
+    return Mppi(ctx.robot, section_params(ctx, MppiParams, "mppi_controller"), name="mppi")
 
 
 def make_mppi_tuned(ctx: ControllerContext) -> Mppi:
-    return Mppi(ctx.robot, _params(ctx, "mppi_tuned_controller"), name="mppi-tuned")
+    return Mppi(ctx.robot, section_params(ctx, MppiParams, "mppi_tuned_controller"), name="mppi-tuned")
 
 
 __all__ = [

@@ -14,12 +14,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
-from fitorobot_nav.core.control.base import ControlOutput, ReferenceState, SlipEstimate
+from fitorobot_nav.core.control.base import (
+    ControllerContext,
+    ControlOutput,
+    ReferenceState,
+    SlipEstimate,
+    saturate_tracks,
+)
+from fitorobot_nav.core.models import RobotParams, track_speeds
+from fitorobot_nav.params import from_mapping
 
 FloatArray = NDArray[np.float64]
 
@@ -128,6 +136,22 @@ def to_base_frame(points: FloatArray, pose: FloatArray) -> FloatArray:
     dx, dy = points[:, 0] - pose[0], points[:, 1] - pose[1]
     yaw = np.arctan2(np.sin(points[:, 2] - pose[2]), np.cos(points[:, 2] - pose[2]))
     return np.column_stack([c * dx + s * dy, -s * dx + c * dy, yaw])
+
+
+P = TypeVar("P")
+
+
+def section_params(ctx: ControllerContext, cls: type[P], section: str) -> P:
+    """A follower's parameters: the resolved configuration's, else the section's defaults."""
+    params = getattr(ctx.options.get("config"), "params", None)
+    return params if isinstance(params, cls) else from_mapping(cls, {}, section)
+
+
+def twist_output(robot: RobotParams, v: float, omega: float, status: str, diagnostics: dict[str, float]) -> ControlOutput:
+    """A follower's (v, omega) as saturated track set-points (2.8), goal not yet reached."""
+    vr, vl = track_speeds(v, omega, robot.b)
+    vr_s, vl_s, sat = saturate_tracks(vr, vl, robot.v_max)
+    return ControlOutput(vr_s, vl_s, saturated=sat, status=status, diagnostics={**diagnostics, "goal_reached": 0.0})
 
 
 def not_a_path_step(name: str) -> ControlOutput:

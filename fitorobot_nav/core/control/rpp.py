@@ -26,7 +26,6 @@ from fitorobot_nav.core.control.base import (
     ControlOutput,
     ReferenceState,
     SlipEstimate,
-    saturate_tracks,
 )
 from fitorobot_nav.core.control.path_follow import (
     FloatArray,
@@ -35,10 +34,11 @@ from fitorobot_nav.core.control.path_follow import (
     first_after_integrated_distance,
     goal_armed,
     not_a_path_step,
+    section_params,
     to_base_frame,
+    twist_output,
 )
-from fitorobot_nav.core.models import RobotParams, track_speeds
-from fitorobot_nav.params import from_mapping
+from fitorobot_nav.core.models import RobotParams
 
 
 @dataclass(frozen=True)
@@ -217,23 +217,15 @@ class RegulatedPurePursuit:
             self._goal_reached = True
             return ControlOutput(0.0, 0.0, status="goal_reached", diagnostics={"goal_reached": 1.0})
         vc, wc, status, diag = self.command(np.asarray(pose, dtype=float), v, omega)
-        vr, vl = track_speeds(vc, wc, self.robot.b)
-        vr_s, vl_s, sat = saturate_tracks(vr, vl, self.robot.v_max)
-        return ControlOutput(vr_s, vl_s, saturated=sat, status=status, diagnostics={**diag, "goal_reached": 0.0})
-
-
-def _params(ctx: ControllerContext, section: str) -> RppParams:
-    cfg = ctx.options.get("config")
-    params = getattr(cfg, "params", None)
-    return params if isinstance(params, RppParams) else from_mapping(RppParams, {}, section)
+        return twist_output(self.robot, vc, wc, status, diag)
 
 
 def make_rpp(ctx: ControllerContext) -> RegulatedPurePursuit:
-    return RegulatedPurePursuit(ctx.robot, _params(ctx, "rpp_controller"), name="rpp")
+    return RegulatedPurePursuit(ctx.robot, section_params(ctx, RppParams, "rpp_controller"), name="rpp")
 
 
 def make_rpp_tuned(ctx: ControllerContext) -> RegulatedPurePursuit:
-    return RegulatedPurePursuit(ctx.robot, _params(ctx, "rpp_tuned_controller"), name="rpp-tuned")
+    return RegulatedPurePursuit(ctx.robot, section_params(ctx, RppParams, "rpp_tuned_controller"), name="rpp-tuned")
 
 
 __all__ = [
