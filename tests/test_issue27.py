@@ -262,6 +262,12 @@ def test_rows5_9_10_sigterm_and_ctrl_c_brake_first_and_keep_every_output(sig: st
             os.kill(pid, signal.SIGCONT)
             time.sleep(2.0)
         else:
+            # the view's readers are matched before t = 0 (the launcher waits for it: on a
+            # loaded CI machine the first seconds of /odom once reached nobody)
+            assert client is not None
+            limit = time.monotonic() + 30.0
+            while not client.got["/odom"] and time.monotonic() < limit:
+                time.sleep(0.05)
             time.sleep(4.0)
         launch.proc.send_signal(getattr(signal, sig))
         rc = launch.finish()

@@ -45,6 +45,7 @@ from fitorobot_nav.runtime.supervision import (
 
 CLOCK_STEP_S = 0.01
 READY_TIMEOUT_S = 180.0
+MATCH_TIMEOUT_S = 10.0  # the recorder's and the live view's readers matched to the graph's writers
 STOP_TIMEOUT_S = 15.0
 #: after a failure the clock runs for the track loops' command timeout plus this [sim s]
 DRAIN_AFTER_TIMEOUT_S = 1.0
@@ -414,6 +415,14 @@ class Launch:
             self.recorder = _start_recorder(self.bus, self.record, self.run_info, self.say, lambda: self.t_ns)
         for hook in self.bus_hooks:  # e.g. the Foxglove view, on the discovered graph
             _call_hook(hook, self.bus, lambda: self.t_ns)
+        wait_matched = getattr(self.bus, "wait_matched", None)
+        if callable(wait_matched) and (self.recorder is not None or self.bus_hooks):
+            # their readers were made after the settle: matched to every writer before t = 0,
+            # or a loaded machine's first seconds of /odom reach neither the bag nor the view
+            short = wait_matched(("recorder", "foxglove_bridge"), MATCH_TIMEOUT_S)
+            if short:
+                self.say(f"[launcher] warning: after {MATCH_TIMEOUT_S:g} s the recorder / live view had not matched "
+                         f"every writer of {', '.join(short)}; their first messages may be missing")
         return True
 
     def run(self) -> None:

@@ -30,7 +30,7 @@ import os
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from typing import Any
 
 from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsPublication
@@ -371,6 +371,23 @@ class DdsTransport:
         QoS: what rosbag2 writes one ``offered_qos_profiles`` entry for."""
         self.topics()
         return sorted(self._writers.values(), key=lambda i: i.name)
+
+    def wait_matched(self, nodes: Collection[str], timeout_s: float) -> list[str]:
+        """Wait until each subscription of ``nodes`` has matched every writer the domain has
+        for its topic (a reader made after discovery settled, e.g. the recorder's or the
+        Foxglove bridge's, still has to be announced to each writer: on a loaded machine that
+        took seconds, and the writers' first messages went to nobody). Returns the topics
+        still short of writers at the timeout (QoS-incompatible writers never match)."""
+        limit = time.monotonic() + timeout_s
+        while True:
+            writers: dict[str, int] = {}
+            for info in self.publications():
+                writers[info.name] = writers.get(info.name, 0) + 1
+            short = sorted({s.topic for s in self._subs if getattr(s, "node", None) in nodes and s.reader is not None
+                            and len(s.reader.get_matched_publications()) < writers.get(s.topic, 0)})
+            if not short or time.monotonic() >= limit:
+                return short
+            time.sleep(0.02)
 
     def message_type(self, ros_type: str) -> type:
         return get_type(ros_type)
