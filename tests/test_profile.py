@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from fitorobot_nav.app.launch import PROFILE_ENV, load_config, profile_names
+from fitorobot_nav.app.launch import load_config, profile_names
 from fitorobot_nav.params import ConfigError
 
 
@@ -38,8 +38,57 @@ def test_config_file_overrides_the_profile_and_unknown_profiles_are_errors(tmp_p
     assert c.localiser.vo.position_heading == "midpoint" and c.localiser.vo.pan_keyframe_px == 0.0
     with pytest.raises(ConfigError, match="--profile 'nope'.*book"):
         load_config(profile="nope")
-    monkeypatch.setenv(PROFILE_ENV, "book")  # how `experiment --profile` reaches every run
-    assert load_config().localiser.vo.position_heading == "book"
+    # the profile is a value handed down, never read from the environment (the old hand-over)
+    monkeypatch.setenv("FITOROBOT_NAV_PROFILE", "book")
+    assert load_config().localiser.vo.position_heading == "exact" and load_config().profile is None
+
+
+def test_experiment_profile_is_handed_to_the_experiment(tmp_path, monkeypatch, capsys):
+    """``experiment NAME --profile P`` hands P to the experiment's ``main`` as an argument (its
+    tasks carry it into the workers); the environment is left alone; an unknown name, or an
+    experiment that takes no profile, is refused with exit 2."""
+    import inspect
+    import os
+
+    from fitorobot_nav.app import cli
+
+    got: dict[str, object] = {}
+
+    def fake(out_dir, seed=0, quiet=False, jobs=None, profile=None):
+        got.update(profile=profile, env=os.environ.get("FITOROBOT_NAV_PROFILE"))
+        return 0
+
+    monkeypatch.delenv("FITOROBOT_NAV_PROFILE", raising=False)
+    monkeypatch.setattr(cli, "_load", lambda target: fake)
+    assert cli.main(["experiment", "lmi-corners", "--quiet", "--profile", "book", "--out", str(tmp_path / "a")]) == 0
+    assert got == {"profile": "book", "env": None}
+    assert cli.main(["experiment", "lmi-corners", "--quiet", "--out", str(tmp_path / "b")]) == 0
+    assert got["profile"] is None
+    assert cli.main(["experiment", "lmi-corners", "--profile", "nope", "--out", str(tmp_path / "c")]) == 2
+    assert "--profile 'nope' is not one of: book" in capsys.readouterr().err
+    monkeypatch.setattr(cli, "_load", lambda target: lambda out_dir, seed=0, quiet=False: 0)
+    assert cli.main(["experiment", "lmi-corners", "--profile", "book", "--out", str(tmp_path / "d")]) == 2
+    assert "experiment lmi-corners has no --profile" in capsys.readouterr().err
+    # every registered experiment takes the profile, so `--profile` works on each as before
+    for name, target in cli.EXPERIMENTS.items():
+        mod, attr = target.split(":")
+        assert "profile" in inspect.signature(getattr(__import__(mod, fromlist=[attr]), attr)).parameters, name
+
+
+def test_experiment_tasks_carry_the_profile_into_spawned_workers(monkeypatch):
+    """A worker process loads the profile its task names, whatever the environment says."""
+    from fitorobot_nav.app.experiments.controllers import matrix_tasks
+    from fitorobot_nav.app.experiments.parallel import run_tasks
+
+    monkeypatch.setenv("FITOROBOT_NAV_PROFILE", "book")  # inherited by the workers: must not matter
+    assert {t[-1] for t in matrix_tasks(["fl"], [0], profile="book")} == {"book"}
+    assert {t[-1] for t in matrix_tasks(["fl"], [0])} == {None}
+    got = run_tasks(_heading_of, [None, "book"], jobs=2, quiet=True)
+    assert got == ["exact", "book"]
+
+
+def _heading_of(profile):
+    return load_config(None, profile).localiser.vo.position_heading
 
 
 def test_lmi_controller_uses_the_selected_weights():

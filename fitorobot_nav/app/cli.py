@@ -312,13 +312,17 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise ConfigError(f"--jobs {args.jobs} must be >= 1")
     if args.profile is not None:
-        from fitorobot_nav.app.launch import PROFILE_ENV, resolve_profile
+        from fitorobot_nav.app.launch import resolve_profile
 
         resolve_profile(args.profile)  # an unknown name stops here (exit 2)
-        # every load_config of the experiment, in this process and its workers, overlays it
-        os.environ[PROFILE_ENV] = args.profile
     fn = _load(EXPERIMENTS[args.name])
     kwargs: dict[str, object] = dict(_experiment_arguments(args.name, getattr(args, "extra", [])))
+    if args.profile is not None:
+        if "profile" not in inspect.signature(fn).parameters:
+            raise ConfigError(f"experiment {args.name} has no --profile")
+        # a value handed down: every configuration the experiment loads, in this process and in
+        # its workers (each task carries it), overlays it
+        kwargs["profile"] = args.profile
     if "jobs" in inspect.signature(fn).parameters:
         kwargs["jobs"] = args.jobs
     if getattr(args, "bag", None) is not None:

@@ -1,8 +1,8 @@
 """The stack's configuration: config/default.yaml, a profile (config/profiles/NAME.yaml)
 and the user's overlay merged, every key validated (:func:`load_config`), and the named
 terrains and scenarios. The profile is an argument (``--profile``), carried by the run
-plan (:mod:`fitorobot_nav.app.plan`); only ``experiment --profile`` still hands it to its
-runs through the environment (:data:`PROFILE_ENV`).
+plan (:mod:`fitorobot_nav.app.plan`), an experiment's tasks and a sweep's jobs: never
+through the environment.
 """
 
 from __future__ import annotations
@@ -119,15 +119,11 @@ def profile_names() -> tuple[str, ...]:
     return tuple(sorted(f.stem for f in d.glob("*.yaml"))) if d.is_dir() else ()
 
 
-#: how ``experiment --profile`` reaches the runs of an experiment and its worker processes
-#: (the ``run`` and ``launch`` commands carry the profile in their run plan instead)
-PROFILE_ENV = "FITOROBOT_NAV_PROFILE"
-
-
 def resolve_profile(profile: str | None) -> str | None:
-    """``profile``, else the ``FITOROBOT_NAV_PROFILE`` environment variable (set by
-    ``experiment --profile`` only); checked against :func:`profile_names`."""
-    name = profile if profile is not None else (os.environ.get(PROFILE_ENV) or None)
+    """``profile`` checked against :func:`profile_names` (None: the stack's defaults). The
+    profile travels as a value (the run options, the run plan, an experiment's and a sweep's
+    tasks, into worker processes), never through the environment."""
+    name = profile
     if name is not None and name not in profile_names():
         raise ConfigError(f"--profile {name!r} is not one of: {', '.join(profile_names()) or '(none)'} "
                           f"(files in {config_dir() / 'profiles'})")

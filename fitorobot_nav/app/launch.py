@@ -20,7 +20,6 @@ import numpy as np
 
 from fitorobot_nav.app.config import (
     NODE_PARAMS,
-    PROFILE_ENV,
     SCENARIOS,
     TERRAINS,
     StackConfig,
@@ -55,7 +54,7 @@ from fitorobot_nav.reporting.health import run_status
 from fitorobot_nav.runtime.api import make_transport
 
 __all__ = [
-    "NODE_PARAMS", "PROFILE_ENV", "SCENARIOS", "TERRAINS", "GraphPlan", "LaunchSettings", "NodeSpec", "Overrides", "RunFailed",
+    "NODE_PARAMS", "SCENARIOS", "TERRAINS", "GraphPlan", "LaunchSettings", "NodeSpec", "Overrides", "RunFailed",
     "RunOptions", "RunPlan", "RunResult", "StackConfig", "build_controller", "build_graph", "cache_dir",
     "config_dir", "deep_merge", "execute", "load_config", "load_scenario", "load_terrain", "load_trajectory",
     "make_plan", "parameter_sections", "profile_names", "resolve_profile", "run", "run_processes",

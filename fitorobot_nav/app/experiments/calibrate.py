@@ -34,13 +34,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="calibration", choices=SCENARIOS, help="the drive (default: calibration, a figure of eight)")
 
 
-def calibrate(terrain: str, scenario: str = "calibration", seed: int = 0, config: str | None = None) -> dict[str, Any]:
+def calibrate(terrain: str, scenario: str = "calibration", seed: int = 0, config: str | None = None,
+              profile: str | None = None) -> dict[str, Any]:
     from fitorobot_nav.app.launch import RunOptions, load_config, run
     from fitorobot_nav.params import ConfigError
 
-    cfg = load_config(config)
+    cfg = load_config(config, profile)
     nodes: dict[str, Any] = {}
-    opts = RunOptions(scenario=scenario, terrain=terrain, localization="vo-vc", seed=seed, config=config)
+    opts = RunOptions(scenario=scenario, terrain=terrain, localization="vo-vc", seed=seed, config=config,
+                      profile=profile)
     res = run(opts, cfg, nodes_out=nodes)
     tracker = getattr(nodes.get("localiser"), "tracker", None)
     if tracker is None:
@@ -60,8 +62,8 @@ def calibrate(terrain: str, scenario: str = "calibration", seed: int = 0, config
 
 
 def main(out_dir: Path, seed: int = 0, quiet: bool = False, terrain: str = "gravel", scenario: str = "calibration",
-         config: str | None = None) -> int:
-    r = calibrate(terrain, scenario, seed, config)
+         config: str | None = None, profile: str | None = None) -> int:
+    r = calibrate(terrain, scenario, seed, config, profile)
     overlay = {"localiser": {"ros__parameters": {
         "slip_model": r["slip_model"],
         # the camera's scale as the radar saw it; its std is at least 0.2 % (sinkage differs by soil)

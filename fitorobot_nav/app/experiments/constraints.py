@@ -41,10 +41,10 @@ MPC_OVERRIDES = {"v_ref_range": (0.45, 0.62), "slip_range": (0.0, 0.15), "nomina
 LMI_OVERRIDES = {"gamma_box": "trajectory", "slip_range": (0.0, 0.15), "lyapunov": "common"}
 
 
-def constrained_config() -> Any:
+def constrained_config(profile: str | None = None) -> Any:
     from fitorobot_nav.app.launch import load_config
 
-    cfg = load_config()
+    cfg = load_config(None, profile)
     robot = dataclasses.replace(cfg.robot, v_max=V_MAX)
     ctrls = dict(cfg.controllers)
     mpc = ctrls["mpc_controller"]
@@ -104,12 +104,13 @@ def _markdown(rows: list[dict[str, Any]], ctrls: tuple[str, ...], seed: int) -> 
     return "\n".join(lines) + "\n"
 
 
-def main(out_dir: Path, seed: int = 0, quiet: bool = False, controllers: tuple[str, ...] | None = None) -> int:
+def main(out_dir: Path, seed: int = 0, quiet: bool = False, controllers: tuple[str, ...] | None = None,
+         profile: str | None = None) -> int:
     from tqdm import tqdm
 
     from fitorobot_nav.app.launch import RunOptions, run
 
-    cfg = constrained_config()
+    cfg = constrained_config(profile)
     ctrls = tuple(controllers or controller_names())
     p_mat = _terminal_p(cfg)
     starts = [(sx * PSI[0], sy * PSI[1], st * math.radians(PSI[2])) for sx, sy, st in itertools.product((-1, 1), repeat=3)]

@@ -40,17 +40,18 @@ TERRAINS = ("gravel", "sand")
 
 def matrix_tasks(controllers: Iterable[str], seeds: Iterable[int], localization: str = "ground-truth",
                  terrains: tuple[str, ...] = TERRAINS, duration: float | None = None, slip_source: str = "auto",
-                 config: str | None = None) -> list[tuple[Any, ...]]:
-    """One task per run: (scenario, controller, terrain, seed, localization, duration, slip_source, config)."""
-    return [(sc, c, te, s, localization, duration, slip_source, config)
+                 config: str | None = None, profile: str | None = None) -> list[tuple[Any, ...]]:
+    """One task per run: (scenario, controller, terrain, seed, localization, duration, slip_source, config,
+    profile)."""
+    return [(sc, c, te, s, localization, duration, slip_source, config, profile)
             for sc in SCENARIOS for te in terrains for c in controllers for s in seeds]
 
 
 def one_run(task: tuple[Any, ...]) -> dict[str, Any]:
     """One run of the matrix (top-level: runs in a worker process)."""
-    sc, c, te, s, localization, duration, slip_source, config = task
+    sc, c, te, s, localization, duration, slip_source, config, profile = task
     r = run(RunOptions(scenario=sc, controller=c, terrain=te, seed=s, localization=localization, duration=duration,
-                       slip_source=slip_source, config=config))
+                       slip_source=slip_source, config=config, profile=profile))
     cols = [r.table[k] for k in ("x_est", "y_est", "th_est", "v_r_cmd", "v_l_cmd", "e_x", "e_y", "e_th")]
     return {"scenario": sc, "controller": c, "terrain": te, "seed": s, "localization": localization,
             "plant": r.summary["plant"], "nan_samples": int(sum(int(np.sum(~np.isfinite(x))) for x in cols)),
@@ -80,8 +81,8 @@ def navigation_figures(summary: dict[str, Any]) -> dict[str, Any]:
 def run_matrix(controllers: Iterable[str], seeds: Iterable[int], quiet: bool = False,
                localization: str = "ground-truth", terrains: tuple[str, ...] = TERRAINS,
                jobs: int | None = 1, duration: float | None = None, slip_source: str = "auto",
-               config: str | None = None) -> list[dict[str, Any]]:
-    tasks = matrix_tasks(controllers, seeds, localization, terrains, duration, slip_source, config)
+               config: str | None = None, profile: str | None = None) -> list[dict[str, Any]]:
+    tasks = matrix_tasks(controllers, seeds, localization, terrains, duration, slip_source, config, profile)
     return run_tasks(one_run, tasks, jobs=jobs, desc=f"controllers ({localization})", quiet=quiet)
 
 
@@ -161,7 +162,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(out_dir: Path, seed: int = 0, quiet: bool = False, n_seeds: int = 3,
          controllers: Iterable[str] | None = None, with_vision: bool = True, jobs: int | None = None,
-         duration: float | None = None, slip_source: str | None = None, config: str | None = None) -> int:
+         duration: float | None = None, slip_source: str | None = None, config: str | None = None,
+         profile: str | None = None) -> int:
     from fitorobot_nav.reporting.plots import bar_chart
 
     seeds = list(range(seed, seed + n_seeds))
@@ -175,9 +177,9 @@ def main(out_dir: Path, seed: int = 0, quiet: bool = False, n_seeds: int = 3,
     # the book's conditions: VO+VC localisation and its slip estimate (auto: vision)
     loc = "vo-vc" if with_vision else "ground-truth"
     gt_src = "auto" if src == "vision" else src  # ground truth has no cameras: radar
-    tasks = matrix_tasks(ctrls, seeds, loc, duration=duration, slip_source=src, config=config)
+    tasks = matrix_tasks(ctrls, seeds, loc, duration=duration, slip_source=src, config=config, profile=profile)
     tasks_gt = matrix_tasks(ctrls, seeds, "ground-truth", duration=duration, slip_source=gt_src,
-                            config=config) if with_vision else []
+                            config=config, profile=profile) if with_vision else []
     every = run_tasks(one_run, tasks + tasks_gt, jobs=jobs, desc="controllers", quiet=quiet)  # one progress bar
     runs, runs_gt = every[:len(tasks)], every[len(tasks):]
     agg = aggregate(runs)
@@ -189,7 +191,7 @@ def main(out_dir: Path, seed: int = 0, quiet: bool = False, n_seeds: int = 3,
     model = runs[0]["plant"]["model"] if runs else ""
     from fitorobot_nav.app.launch import load_config
 
-    book_slip = load_config(config).localiser.slip_sources.estimator == "book"
+    book_slip = load_config(config, profile).localiser.slip_sources.estimator == "book"
     vis_slip = ("vision against encoders, (2.1) clipped to [0, 1)" if book_slip else
                 "the signed per-track slip filter: VO and compass against the encoders, with the gyro and the radar")
     radar_slip = ("the Doppler radar and the encoders (2.1)" if book_slip else

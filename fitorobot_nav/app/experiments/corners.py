@@ -34,9 +34,9 @@ def _lmi_params(cfg: Any) -> LmiDesignParams:
 
 
 def corner_run(task: tuple[Any, ...]) -> dict[str, Any]:
-    """One start (top-level: runs in a worker process): (controller, initial error, seed)."""
-    c, e0, seed = task
-    cfg = load_config()
+    """One start (top-level: runs in a worker process): (controller, initial error, seed, profile)."""
+    c, e0, seed, profile = task
+    cfg = load_config(None, profile)
     params = _lmi_params(cfg)
     e_box = (params.e_max[0], params.e_max[1], params.e_theta_max_deg)
     r = run(RunOptions(scenario="circle", controller=c, terrain="sand", seed=seed, initial_error=e0,
@@ -54,12 +54,12 @@ def corner_run(task: tuple[Any, ...]) -> dict[str, Any]:
 
 
 def main(out_dir: Path, seed: int = 0, quiet: bool = False, controllers: tuple[str, ...] = ("mpc", "lmi", "fl", "oc"),
-         jobs: int | None = None) -> int:
+         jobs: int | None = None, profile: str | None = None) -> int:
     from fitorobot_nav.app.experiments.parallel import run_tasks
 
-    params = _lmi_params(load_config())
+    params = _lmi_params(load_config(None, profile))
     e_box = (params.e_max[0], params.e_max[1], params.e_theta_max_deg)
-    tasks = [(c, e0, seed) for e0 in corners(params) for c in controllers]
+    tasks = [(c, e0, seed, profile) for e0 in corners(params) for c in controllers]
     rows: list[dict[str, Any]] = run_tasks(corner_run, tasks, jobs=jobs, desc="corners", quiet=quiet)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "results.json").write_text(json.dumps({"scenario": "circle", "terrain": "sand", "seed": seed,

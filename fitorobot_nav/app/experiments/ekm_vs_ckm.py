@@ -199,19 +199,20 @@ def _markdown(results: dict[str, Any], model: str, label: str) -> list[str]:
     return lines
 
 
-def drive_task(task: tuple[str, int, str | None, str]) -> dict[str, Any]:
-    """One open-loop drive (top-level: runs in a worker process): (terrain, seed, config, slip source)."""
+def drive_task(task: tuple[str, int, str | None, str, str | None]) -> dict[str, Any]:
+    """One open-loop drive (top-level: runs in a worker process): (terrain, seed, config, slip
+    source, profile)."""
     from fitorobot_nav.app.launch import load_config, load_terrain
 
-    terrain, s, config, slip_source = task
-    cfg = load_config(config)
+    terrain, s, config, slip_source, profile = task
+    cfg = load_config(config, profile)
     return drive(load_terrain(terrain), s, cfg.robot, plant_params=cfg.plant.plant, model=cfg.plant.model,
                  vehicle=cfg.plant.vehicle, radar_params=cfg.plant.radar, slip_source=slip_source,
                  pi_rate_hz=cfg.track_loops.rate_hz, slip_model=cfg.localiser.slip_model)
 
 
 def main(out_dir: Path, seed: int = 0, quiet: bool = False, n_seeds: int = 5, jobs: int | None = None,
-         slip_source: str = "radar", config: str | None = None) -> int:
+         slip_source: str = "radar", config: str | None = None, profile: str | None = None) -> int:
     from fitorobot_nav.app.experiments.parallel import run_tasks
     from fitorobot_nav.app.launch import TERRAINS, load_config
     from fitorobot_nav.params import ConfigError
@@ -222,7 +223,7 @@ def main(out_dir: Path, seed: int = 0, quiet: bool = False, n_seeds: int = 5, jo
     if slip_source not in ("radar", "oracle"):
         raise ConfigError(f"experiment ekm-vs-ckm: --slip-source {slip_source!r} is not one of: radar, oracle "
                           "(the drive has no cameras)")
-    cfg = load_config(config)
+    cfg = load_config(config, profile)
     model = cfg.plant.model
     label = "ORACLE slip (true slip + noise)" if slip_source == "oracle" else "radar slip (2.1)"
     results: dict[str, Any] = {"terrains": {}, "seeds": list(range(seed, seed + n_seeds)),
@@ -230,7 +231,7 @@ def main(out_dir: Path, seed: int = 0, quiet: bool = False, n_seeds: int = 5, jo
                                "method": "mean over seeds of the final Euclidean error over an open-loop 20 m drive"}
     tasks = [(t, s) for t in TERRAINS for s in results["seeds"]]
     per: dict[str, list[dict[str, Any]]] = {t: [] for t in TERRAINS}
-    drives = [(t, s, config, slip_source) for t, s in tasks]
+    drives = [(t, s, config, slip_source, profile) for t, s in tasks]
     for (terrain, _), res in zip(tasks, run_tasks(drive_task, drives, jobs=jobs, desc="ekm-vs-ckm", quiet=quiet)):
         per[terrain].append(res)
     for terrain in TERRAINS:

@@ -107,9 +107,9 @@ def speed_sweep(cfg: StackConfig, seed: int, speeds: tuple[float, ...], terrains
     return [sweep_run(cfg, seed, name, v) for name in terrains for v in speeds]
 
 
-def trajectory_run(tr: str, sh: bool, seed: int) -> dict[str, Any]:
+def trajectory_run(tr: str, sh: bool, seed: int, profile: str | None = None) -> dict[str, Any]:
     """Every localiser side by side on trajectory ``tr`` (with or without shadows)."""
-    base = load_config()
+    base = load_config(None, profile)
     terrain = dataclasses.replace(load_terrain("gravel"), median_slip=GRAVEL_SLIP_CH3)
     cfg = _with_shadows(base, sh)
     r = run(RunOptions(scenario=tr, controller="fl", terrain="gravel", localization="ground-truth", seed=seed),
@@ -129,24 +129,26 @@ def trajectory_run(tr: str, sh: bool, seed: int) -> dict[str, Any]:
 
 
 def one_task(task: tuple[Any, ...]) -> dict[str, Any]:
-    """A worker's task (top-level, picklable): ("trajectory", name, shadows, seed) or ("sweep", terrain, v, seed)."""
+    """A worker's task (top-level, picklable): ("trajectory", name, shadows, seed, profile) or
+    ("sweep", terrain, v, seed, profile)."""
     if task[0] == "trajectory":
-        return trajectory_run(task[1], task[2], task[3])
-    return sweep_run(_with_shadows(load_config(), False), task[3], task[1], task[2])
+        return trajectory_run(task[1], task[2], task[3], task[4])
+    return sweep_run(_with_shadows(load_config(None, task[4]), False), task[3], task[1], task[2])
 
 
 def main(out_dir: Path, seed: int = 0, quiet: bool = False,
          trajectories: tuple[str, ...] = TRAJECTORIES, speeds: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0),
-         sweep_terrains: tuple[str, ...] = ("gravel", "sand", "pavement"), jobs: int | None = None) -> int:
+         sweep_terrains: tuple[str, ...] = ("gravel", "sand", "pavement"), jobs: int | None = None,
+         profile: str | None = None) -> int:
     from fitorobot_nav.app.experiments.parallel import run_tasks
     from fitorobot_nav.reporting.plots import bar_chart, plot_paths, plot_series
 
-    traj_tasks = [("trajectory", tr, sh, seed) for tr in trajectories for sh in (False, True)]
-    sweep_tasks = [("sweep", te, v, seed) for te in sweep_terrains for v in speeds]
+    traj_tasks = [("trajectory", tr, sh, seed, profile) for tr in trajectories for sh in (False, True)]
+    sweep_tasks = [("sweep", te, v, seed, profile) for te in sweep_terrains for v in speeds]
     every = run_tasks(one_task, traj_tasks + sweep_tasks, jobs=jobs, desc="localization", quiet=quiet)
-    base = load_config()  # what the runs used (profile included), for the report
+    base = load_config(None, profile)  # what the runs used (profile included), for the report
     runs: list[dict[str, Any]] = []
-    for (_, tr, sh, _), res in zip(traj_tasks, every[:len(traj_tasks)]):
+    for (_, tr, sh, _, _), res in zip(traj_tasks, every[:len(traj_tasks)]):
         runs += res["runs"]
         tag = f"{tr}{'_shadows' if sh else ''}"
         title = f"{tr}{' with shadows' if sh else ''}"

@@ -352,12 +352,12 @@ def _controller_view_lines(view: dict[str, Any], result: dict[str, Any]) -> list
 
 
 def main(out_dir: Path, seed: int = 0, quiet: bool = False, bag: str | None = None,
-         controller: str = "fl", slip_source: str = "auto") -> int:
+         controller: str = "fl", slip_source: str = "auto", profile: str | None = None) -> int:
 
     from fitorobot_nav.app.launch import load_config
     from fitorobot_nav.reporting.mpc_plots import plot_uncertainty
 
-    cfg = load_config()
+    cfg = load_config(None, profile)
     robot = cfg.robot
     mpc = cfg.controller_config("mpc").params
     assert isinstance(mpc, MpcParams)

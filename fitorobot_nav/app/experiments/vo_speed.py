@@ -189,7 +189,8 @@ def _fmt(x: Any, f: str = "{:.2f}") -> str:
 
 
 def main(out_dir: Path, seed: int = 0, quiet: bool = False, terrain: list[str] | None = None,
-         speeds: list[float] | None = None, frames: int = FRAMES, calibration: str = "perfect") -> int:
+         speeds: list[float] | None = None, frames: int = FRAMES, calibration: str = "perfect",
+         profile: str | None = None) -> int:
     from tqdm import tqdm
 
     from fitorobot_nav.app.launch import load_config, load_terrain
@@ -203,7 +204,7 @@ def main(out_dir: Path, seed: int = 0, quiet: bool = False, terrain: list[str] |
     for v in speeds_:
         if not (0.0 < v <= 2.5):
             raise ConfigError(f"--speeds: {v} is outside (0, 2.5] m/s")
-    cfg = load_config()
+    cfg = load_config(None, profile)
     t0 = time.perf_counter()
     rows: list[dict[str, Any]] = []
     jobs = [(te, v, mo) for te in terrains for v in speeds_ for mo in MOTIONS]
