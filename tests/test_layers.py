@@ -414,3 +414,31 @@ def test_a_planted_violation_is_caught(clean_copy: Path, tmp_path: Path, name: s
     target.write_text(target.read_text(encoding="utf-8") + text, encoding="utf-8")
     found = problems(root)
     assert any(words in line for line in found), (name, found)
+
+
+def _run_walk():  # type: ignore[no-untyped-def]
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("run_walk", ROOT / "tools" / "run_walk.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_run_options_reach_every_node_in_a_short_walk_down() -> None:
+    """Issue 28's figure, by tools/run_walk.py (the call-graph walk of the run options, a
+    one-second default run under sys.setprofile): the command line to each node's factory in
+    at most 6 modules and no climb back. Measured: 4 modules (app.cli -> app.plan ->
+    app.launch -> nodes.X), 0 climbs, on every one of the six nodes."""
+    rw = _run_walk()
+    walk = rw.trace([])
+    paths = rw.per_node(walk.steps)
+    assert {p.rsplit(".", 1)[1] for p in paths} == {"plant_node", "localiser_node", "planner_node",
+                                                   "controller_node", "track_loops_node", "evaluation_node"}
+    node, path = rw.longest(walk)
+    assert len(set(path)) <= 6 and rw.climbs(path) == [], (node, path)
+    # the tool can fail: the hand-over through the transport (what the runner did before) is a climb back
+    old = ["fitorobot_nav.app.cli", "fitorobot_nav.app.launch", "fitorobot_nav.runtime.inproc",
+           "fitorobot_nav.nodes.plant_node"]
+    assert rw.climbs(old) == [("fitorobot_nav.runtime.inproc", "fitorobot_nav.nodes.plant_node")]

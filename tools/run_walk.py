@@ -193,20 +193,16 @@ def per_node(steps: list[tuple[str, str, str | None]]) -> dict[str, list[str]]:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--list", action="store_true", help="list every step (module, function)")
-    p.add_argument("--values", action="store_true",
-                   help="follow every value made from the options (strings, sections, results), not only the "
-                        "run's own objects (the options, the configuration, the plan, its graph and node specs)")
-    args, run_args = p.parse_known_args(argv)
+def trace(run_args: list[str], values: bool = False) -> Walk:
+    """The walk of one ``run --quiet --duration 1`` with ``run_args`` (see the module's text)."""
+    import contextlib
+    import io
+
     from fitorobot_nav.app.cli import main as cli_main
 
-    walk = Walk(values=args.values)
+    walk = Walk(values=values)
     with tempfile.TemporaryDirectory() as tmp:
         argv_run = [_fresh(a) for a in ("run", "--quiet", "--out", str(Path(tmp) / "out"), *RUN_ARGS, *run_args)]
-        import contextlib
-        import io
         sys.setprofile(walk)
         try:
             with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
@@ -214,21 +210,42 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             sys.setprofile(None)
     if rc not in (0, 3, 4):  # a one-second run is marked degraded or timed out: it does not matter here
-        print(f"the run exited {rc}", file=sys.stderr)
-        return rc
+        raise RuntimeError(f"the run exited {rc}")
+    return walk
+
+
+def longest(walk: Walk) -> tuple[str, list[str]]:
+    """The node whose walk has the most modules plus climbs back, and that walk."""
+    worst: tuple[str, list[str]] = ("", [])
+    for node, path in sorted(per_node(walk.steps).items()):
+        if len(set(path)) + len(climbs(path)) > len(set(worst[1])) + len(climbs(worst[1])):
+            worst = (node, path)
+    return worst
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--list", action="store_true", help="list every step (module, function)")
+    p.add_argument("--values", action="store_true",
+                   help="follow every value made from the options (strings, sections, results), not only the "
+                        "run's own objects (the options, the configuration, the plan, its graph and node specs)")
+    args, run_args = p.parse_known_args(argv)
+    try:
+        walk = trace(run_args, args.values)
+    except RuntimeError as exc:
+        print(exc, file=sys.stderr)
+        return 1
     if args.list:
         for m, fn, _ in walk.steps:
             print(f"  {floor(m)}  {m}:{fn}")
     whole = ["fitorobot_nav.app.cli", *rooms(walk.steps)]
     print(f"whole walk (all nodes): {len(set(whole))} modules, {len(climbs(whole))} climbs back, {len(walk.steps)} steps")
-    worst = ("", [])
     for node, path in sorted(per_node(walk.steps).items()):
         c = climbs(path)
         print(f"to {node.rsplit('.', 1)[1]}: {len(set(path))} modules, {len(c)} climbs back: {' -> '.join(path)}"
               + (f"  [climbs: {', '.join(f'{a} -> {b}' for a, b in c)}]" if c else ""))
-        if len(set(path)) + len(c) > len(set(worst[1])) + len(climbs(worst[1])):
-            worst = (node, path)
-    print(f"longest walk to a node: {len(set(worst[1]))} modules, {len(climbs(worst[1]))} climbs back ({worst[0]})")
+    node, path = longest(walk)
+    print(f"longest walk to a node: {len(set(path))} modules, {len(climbs(path))} climbs back ({node})")
     return 0
 
 

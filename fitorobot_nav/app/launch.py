@@ -212,7 +212,8 @@ def _run_inproc(plan: RunPlan, progress: Callable[..., None] | None,
 
     graph = plan.graph
     bus = make_transport("inproc")
-    built = {spec.name: node_factory(spec.kind)(bus.create_node(spec.name, spec.parameters)) for spec in graph.nodes}
+    # each node is handed its piece of the plan directly: the bus carries messages, not the configuration
+    built = {spec.name: node_factory(spec.kind)(bus.create_node(spec.name), spec.parameters) for spec in graph.nodes}
     if nodes_out is not None:
         nodes_out.update(built)
     for name, factory in (extra_nodes or {}).items():

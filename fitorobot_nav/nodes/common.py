@@ -88,13 +88,18 @@ def node_parameters(node: NodeHandle, cls: type[T], extras: Mapping[str, Any]) -
 
 
 P = TypeVar("P")
+#: a node's ros__parameters as a factory is handed them: the run plan's piece for the node
+#: (in-process, straight from the plan) or None (read from the handle: the parameter file)
+NodeParameters = Mapping[str, Any] | None
 
 
-def node_inputs(node: NodeHandle, cls: type[T], inputs: type[P]) -> tuple[T, P]:
+def node_inputs(node: NodeHandle, cls: type[T], inputs: type[P], parameters: NodeParameters = None) -> tuple[T, P]:
     """A node's ros__parameters read as its own section (``cls``) and its run-level
     ``Inputs`` (``inputs``, a frozen dataclass the run plan filled in: the same class the
-    graph builder writes with :func:`parameter_file`); both validated, each key once."""
-    params = dict(node.parameters)
+    graph builder writes with :func:`parameter_file`); both validated, each key once.
+    ``parameters``: the plan's piece for this node (the in-process runner hands it over
+    directly); None: the handle's (a node process's parameter file)."""
+    params = dict(node.parameters if parameters is None else parameters)
     params.pop("use_sim_time", None)  # read by the backend
     names = {f.name for f in dataclasses.fields(inputs)}  # type: ignore[arg-type]
     got = {k: params.pop(k) for k in list(params) if k in names}

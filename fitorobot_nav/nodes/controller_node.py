@@ -37,6 +37,7 @@ from fitorobot_nav.core.models import RobotParams, tracking_error, unicycle_step
 from fitorobot_nav.core.path_planner import SampledPreview
 from fitorobot_nav.nodes.common import (
     DETAIL_PREFIX,
+    NodeParameters,
     RejectCounter,
     StatusReporter,
     header,
@@ -323,11 +324,11 @@ class ControllerNode:
             rejected_messages=self.rejected.count, keys=keys, values=[float(extras[k]) for k in keys]))
 
 
-def make_node(node: NodeHandle) -> ControllerNode:
+def make_node(node: NodeHandle, parameters: NodeParameters = None) -> ControllerNode:
     """Factory: the node's own section and its :class:`ControllerInputs`. The controller
     instance, and its offline prepare step (cached), are built here from the configuration
     the run plan resolved (no second resolution: the period field is already synchronised)."""
-    params, x = node_inputs(node, ControllerNodeParams, ControllerInputs)
+    params, x = node_inputs(node, ControllerNodeParams, ControllerInputs, parameters)
     spec = registry.spec(x.controller)
     cls = spec.params_class()
     section = None if cls is None else from_mapping(cls, x.controller_params, where=spec.section or x.controller)

@@ -38,6 +38,7 @@ from fitorobot_nav.core.models import RobotParams, track_speeds, tracking_error
 from fitorobot_nav.nodes.common import (
     DETAIL_PREFIX,
     STATUS_TOPIC,
+    NodeParameters,
     RejectCounter,
     StatusReporter,
     node_inputs,
@@ -569,9 +570,9 @@ class EvaluationInputs:
             raise ValueError("extra_localisers, extra_odom_topics and extra_diagnostics_topics differ in length")
 
 
-def make_node(node: NodeHandle) -> EvaluationNode:
+def make_node(node: NodeHandle, parameters: NodeParameters = None) -> EvaluationNode:
     """Factory: the node's own section and its :class:`EvaluationInputs`."""
-    params, x = node_inputs(node, EvaluationParams, EvaluationInputs)
+    params, x = node_inputs(node, EvaluationParams, EvaluationInputs, parameters)
     return EvaluationNode(node, params, x.robot, x.extra_odom_topics, plan_duration_s=x.plan_duration_s,
                           localiser_vision=x.localiser_vision, diagnostics_topic=x.diagnostics_topic,
                           extra_localisers=dict(zip(x.extra_localisers, x.extra_diagnostics_topics)),

@@ -53,6 +53,7 @@ from fitorobot_nav.core.estimation.slip_filter import SlipTracker
 from fitorobot_nav.core.frames import ODOM, WORLD, RigidTransform
 from fitorobot_nav.core.models import RobotParams
 from fitorobot_nav.nodes.common import (
+    NodeParameters,
     RejectCounter,
     StatusReporter,
     header,
@@ -300,7 +301,7 @@ class LocaliserInputs:
     robot: RobotParams = field(default_factory=RobotParams)
 
 
-def make_node(node: NodeHandle) -> LocaliserNode:
+def make_node(node: NodeHandle, parameters: NodeParameters = None) -> LocaliserNode:
     """Factory: the node's own section and its :class:`LocaliserInputs`."""
-    params, x = node_inputs(node, LocaliserNodeParams, LocaliserInputs)
+    params, x = node_inputs(node, LocaliserNodeParams, LocaliserInputs, parameters)
     return LocaliserNode(node, params, x.robot)

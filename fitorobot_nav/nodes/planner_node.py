@@ -37,6 +37,7 @@ from fitorobot_nav.core.path_planner import (
 )
 from fitorobot_nav.core.planning import PathLimits, Segment, Trajectory
 from fitorobot_nav.nodes.common import (
+    NodeParameters,
     RejectCounter,
     StatusReporter,
     header,
@@ -285,8 +286,8 @@ class PlannerInputs:
     followed_path: PathInputs = field(default_factory=PathInputs)  # ("path" is the section's: its limits)
 
 
-def make_node(node: NodeHandle) -> PlannerNode:
+def make_node(node: NodeHandle, parameters: NodeParameters = None) -> PlannerNode:
     """Factory: the node's own section and its :class:`PlannerInputs` (the reference the run
     plan planned, and a path scenario's geometric path)."""
-    params, x = node_inputs(node, PlannerNodeParams, PlannerInputs)
+    params, x = node_inputs(node, PlannerNodeParams, PlannerInputs, parameters)
     return PlannerNode(node, params, x.reference.trajectory(), followed=x.followed_path.followed())

@@ -37,6 +37,7 @@ from fitorobot_nav.core.sim.terrain import TerrainParams
 from fitorobot_nav.core.sim.terramechanics import VehicleParams
 from fitorobot_nav.core.vision.geometry import GroundCameraGeometry, PanCameraGeometry
 from fitorobot_nav.nodes.common import (
+    NodeParameters,
     RejectCounter,
     StatusReporter,
     header,
@@ -242,10 +243,10 @@ def plant_generators(seed: int) -> tuple[np.random.Generator, ...]:
     return tuple(np.random.Generator(np.random.PCG64(s)) for s in seeds)
 
 
-def make_node(node: NodeHandle) -> PlantNode:
+def make_node(node: NodeHandle, parameters: NodeParameters = None) -> PlantNode:
     """Factory: the node's own section and its :class:`PlantInputs`. The camera scene is
     built here from the terrain's texture and the rig's seeds."""
-    params, x = node_inputs(node, PlantNodeParams, PlantInputs)
+    params, x = node_inputs(node, PlantNodeParams, PlantInputs, parameters)
     rng, cam_rng, radar_rng, gyro_rng = plant_generators(x.seed)
     cameras = None
     if x.cameras_on:

@@ -1,9 +1,11 @@
-"""Node factories: node kind -> ``factory(node_handle) -> node``.
+"""Node factories: node kind -> ``factory(node_handle, parameters=None) -> node``.
 
-A factory reads everything from ``node_handle.parameters`` (the node's ros__parameters,
-from its parameter file), so any process can start any one node by name:
-``fitorobot-nav node KIND --name NAME --params-file FILE`` (or ``ros2 run fitorobot_nav
-KIND --ros-args --params-file FILE`` with ROS 2). A new node is one module and one line.
+A factory reads everything from its node's ros__parameters: ``parameters`` when given (the
+in-process runner hands each node its piece of the run plan directly), else
+``node_handle.parameters`` (from its parameter file), so any process can start any one node
+by name: ``fitorobot-nav node KIND --name NAME --params-file FILE`` (or ``ros2 run
+fitorobot_nav KIND --ros-args --params-file FILE`` with ROS 2). A new node is one module and
+one line.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ def node_kinds() -> tuple[str, ...]:
     return tuple(NODES)
 
 
-def node_factory(kind: str) -> Callable[[Any], Any]:
+def node_factory(kind: str) -> Callable[..., Any]:
     try:
         mod, attr = NODES[kind].split(":")
     except KeyError:

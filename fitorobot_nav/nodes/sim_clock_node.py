@@ -12,7 +12,7 @@ import time
 from dataclasses import dataclass, field
 
 from fitorobot_msgs_py import Clock, time_from_nanoseconds
-from fitorobot_nav.nodes.common import RejectCounter, StatusReporter, node_inputs
+from fitorobot_nav.nodes.common import NodeParameters, RejectCounter, StatusReporter, node_inputs
 from fitorobot_nav.runtime.api import NodeHandle, QoS
 
 
@@ -46,6 +46,6 @@ class SimClockNode:
             self.pub.publish(Clock(clock=time_from_nanoseconds(self._t_ns)))
 
 
-def make_node(node: NodeHandle) -> SimClockNode:
-    params, _ = node_inputs(node, SimClockParams, SimClockInputs)
+def make_node(node: NodeHandle, parameters: NodeParameters = None) -> SimClockNode:
+    params, _ = node_inputs(node, SimClockParams, SimClockInputs, parameters)
     return SimClockNode(node, params)

@@ -18,6 +18,7 @@ from fitorobot_msgs_py import JointState, TrackLoopStatus, Twist
 from fitorobot_nav.core.models import RobotParams, track_speeds
 from fitorobot_nav.core.tracks import PIController, PIParams
 from fitorobot_nav.nodes.common import (
+    NodeParameters,
     RejectCounter,
     StatusReporter,
     header,
@@ -95,7 +96,7 @@ class TrackLoopsInputs:
     robot: RobotParams = field(default_factory=RobotParams)
 
 
-def make_node(node: NodeHandle) -> TrackLoopsNode:
+def make_node(node: NodeHandle, parameters: NodeParameters = None) -> TrackLoopsNode:
     """Factory: the node's own section and its :class:`TrackLoopsInputs`."""
-    params, x = node_inputs(node, TrackLoopsNodeParams, TrackLoopsInputs)
+    params, x = node_inputs(node, TrackLoopsNodeParams, TrackLoopsInputs, parameters)
     return TrackLoopsNode(node, params, x.robot)
