@@ -74,8 +74,6 @@ ALLOWED_LONG: frozenset[str] = frozenset({
     "fitorobot_nav.core.vision.odometry.VisualOdometry.update",  # the localiser's covariance work (vision/)
     "fitorobot_nav.core.vision.odometry.VisualOdometry._ground_step",
     "fitorobot_nav.core.sim.terramechanics.TrackSoilModel.forces",  # the run's speed work (core/sim/)
-    "fitorobot_nav.app.bench.bench_loop",
-    "fitorobot_nav.reporting.output.summary_table",  # the robustness work (reporting/output.py)
 })
 
 MAX_LINES = 60

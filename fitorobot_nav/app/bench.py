@@ -668,20 +668,26 @@ def bench_loop(quick: bool) -> tuple[Samples, Ratios]:
     of a physics step's messages), and ``loop.bench_parts_over_loop``: the per-call entries of
     this and the other providers times their calls per simulated second, summed, over the
     uninstrumented loop (the table adds up when it is near 1)."""
-    from fitorobot_msgs_py import JointState, Odometry, SlipEstimate
-    from fitorobot_nav.app.launch import RunOptions, load_config, run
+    from fitorobot_nav.app.launch import load_config
+
+    cfg = load_config()
+    n = 100 if quick else 1000
+    samples: Samples = _plant_part_samples(cfg, n)
+    samples["bus.inproc.message"] = _bus_message_cost(n)
+    samples["evaluation.step"] = _evaluation_step_cost(cfg, n)
+    return samples, _loop_ratios()
+
+
+def _plant_part_samples(cfg: Any, n: int) -> Samples:
+    """A camera frame pair as the plant renders it (suspension on: the perspective ground
+    view), the suspension's step and the IMU of one physics step."""
     from fitorobot_nav.core.sim.camera_rig import CameraRig, make_scene
     from fitorobot_nav.core.sim.imu import Gyro
     from fitorobot_nav.core.sim.plant import PlantState
     from fitorobot_nav.core.vision import VOParams
-    from fitorobot_nav.nodes.common import joint_state_msg, odometry_msg
-    from fitorobot_nav.nodes.evaluation_node import EvaluationNode, EvaluationParams
     from fitorobot_nav.runtime.inproc import InProcTransport
 
-    cfg = load_config()
-    n = 100 if quick else 1000
     samples: Samples = {}
-    # a camera frame pair as the plant renders it (suspension on: the perspective ground view)
     vo = VOParams()
     rig = CameraRig(cfg.plant.cameras, vo.ground_camera, vo.pan_camera, make_scene("gravel", cfg.plant.cameras),
                     cfg.robot.b)
@@ -707,8 +713,16 @@ def bench_loop(quick: bool) -> tuple[Samples, Ratios]:
         bus._queue.clear()
 
     samples["plant.imu.step"] = time_calls(imu, n)
-    samples["bus.inproc.message"] = _bus_message_cost(n)
-    # the evaluation node's share of one physics step: the four 50 Hz messages it stores
+    return samples
+
+
+def _evaluation_step_cost(cfg: Any, n: int) -> list[float]:
+    """The evaluation node's share of one physics step: the four 50 Hz messages it stores."""
+    from fitorobot_msgs_py import JointState, Odometry, SlipEstimate
+    from fitorobot_nav.nodes.common import joint_state_msg, odometry_msg
+    from fitorobot_nav.nodes.evaluation_node import EvaluationNode, EvaluationParams
+    from fitorobot_nav.runtime.inproc import InProcTransport
+
     ebus = InProcTransport(clock_rate_hz=0.0)
     EvaluationNode(ebus.create_node("evaluation"), EvaluationParams(), cfg.robot)
     src = ebus.create_node("src")
@@ -725,8 +739,13 @@ def bench_loop(quick: bool) -> tuple[Samples, Ratios]:
         pubs["/joint_states"].publish(joint_state_msg(t, np.zeros(2), np.zeros(2)))
         ebus._drain()
 
-    samples["evaluation.step"] = time_calls(evaluation, n)
-    # the default run: uninstrumented (its loop), then with every part timed
+    return time_calls(evaluation, n)
+
+
+def _loop_ratios() -> Ratios:
+    """The default run: uninstrumented (its loop), then with every part timed (loop_parts)."""
+    from fitorobot_nav.app.launch import RunOptions, run
+
     run(RunOptions(duration=3.0))
     plain = run(RunOptions())
     wall, sim = float(plain.summary["wall_time_s"]), float(plain.summary["sim_time_s"])
@@ -739,7 +758,7 @@ def bench_loop(quick: bool) -> tuple[Samples, Ratios]:
         ratios[f"loop.calls_per_sim_s.{part}"] = c / sim
     # messages delivered to subscriptions (each one went through the bus once per subscriber)
     ratios["loop.calls_per_sim_s.messages"] = sum(c for part, c in calls.items() if ".on." in part) / sim
-    return samples, ratios
+    return ratios
 
 
 def load_terrain_default() -> Any:

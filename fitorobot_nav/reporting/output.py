@@ -398,9 +398,25 @@ def navigation_rows(nav: Mapping[str, Any]) -> list[tuple[str, str]]:
     return rows
 
 
+Rows = list[tuple[str, str]]
+
+
 def summary_table(s: Mapping[str, Any]) -> str:
-    tr, lo, sl, co, cn, fa = (s.get(k, {}) for k in ("tracking", "localization", "slip", "compute", "constraints", "faults"))
-    rows = [
+    """The run's summary as printed by ``run``: one aligned line per figure, block by block."""
+    co = s.get("compute", {})
+    rows = [*_run_rows(s), *_path_rows(s.get("path") or {}), *_localisation_rows(s.get("localization", {})),
+            *_vision_rows(s.get("vision") or {}, co), *navigation_rows(s.get("navigation") or {}),
+            *_plant_rows(s.get("plant", {})), *_slip_rows(s.get("slip", {})),
+            ("controller step median / p99", f"{co['controller_ms_median']:.3f} / {co['controller_ms_p99']:.3f} ms"),
+            *_health_rows(s)]
+    w = max(len(r[0]) for r in rows)
+    return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
+
+
+def _run_rows(s: Mapping[str, Any]) -> Rows:
+    """The run's identity, its times and distance, and the tracking errors (2.9)."""
+    tr = s.get("tracking", {})
+    return [
         ("run", f"{s['scenario']} / {s['controller']} / {s['terrain']} / {s['localization_method']} / {s['transport']} / seed {s['seed']}"),
         ("sim time, wall time", f"{s['sim_time_s']:.1f} s, {s['wall_time_s']:.2f} s ({s['sim_time_s'] / max(s['wall_time_s'], 1e-9):.0f}x real time)"),
         ("distance", f"{s['distance_m']:.2f} m"),
@@ -408,15 +424,23 @@ def summary_table(s: Mapping[str, Any]) -> str:
         ("e_y mean +- std, mean |e_y|", f"{tr['mean_ey_m']:+.3f} +- {tr['std_ey_m']:.3f} m, {tr['mean_abs_ey_m']:.3f} m (max {tr['max_abs_ey_m']:.3f})"),
         ("e_th mean +- std, mean |e_th|", f"{tr['mean_eth_deg']:+.2f} +- {tr['std_eth_deg']:.2f} deg, {tr['mean_abs_eth_deg']:.2f} deg"),
     ]
-    pa = s.get("path") or {}
-    if pa:  # against the geometric path (what Nav2's followers are judged on; docs/nav2.md)
-        tg = pa.get("time_to_goal_s")
-        rows.append(("path: cross-track mean / p95, heading", f"{pa['mean_abs_cross_track_m']:.3f} / "
-                     f"{pa['p95_abs_cross_track_m']:.3f} m, {pa['mean_abs_heading_error_deg']:.2f} deg"))
-        en = pa.get("track_energy_j")
-        rows.append(("path: outcome, time to goal, energy", f"{pa['outcome']}, "
-                     f"{'-' if tg is None else format(tg, '.1f') + ' s'}, "
-                     f"{'-' if en is None else format(en / 1000.0, '.1f') + ' kJ'}"))
+
+
+def _path_rows(pa: Mapping[str, Any]) -> Rows:
+    """Against the geometric path (what Nav2's followers are judged on; docs/nav2.md)."""
+    if not pa:
+        return []
+    tg, en = pa.get("time_to_goal_s"), pa.get("track_energy_j")
+    return [("path: cross-track mean / p95, heading", f"{pa['mean_abs_cross_track_m']:.3f} / "
+             f"{pa['p95_abs_cross_track_m']:.3f} m, {pa['mean_abs_heading_error_deg']:.2f} deg"),
+            ("path: outcome, time to goal, energy", f"{pa['outcome']}, "
+             f"{'-' if tg is None else format(tg, '.1f') + ' s'}, "
+             f"{'-' if en is None else format(en / 1000.0, '.1f') + ' kJ'}")]
+
+
+def _localisation_rows(lo: Mapping[str, Any]) -> Rows:
+    """The localisation error and its consistency against the truth (NEES)."""
+    rows: Rows = []
     if 'mean_position_error_m' in lo:
         rows.append(("localisation error mean / final", f"{lo['mean_position_error_m']:.3f} m / {lo['final_position_error_m']:.3f} m ({lo['relative_error_pct']:.2f} %), heading {lo['mean_abs_heading_error_deg']:.2f} deg"))
     if lo.get("nees_samples"):
@@ -425,18 +449,25 @@ def summary_table(s: Mapping[str, Any]) -> str:
                      f"{lo['nees_position_inside_95_pct']:.1f} % / {lo['nees_heading_inside_95_pct']:.1f} %, "
                      f"inside 2 sigma {lo['position_error_within_2sigma_pct']:.1f} %"))
         if lo.get("nees_position_anees_interval_95") is not None:
-            rows.append(("NEES tests, position / heading", _nees_tests(lo)))
+            rows.append(("NEES tests, position / heading", _nees_tests(dict(lo))))
     elif "nees_samples" in lo:
         rows.append(("NEES position / heading (vs truth)", f"no covariance published ({lo['nees_skipped']} samples skipped)"))
-    vi = s.get("vision") or {}
-    if vi:
-        rows.append(("vision frames / lost / outliers", f"{vi['frames']} / {vi['lost_frames']} / {vi['outliers']}, "
-                     f"{co.get('localiser_frame_ms_median', 0):.2f} ms per frame (median)"))
-        rej = {k: n for k, n in (vi.get("rejected_by_reason") or {}).items() if n}
-        if rej:
-            rows.append(("vision matches not used, by reason", ", ".join(f"{k} {n}" for k, n in rej.items())))
-    rows += navigation_rows(s.get("navigation") or {})
-    pl = s.get("plant", {})
+    return rows
+
+
+def _vision_rows(vi: Mapping[str, Any], co: Mapping[str, Any]) -> Rows:
+    if not vi:
+        return []
+    rows: Rows = [("vision frames / lost / outliers", f"{vi['frames']} / {vi['lost_frames']} / {vi['outliers']}, "
+                   f"{co.get('localiser_frame_ms_median', 0):.2f} ms per frame (median)")]
+    rej = {k: n for k, n in (vi.get("rejected_by_reason") or {}).items() if n}
+    if rej:
+        rows.append(("vision matches not used, by reason", ", ".join(f"{k} {n}" for k, n in rej.items())))
+    return rows
+
+
+def _plant_rows(pl: Mapping[str, Any]) -> Rows:
+    rows: Rows = []
     if pl:
         rows.append(("plant, lateral skid", f"{pl['model']}: mean |v_y| {pl['mean_abs_lateral_velocity_mps']:.3f} m/s, "
                      f"max sideslip {pl['max_abs_sideslip_deg']:.2f} deg"))
@@ -444,19 +475,26 @@ def summary_table(s: Mapping[str, Any]) -> str:
         spans = ", ".join(f"{a:g}-{b:g} s" for a, b in pl["ground_camera_outages"])
         rows.append((f"ground camera blanked ({pl.get('ground_outage_kind', '')})",
                      spans if pl.get("cameras_rendered", True) else f"{spans} (no effect: cameras not rendered)"))
+    return rows
+
+
+def _slip_rows(sl: Mapping[str, Any]) -> Rows:
     src = sl.get("source", "")
     label = f"slip true R / L, estimated mean ({'ORACLE: true slip + noise' if src == 'oracle' else src})"
-    rows += [
-        (label, f"{sl['true_mean_right_pct']:.2f} % / {sl['true_mean_left_pct']:.2f} %, {sl['estimated_mean_pct']:.2f} %"),
-        *([("slip error R / L (vs true, after 5 s)", f"{sl['mae_right_pp']:.2f} / {sl['mae_left_pp']:.2f} pp, sign correct "
-            f"{100 * (sl.get('sign_ok_right') or 0):.0f} % / {100 * (sl.get('sign_ok_left') or 0):.0f} %; "
-            f"held {sl.get('held_messages', 0)}, invalid {sl.get('invalid_messages', 0)} of {sl.get('messages', 0)} /slip")]
-          if sl.get("mae_right_pp") is not None and sl.get("mae_left_pp") is not None else []),
-        ("controller step median / p99", f"{co['controller_ms_median']:.3f} / {co['controller_ms_p99']:.3f} ms"),
-        ("state / input violations", f"{cn['state_violations']} / {cn['input_violations']}"),
-        *certificate_rows(s.get("certificate") or {}),
-        ("rejected messages / command timeouts", f"{fa['rejected_messages']} / {fa['command_timeouts']}"),
-    ]
+    rows: Rows = [(label, f"{sl['true_mean_right_pct']:.2f} % / {sl['true_mean_left_pct']:.2f} %, {sl['estimated_mean_pct']:.2f} %")]
+    if sl.get("mae_right_pp") is not None and sl.get("mae_left_pp") is not None:
+        rows.append(("slip error R / L (vs true, after 5 s)", f"{sl['mae_right_pp']:.2f} / {sl['mae_left_pp']:.2f} pp, sign correct "
+                     f"{100 * (sl.get('sign_ok_right') or 0):.0f} % / {100 * (sl.get('sign_ok_left') or 0):.0f} %; "
+                     f"held {sl.get('held_messages', 0)}, invalid {sl.get('invalid_messages', 0)} of {sl.get('messages', 0)} /slip"))
+    return rows
+
+
+def _health_rows(s: Mapping[str, Any]) -> Rows:
+    """Constraints, the certificate, faults, stale inputs and a status other than ok."""
+    cn, fa = s.get("constraints", {}), s.get("faults", {})
+    rows: Rows = [("state / input violations", f"{cn['state_violations']} / {cn['input_violations']}"),
+                  *certificate_rows(s.get("certificate") or {}),
+                  ("rejected messages / command timeouts", f"{fa['rejected_messages']} / {fa['command_timeouts']}")]
     inp = s.get("inputs") or {}
     if inp:
         st = inp.get("stale_ticks", {})
@@ -465,8 +503,7 @@ def summary_table(s: Mapping[str, Any]) -> str:
                      f"of {inp.get('controller_ticks', 0)}; idle {100 * inp.get('idle_fraction', 0.0):.0f} %"))
     if s.get("status", "ok") != "ok":
         rows.append(("STATUS", f"{str(s['status']).upper()}: " + "; ".join(s.get("status_reasons", []))))
-    w = max(len(r[0]) for r in rows)
-    return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
+    return rows
 
 
 def _nees_tests(lo: dict[str, Any]) -> str:
