@@ -15,16 +15,11 @@ Loopback only; domains chosen from the pid so parallel runs do not collide.
 import json
 import os
 import re
-import subprocess
-import sys
-import threading
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
+from dds_support import dds_launch
 
 
 def _keys(d, prefix=""):
@@ -134,42 +129,12 @@ class Odometry_(IdlStruct, typename="nav_msgs.msg.dds_.Odometry_"):
     twist: TwistWithCovariance_ = field(default_factory=TwistWithCovariance_)
 
 
-LOOPBACK = """<CycloneDDS><Domain Id="any"><General><Interfaces><NetworkInterface name="lo" multicast="false"/>
-</Interfaces><AllowMulticast>false</AllowMulticast></General><Discovery><ParticipantIndex>auto</ParticipantIndex>
-<MaxAutoParticipantIndex>64</MaxAutoParticipantIndex><Peers><Peer address="127.0.0.1"/></Peers></Discovery>
-</Domain></CycloneDDS>"""
-
-
 def test_launch_over_dds_a_ros2_subscriber_sees_the_topics_and_a_dead_node_is_reported(tmp_path):
-    from cyclonedds.core import DDSException, Policy, Qos
-    from cyclonedds.domain import Domain, DomainParticipant
     from cyclonedds.sub import DataReader
     from cyclonedds.topic import Topic
 
-    from fitorobot_nav.runtime.dds import free_domain
-
-    domain = free_domain(100, 230)  # no other run on it (a shared domain mixes two runs' nodes)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    env.pop("CYCLONEDDS_URI", None)
-    proc = subprocess.Popen([sys.executable, "-m", "fitorobot_nav", "launch", "--transport", "dds", "--duration", "60",
-                             "--out", str(tmp_path)], stderr=subprocess.PIPE, stdout=subprocess.PIPE, env=env, cwd=ROOT)
-    lines: list[str] = []
-
-    def read(stream):
-        for raw in iter(stream.readline, b""):
-            lines.append(raw.decode("utf-8", "replace").rstrip())
-
-    readers = [threading.Thread(target=read, args=(s,), daemon=True) for s in (proc.stderr, proc.stdout)]
-    for t in readers:
-        t.start()
-    try:
-        try:  # keep a reference: the configuration lives as long as the object
-            dom = Domain(domain, LOOPBACK)
-        except DDSException:  # free_domain's probe already configured it (the same loopback XML)
-            dom = None
-        dp = DomainParticipant(domain)
-        qos = Qos(Policy.Reliability.Reliable(max_blocking_time=100_000_000), Policy.History.KeepLast(10),
-                  Policy.DataRepresentation(use_cdrv0_representation=True))
+    with dds_launch(["--duration", "60", "--out", str(tmp_path)]) as launch:
+        proc, lines, dp, qos = launch.proc, launch.lines, launch.dp, launch.qos
         cmd = DataReader(dp, Topic(dp, "rt/cmd_vel", Twist_), qos)
         odom = DataReader(dp, Topic(dp, "rt/odom", Odometry_), qos)
         got_cmd, got_odom = [], []
@@ -178,21 +143,14 @@ def test_launch_over_dds_a_ros2_subscriber_sees_the_topics_and_a_dead_node_is_re
             got_cmd += [m for m in cmd.take(N=50) if isinstance(m, Twist_)]
             got_odom += [m for m in odom.take(N=50) if isinstance(m, Odometry_)]
             time.sleep(0.05)
-        assert len(got_cmd) >= 3 and len(got_odom) >= 3, "\n".join(lines[-30:])
+        assert len(got_cmd) >= 3 and len(got_odom) >= 3, launch.tail()
         assert any(m.linear.x > 0.1 for m in got_cmd)  # the controller drives forward on the circle
         assert all(m.header.frame_id == "odom" and m.child_frame_id == "base_link" for m in got_odom)
         # kill the controller's process
         pid = next(int(m.group(1)) for ln in lines if (m := re.search(r"started controller \(controller\), pid (\d+)", ln)))
         os.kill(pid, 9)
         rc = proc.wait(timeout=120)
-        del dom
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    for t in readers:
-        t.join(timeout=5)
-    text = "\n".join(lines)
+    text = launch.text()
     assert rc != 0, text[-3000:]
     died = re.search(r"node 'controller' died \(exit code -9\) at t = ([\d.]+) s", text)
     brake = re.search(r"track_loops braking since t = ([\d.]+) s", text)

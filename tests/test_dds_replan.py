@@ -8,59 +8,26 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
-
-ROOT = Path(__file__).resolve().parents[1]
-LOOPBACK = """<CycloneDDS><Domain Id="any"><General><Interfaces><NetworkInterface name="lo" multicast="false"/>
-</Interfaces><AllowMulticast>false</AllowMulticast></General><Discovery><ParticipantIndex>auto</ParticipantIndex>
-<MaxAutoParticipantIndex>64</MaxAutoParticipantIndex><Peers><Peer address="127.0.0.1"/></Peers></Discovery>
-</Domain></CycloneDDS>"""
+from dds_support import dds_launch
 
 
 def test_plan_then_goal_pose_over_dds_change_the_course_without_a_jump(tmp_path: Path) -> None:
-    from cyclonedds.core import DDSException, Policy, Qos
-    from cyclonedds.domain import Domain, DomainParticipant
     from cyclonedds.pub import DataWriter
     from cyclonedds.sub import DataReader
     from cyclonedds.topic import Topic
 
     import fitorobot_msgs_py as fm
-    from fitorobot_nav.runtime.dds import free_domain
 
     path = tmp_path / "straight.yaml"
     path.write_text("- [0, 0, 0.4]\n- [12, 0]\n")
-    domain = free_domain(100, 230)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    env.pop("CYCLONEDDS_URI", None)
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "fitorobot_nav", "launch", "--transport", "dds", "--path", str(path),
-                             "--duration", "50", "--controller", "lmi", "--out", str(out)], stderr=subprocess.PIPE, stdout=subprocess.PIPE,
-                            env=env, cwd=ROOT)
-    lines: list[str] = []
-
-    def read(stream):  # type: ignore[no-untyped-def]
-        for raw in iter(stream.readline, b""):
-            lines.append(raw.decode("utf-8", "replace").rstrip())
-
-    readers = [threading.Thread(target=read, args=(s,), daemon=True) for s in (proc.stderr, proc.stdout)]
-    for t in readers:
-        t.start()
     goal = (3.0, 5.0, math.pi)
-    try:
-        try:  # keep a reference: the configuration lives as long as the object
-            dom = Domain(domain, LOOPBACK)
-        except DDSException:
-            dom = None
-        dp = DomainParticipant(domain)
-        qos = Qos(Policy.Reliability.Reliable(max_blocking_time=100_000_000), Policy.History.KeepLast(10),
-                  Policy.DataRepresentation(use_cdrv0_representation=True))
+    with dds_launch(["--path", str(path), "--duration", "50", "--controller", "lmi", "--out", str(out)]) as launch:
+        proc, dp, qos = launch.proc, launch.dp, launch.qos
         odom = DataReader(dp, Topic(dp, "rt/odom", fm.Odometry), qos)
         w_plan = DataWriter(dp, Topic(dp, "rt/plan", fm.Path), qos)
         w_goal = DataWriter(dp, Topic(dp, "rt/goal_pose", fm.PoseStamped), qos)
@@ -72,8 +39,7 @@ def test_plan_then_goal_pose_over_dds_change_the_course_without_a_jump(tmp_path:
                 if ms and ms[-1].header.stamp.sec + 1e-9 * ms[-1].header.stamp.nanosec >= t_s:
                     return
                 time.sleep(0.05)
-            tail = "\n".join(lines[-30:])
-            raise AssertionError(f"no /odom up to t = {t_s:g} s\n{tail}")
+            raise AssertionError(f"no /odom up to t = {t_s:g} s\n{launch.tail()}")
 
         sim_time_at_least(4.0)
         assert w_plan.get_matched_subscriptions() and w_goal.get_matched_subscriptions()
@@ -90,14 +56,7 @@ def test_plan_then_goal_pose_over_dds_change_the_course_without_a_jump(tmp_path:
         g.pose.orientation = fm.quaternion_from_yaw(goal[2])
         w_goal.write(g)
         rc = proc.wait(timeout=300)
-        del dom
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    for t in readers:
-        t.join(timeout=5)
-    text = "\n".join(lines)
+    text = launch.text()
     assert rc == 0, text[-3000:]
     s = json.loads((out / "summary.json").read_text())
     nav = s["navigation"]

@@ -25,7 +25,6 @@ creation order) and fires the due timers.
 
 from __future__ import annotations
 
-import heapq
 import os
 import sys
 import threading
@@ -61,6 +60,7 @@ from fitorobot_nav.runtime.api import QOS_DEFAULT, QoS, ScheduledNode, TopicInfo
 from fitorobot_nav.runtime.api import PeriodicTimer as _Timer
 from fitorobot_nav.runtime.parameters import ParameterServices
 from fitorobot_nav.runtime.ros_graph import GraphPresence, participant_qos, typehash_user_data
+from fitorobot_nav.runtime.timers import TimerHeap, spin_until
 
 NS = 1_000_000_000
 
@@ -263,11 +263,9 @@ class DdsTransport:
         self._waitset = WaitSet(self.dp)
         self._guard = GuardCondition(self.dp)
         self._waitset.attach(self._guard)
-        self._heap: list[tuple[int, int, _Timer]] = []
-        self._seq = 0
+        self._timers = TimerHeap()  # runtime/timers.py: shared with the rclpy transport
         self._stop = False
         self._sim_ns = 0
-        self._firing_ns: int | None = None
         self._clock_seen = False
         self._pub_reader: BuiltinDataReader | None = None
         self._known: dict[tuple[str, str], TopicInfo] = {}
@@ -302,8 +300,7 @@ class DdsTransport:
             self._waitset.detach(sub.cond)
 
     def _add_timer(self, timer: _Timer) -> None:
-        heapq.heappush(self._heap, (self.now_ns() + timer.period_ns, self._seq, timer))
-        self._seq += 1
+        self._timers.add(timer, self.now_ns())
 
     def _on_clock(self, msg: Clock) -> None:
         t = nanoseconds_from_time(msg.clock)
@@ -339,7 +336,8 @@ class DdsTransport:
             return time.time_ns()
         # inside a timer callback: its due time (catching up after a late clock, each
         # period sees its own time, as on the in-process executor); else the last /clock
-        return self._firing_ns if self._firing_ns is not None else self._sim_ns
+        firing = self._timers.firing_ns
+        return firing if firing is not None else self._sim_ns
 
     def log(self, node: str, level: str, message: str) -> None:
         t = self.now_ns() / NS
@@ -435,37 +433,14 @@ class DdsTransport:
         return n
 
     def _fire_due(self) -> int:
-        fired = 0
-        self._firing_ns = None
-        heap = self._heap
-        while heap and not self._stop:
-            due, seq, timer = heap[0]
-            if timer._canceled:
-                heapq.heappop(heap)
-                continue
-            now = self._sim_ns if self.use_sim_time else time.time_ns()
-            if due > now:
-                break
-            heapq.heappop(heap)
-            if self.use_sim_time:
-                self._firing_ns = due  # reset when the catch-up loop ends
-            timer.callback()
-            fired += 1
-            nxt = due + timer.period_ns
-            if not self.use_sim_time and nxt <= now:  # wall time: skip missed periods, like rcl
-                nxt = now + timer.period_ns - (now - due) % timer.period_ns
-            if not timer._canceled:
-                heapq.heappush(heap, (nxt, seq, timer))
-            if self.use_sim_time:
-                self._take_all()  # deliver what arrived before the next due step (at this step's time)
-        self._firing_ns = None
-        return fired
+        return self._timers.fire_due(self.use_sim_time, lambda: self._sim_ns, self._take_all, lambda: self._stop)
 
     def spin_once(self, timeout_s: float = 0.1) -> int:
         """Wait up to timeout_s for data or a due wall timer; handle everything ready."""
         timeout_ns = int(timeout_s * NS)
-        if not self.use_sim_time and self._heap:
-            timeout_ns = max(0, min(timeout_ns, self._heap[0][0] - time.time_ns()))
+        due = self._timers.next_due_ns()
+        if not self.use_sim_time and due is not None:
+            timeout_ns = max(0, min(timeout_ns, due - time.time_ns()))
         if timeout_ns > 0:
             self._waitset.wait(timeout_ns)
         self._guard.set(False)
@@ -480,20 +455,13 @@ class DdsTransport:
     def spin_until(self, t_end: float, progress: Callable[[float], None] | None = None,
                    wall_timeout_s: float | None = None) -> None:
         """Spin until the clock (sim or wall) reaches t_end, or stop(), or the wall timeout."""
-        end_ns = round(t_end * NS)
-        limit = None if wall_timeout_s is None else time.monotonic() + wall_timeout_s
-        while not self._stop and self.now_ns() < end_ns:
-            if limit is not None and time.monotonic() > limit:
-                raise TimeoutError(f"dds: clock at {self.now_ns() / NS:.3f} s, t_end {t_end} s not reached in {wall_timeout_s} s")
-            self.spin_once(0.05)
-            if progress is not None:
-                progress(self.now_ns() / NS)
+        spin_until("dds", t_end, self.now_ns, self.spin_once, lambda: self._stop, progress, wall_timeout_s)
 
     def shutdown(self) -> None:
         self._stop = True
         for sub in list(self._subs):
             sub.destroy()
-        self._heap.clear()
+        self._timers.clear()
         if self._graph is not None:
             self._graph.close()
             self._graph = None

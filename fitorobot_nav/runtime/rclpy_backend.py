@@ -33,7 +33,6 @@ As the DDS backend (the conformance suite holds both to the same behaviour):
 
 from __future__ import annotations
 
-import heapq
 import importlib
 import json
 import time
@@ -50,6 +49,7 @@ from fitorobot_nav.runtime.api import (
     flat_parameters,
     nested_parameters,
 )
+from fitorobot_nav.runtime.timers import TimerHeap, spin_until
 
 NS = 1_000_000_000
 #: parameters every rclpy node declares itself: not the node's ros__parameters
@@ -215,10 +215,8 @@ class RclpyTransport:
         self._executor = SingleThreadedExecutor(context=self._context)
         self._nodes: list[_NodeHandle] = []
         self._stop = False
-        self._heap: list[tuple[int, int, PeriodicTimer]] = []
-        self._seq = 0
+        self._timers = TimerHeap()  # runtime/timers.py: shared with the dds transport
         self._sim_ns = 0
-        self._firing_ns: int | None = None
         self._clock_seen = False
         self._clock_node: Any = None
         self._sim = bool(use_sim_time)
@@ -249,43 +247,20 @@ class RclpyTransport:
         self._clock_seen = True
 
     def _add_timer(self, timer: PeriodicTimer) -> None:
-        heapq.heappush(self._heap, (self.now_ns() + timer.period_ns, self._seq, timer))
-        self._seq += 1
+        self._timers.add(timer, self.now_ns())
 
     def _fire_due(self) -> int:
-        """Every due timer, in (due, creation) order; on sim time each missed period fires
-        at its own due time and what arrived meanwhile is delivered between steps (as
-        DdsTransport._fire_due)."""
-        fired = 0
-        heap = self._heap
-        while heap and not self._stop:
-            due, seq, timer = heap[0]
-            if timer._canceled:
-                heapq.heappop(heap)
-                continue
-            now = self._sim_ns if self._sim else time.time_ns()
-            if due > now:
-                break
-            heapq.heappop(heap)
-            self._firing_ns = due if self._sim else None
-            try:
-                timer.callback()
-            finally:
-                self._firing_ns = None
-            fired += 1
-            nxt = due + timer.period_ns
-            if not self._sim and nxt <= now:  # wall time: skip missed periods, like rcl
-                nxt = now + timer.period_ns - (now - due) % timer.period_ns
-            if not timer._canceled:
-                heapq.heappush(heap, (nxt, seq, timer))
-            if self._sim:
-                self._take_ready(0.0)
-        return fired
+        """Every due timer, in (due, creation) order (runtime/timers.py, as the dds transport):
+        on sim time each missed period fires at its own due time and what arrived meanwhile
+        is delivered between steps."""
+        return self._timers.fire_due(self._sim, lambda: self._sim_ns, lambda: self._take_ready(0.0),
+                                     lambda: self._stop)
 
     def now_ns(self) -> int:
         if not self._sim:
             return time.time_ns()
-        return self._firing_ns if self._firing_ns is not None else self._sim_ns
+        firing = self._timers.firing_ns
+        return firing if firing is not None else self._sim_ns
 
     @property
     def clock_seen(self) -> bool:
@@ -386,8 +361,9 @@ class RclpyTransport:
 
     def spin_once(self, timeout_s: float = 0.1) -> int:
         timeout_ns = int(timeout_s * NS)
-        if not self._sim and self._heap:
-            timeout_ns = max(0, min(timeout_ns, self._heap[0][0] - time.time_ns()))
+        due = self._timers.next_due_ns()
+        if not self._sim and due is not None:
+            timeout_ns = max(0, min(timeout_ns, due - time.time_ns()))
         n = self._take_ready(timeout_ns / NS)
         n += self._fire_due()
         return n
@@ -398,20 +374,13 @@ class RclpyTransport:
 
     def spin_until(self, t_end: float, progress: Callable[[float], None] | None = None,
                    wall_timeout_s: float | None = None) -> None:
-        end_ns = round(t_end * NS)
-        limit = None if wall_timeout_s is None else time.monotonic() + wall_timeout_s
-        while not self._stop and self.now_ns() < end_ns:
-            if limit is not None and time.monotonic() > limit:
-                raise TimeoutError(f"rclpy: clock at {self.now_ns() / NS:.3f} s, t_end {t_end} s not reached in {wall_timeout_s} s")
-            self.spin_once(0.05)
-            if progress is not None:
-                progress(self.now_ns() / NS)
+        spin_until("rclpy", t_end, self.now_ns, self.spin_once, lambda: self._stop, progress, wall_timeout_s)
 
     def shutdown(self) -> None:
         self._stop = True
         for h in self._nodes:
             h.destroy()
-        self._heap.clear()
+        self._timers.clear()
         if self._clock_node is not None:
             self._executor.remove_node(self._clock_node)
             self._clock_node.destroy_node()
