@@ -13,7 +13,9 @@ counted with its paragraph (lines between blank lines; a table is one paragraph,
 paragraph just before a table is its caption, read with it), which is *sourced* when it
 names a command (```fitorobot-nav ...```, ```python3 ...```) and a commit (seven or more
 hex digits, or a ``bench-*.json`` file), *command only* when it names a command, and
-*unsourced* otherwise. A configured value written in a sentence
+*unsourced* otherwise. A section's heading and the first paragraph under it speak for the
+whole section (down to the next heading of its level or above): a command or a commit
+named there counts for every paragraph in it. A configured value written in a sentence
 ("the 0.25 m goal tolerance") counts too: the tool reads text, it does not know which
 number is a setting; the list (``--list``) is for a reader to judge.
 """
@@ -32,6 +34,7 @@ sys.path.insert(0, str(ROOT))
 FIGURE = re.compile(r"(?<![\w.])[-+]?\d+\.\d+\s*(?:m/s|mm|ms|m|%|pp|percentage points|s|deg|kJ|x|px|Hz|rad)(?![\w/])")
 COMMAND = re.compile(r"`(?:fitorobot-nav|python3?) [^`]+`")
 COMMIT = re.compile(r"(?<![\w.])[0-9a-f]{7,40}(?![\w.])|bench-[\w-]+\.json")
+HEADING = re.compile(r"^(#{1,6}) ")
 GENERATED_DOCS = ("parameters.md",)
 
 
@@ -66,8 +69,15 @@ def hand_typed(text: str) -> str:
 def paragraphs(path: Path) -> list[Paragraph]:
     text = hand_typed(path.read_text(encoding="utf-8"))
     out: list[Paragraph] = []
-    start, buf, caption = 1, [], ""  # type: ignore[var-annotated]
+    sections: list[tuple[int, str]] = []  # (heading level, its heading and first paragraph)
+    start, buf, caption, fresh = 1, [], "", False  # type: ignore[var-annotated]
     for n, line in enumerate([*text.split("\n"), ""], 1):
+        heading = HEADING.match(line)
+        if heading and not buf:
+            level = len(heading.group(1))
+            sections = [*(sec for sec in sections if sec[0] < level), (level, line)]
+            caption, fresh = "", True
+            continue
         if line.strip():
             if not buf:
                 start = n
@@ -75,7 +85,10 @@ def paragraphs(path: Path) -> list[Paragraph]:
             continue
         if buf:
             body = "\n".join(buf)
-            about = (caption + "\n" + body) if body.lstrip().startswith("|") else body
+            if fresh and sections:  # the section's first paragraph speaks for it
+                sections[-1] = (sections[-1][0], sections[-1][1] + "\n" + body)
+                fresh = False
+            about = "\n".join([*(sec[1] for sec in sections), caption if body.lstrip().startswith("|") else "", body])
             k = len(FIGURE.findall(body))
             if k:
                 out.append(Paragraph(path.name, start, body, k, bool(COMMAND.search(about)), bool(COMMIT.search(about))))
