@@ -7,6 +7,7 @@ from __future__ import annotations
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -73,3 +74,25 @@ def test_splice_replaces_one_block_and_its_commit() -> None:
     assert new == f"a\n<!-- figures k: printed by `{df.show_command('k')}` on commit 89abcde -->\nnew\n{df.END}\nb\n"
     with pytest.raises(ValueError, match="appears 0 times"):
         df.splice(doc, "other", "x\n", "89abcde")
+
+
+def test_doc_numbers_counts_hand_typed_figures_by_their_source(tmp_path: Path) -> None:
+    """tools/doc_numbers.py (the audit of issue 28's item 6): a generated block's figures are not
+    counted; a paragraph is sourced by a command and a commit, its own, its table's caption's or
+    its section's (heading and first paragraph)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("doc_numbers", ROOT / "tools" / "doc_numbers.py")
+    assert spec is not None and spec.loader is not None
+    dn = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("doc_numbers", dn)  # its dataclass looks its module up
+    spec.loader.exec_module(dn)
+    doc = tmp_path / "d.md"
+    doc.write_text("# T\n\nIntro.\n\n"
+                   "<!-- figures k: printed by `x` on commit 1234567 -->\n0.50 m in a block.\n<!-- figures end -->\n\n"
+                   "Loose: 0.25 m and 1.5 %.\n\n"
+                   "Only a command: `fitorobot-nav run` gives 3.2 s.\n\n"
+                   "Caption: `fitorobot-nav bench` on commit abcdef1:\n\n| a | b |\n|---|---|\n| 0.10 ms | 0.20 ms |\n\n"
+                   "## S (`fitorobot-nav run --scenario square`)\n\nTyped in with `89abcde`.\n\nThen 2.0 deg.\n")
+    got = [(p.line, p.figures, p.kind) for p in dn.paragraphs(doc)]
+    assert got == [(9, 2, "unsourced"), (11, 1, "command only"), (15, 2, "sourced"), (23, 1, "sourced")], got
