@@ -123,11 +123,10 @@ def resolve_profile(profile: str | None) -> str | None:
     """``profile`` checked against :func:`profile_names` (None: the stack's defaults). The
     profile travels as a value (the run options, the run plan, an experiment's and a sweep's
     tasks, into worker processes), never through the environment."""
-    name = profile
-    if name is not None and name not in profile_names():
-        raise ConfigError(f"--profile {name!r} is not one of: {', '.join(profile_names()) or '(none)'} "
+    if profile is not None and profile not in profile_names():
+        raise ConfigError(f"--profile {profile!r} is not one of: {', '.join(profile_names()) or '(none)'} "
                           f"(files in {config_dir() / 'profiles'})")
-    return name
+    return profile
 
 
 def load_config(path: Path | str | None = None, profile: str | None = None) -> StackConfig:
