@@ -259,3 +259,23 @@ def test_headline_ratio_table_on_synthetic_runs():
     line = next(ln for ln in ratio_table(rows).splitlines() if ln.startswith("| rpp |"))
     cells = [c.strip() for c in line.split("|")]
     assert cells[2] == "0.40" and cells[3] == "<= 0.5" and cells[5] == "yes"  # MPC - 0.5 RPP < 0 on every seed
+
+
+def test_mppi_tuning_coordinate_search_keeps_the_best_value_of_each_coordinate():
+    """nav2_tune's search on a hand-made objective: feasible beats infeasible, then the least
+    cross-track; each coordinate keeps its best value (the default if nothing beats it)."""
+    from fitorobot_nav.app.experiments.nav2_tune import coordinate_search
+
+    def ev(values):
+        a, b = values.get("a", 1.0), values.get("b", 1.0)
+        ct = (a - 2.0) ** 2 + (b - 1.0) ** 2 + 0.1
+        return {"values": dict(values), "feasible": a < 3.0, "mean_cross_track_m": ct}
+
+    # a = 3.0 is infeasible, a = 2.0 the least error; b = 0.5 adds 0.25
+    out = coordinate_search((("a", (3.0, 2.0)), ("b", (0.5,))), ev)
+    assert [r["values"] for r in out[:-1]] == [{}, {"a": 3.0}, {"a": 2.0}, {"a": 2.0, "b": 0.5}]
+    assert out[-1]["best"]["values"] == {"a": 2.0}  # b = 0.5 is worse than the default 1.0
+    # an infeasible candidate never replaces a feasible one, however small its error
+    out = coordinate_search((("a", (5.0,)),), lambda v: {"values": dict(v), "feasible": not v,
+                                                         "mean_cross_track_m": 1.0 if not v else 0.0})
+    assert out[-1]["best"]["values"] == {}
