@@ -279,3 +279,19 @@ def test_mppi_tuning_coordinate_search_keeps_the_best_value_of_each_coordinate()
     out = coordinate_search((("a", (5.0,)),), lambda v: {"values": dict(v), "feasible": not v,
                                                          "mean_cross_track_m": 1.0 if not v else 0.0})
     assert out[-1]["best"]["values"] == {}
+
+
+def test_headline_paired_table_is_the_mean_paired_difference():
+    from fitorobot_nav.app.nav2_table import paired_table
+
+    rows = []
+    for seed in range(5):
+        ct = {"mpc": 0.02 + 0.001 * seed, "rpp": 0.03 + 0.001 * seed, "mppi": 0.01 + 0.003 * seed}
+        rows += [{"scenario": "field", "terrain": "gravel", "seed": str(seed), "controller": c,
+                  "path.mean_abs_cross_track_m": str(v)} for c, v in ct.items()]
+    lines = paired_table(rows).splitlines()
+    assert lines[0].split("|")[2:4] == [" rpp ", " mppi "]
+    cells = [c.strip() for c in lines[2].split("|")]
+    assert cells[1] == "mpc"
+    assert cells[2].startswith("-0.0100 [-0.0100, -0.0100]")  # mpc - rpp = -0.01 on every seed
+    assert cells[3].startswith("+0.0060")  # mpc - mppi = 0.01 - 0.002 seed: mean 0.006

@@ -1,15 +1,18 @@
-# The headline on issue 23's field route (docs/nav2.md): the cells of config/sweeps/nav2.yaml
-# on the `field` scenario (its terrain map), --terrain as `run --scenario field` takes it.
-# Not run in issue 24's session (the route landed at its end; docs/results.md says what ran).
+# The headline on issue 23's field route (docs/nav2.md): the controllers of config/sweeps/nav2.yaml
+# on the `field` scenario. Its soils come from its terrain map (config/terrain_maps/field.yaml:
+# pavement, gravel, a split sand strip, grass, a sand hairpin), so one terrain, the map's default
+# soil gravel (--terrain gives only the ground texture and the soil off the map).
+# Duration 290 s: the slowest follower, MPPI, reached the goal at 243.4 s (seed 50, not in the
+# sweep), the tube MPC at 221.2 s; 290 s leaves MPPI 19 % more.
 #   fitorobot-nav sweep config/sweeps/field.yaml --out out/sweeps/field
 name: field
 description: >-
   Book controllers (OC, FL, LMI, MPC) against Nav2's RPP and MPPI (default and tuned), fused
   localisation, dynamic plant; runs long enough for the slowest follower to reach the goal.
 cells:
-  - {scenario: field, duration: 330.0}
+  - {scenario: field, duration: 290.0}
 factors:
-  terrain: [gravel, sand]
+  terrain: [gravel]
   controller: [oc, fl, lmi, mpc, rpp, rpp-tuned, mppi, mppi-tuned]
 seeds: {first: 0, count: 20}
 figures: [path.mean_abs_cross_track_m, path.p95_abs_cross_track_m, path.mean_abs_heading_error_deg,

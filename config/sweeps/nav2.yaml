@@ -4,17 +4,16 @@
 # controller. Figures from the true pose against the geometric path (summary block `path`);
 # paired comparisons of every book controller against RPP and against MPPI.
 #   fitorobot-nav sweep config/sweeps/nav2.yaml --out out/sweeps/nav2
-# The field route (issue 23's `field` scenario) is not on this branch yet: when it lands, copy
-# this file to config/sweeps/field.yaml with the cell below in place of the two (its duration:
-# the route's length over 0.35 m/s, the slowest follower's mean speed here, plus 20 s).
+# The field route is config/sweeps/field.yaml. Durations: the slowest to the goal, MPPI on the
+# circle at 45.8 s and the book's controllers on the U-shape at 102.2 s (issue 24's first
+# sweep, seeds 0-2), plus 10-15 s.
 name: nav2
 description: >-
   Book controllers (OC, FL, LMI, MPC) against Nav2's RPP and MPPI (default and tuned), fused
   localisation, dynamic plant; runs long enough for the slowest follower to reach the goal.
 cells:
-  - {scenario: circle, duration: 70.0}
-  - {scenario: u-shape, duration: 120.0}
-  # - {scenario: field, duration: 330.0}
+  - {scenario: circle, duration: 60.0}
+  - {scenario: u-shape, duration: 115.0}
 factors:
   terrain: [gravel, sand]
   controller: [oc, fl, lmi, mpc, rpp, rpp-tuned, mppi, mppi-tuned]

@@ -5,7 +5,9 @@ Nav2's followers as ratios with the paired interval of MPC - k x follower (k = 0
 0.7 for MPPI: the issue's targets).
 
     python3 -m fitorobot_nav.app.nav2_table OUT_DIR [--splice docs/results.md] [--command TEXT]
-    python3 -m fitorobot_nav.app.nav2_table --spec SPEC --store STORE [--seeds N] [--splice ...]
+    python3 -m fitorobot_nav.app.nav2_table --spec SPEC --store STORE [--seeds N] [--spec ...] [--splice ...]
+
+(several --spec, each with its own --store and --seeds in the same order: one table of their runs)
 """
 
 from __future__ import annotations
@@ -64,16 +66,17 @@ def _fmt(st: Mapping[str, float], scale: float, nd: int) -> str:
 
 def tables(runs: Sequence[Mapping[str, Any]]) -> str:
     contexts = sorted({(r["scenario"], r["terrain"]) for r in runs})
-    seeds = sorted({int(r["seed"]) for r in runs})
-    lines = [f"Seeds {seeds[0]}-{seeds[-1]} ({len(seeds)} per cell); means with 95 % bootstrap intervals "
-             "(BCa, app/sweep/stats.py); figures from the true pose against the geometric path, "
-             "until the goal is reached (the true position within 0.25 m of the path's end). Goals reached: "
-             "by that measure; declared: the follower's own goal check (Nav2's SimpleGoalChecker on the "
-             "estimate) stopped it.", ""]
+    lines = ["Means with 95 % bootstrap intervals (BCa, app/sweep/stats.py); figures from the true pose "
+             "against the geometric path, until the goal is reached (the true position within 0.25 m of "
+             "the path's end). Goals reached: Nav2's outcome goal_reached (the planner's SimpleGoalChecker "
+             "on the fused estimate, /odom; docs/planning.md), time to goal its time; final error: the true "
+             "position's distance to the goal at the run's end; declared: the follower's own goal check "
+             "stopped it.", ""]
     for scen, ter in contexts:
         sel = [r for r in runs if r["scenario"] == scen and r["terrain"] == ter]
         ctrls = [c for c in ORDER if any(r["controller"] == c for r in sel)]
-        lines += [f"**{scen}, {ter}**", "",
+        seeds = sorted({int(r["seed"]) for r in sel})
+        lines += [f"**{scen}, {ter}** (seeds {_seed_text(seeds)})", "",
                   "| controller | " + " | ".join(h for _, h, _, _ in FIGS) + " | goals reached |",
                   "|---" * (len(FIGS) + 2) + "|"]
         for c in ctrls:
@@ -85,11 +88,17 @@ def tables(runs: Sequence[Mapping[str, Any]]) -> str:
             dec = f", declared {declared}" if c in FOLLOWERS else ""
             lines.append(f"| {c} | " + " | ".join(_fmt(st[f], s, nd) for f, _, s, nd in FIGS)
                          + f" | {goals}/{len(rows)}{dec} |")
-        lines += ["", ratio_table(sel), ""]
+        lines += ["", ratio_table(sel), "", paired_table(sel), ""]
     if len(contexts) > 1:
         lines += ["**Pooled over the routes and terrains** (pairs: route, terrain, seed)", "",
                   ratio_table(runs, pooled=True), ""]
     return "\n".join(lines)
+
+
+def _seed_text(seeds: Sequence[int]) -> str:
+    if seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]}-{seeds[-1]}, {len(seeds)} per cell" if len(seeds) > 1 else f"{seeds[0]}, 1 per cell"
+    return ", ".join(map(str, seeds))
 
 
 def ratio_table(sel: Sequence[Mapping[str, Any]], pooled: bool = False) -> str:
@@ -116,6 +125,38 @@ def ratio_table(sel: Sequence[Mapping[str, Any]], pooled: bool = False) -> str:
         met = "yes" if st["ci_high"] < 0 else ("no" if st["ci_low"] > 0 else "not resolved")
         out.append(f"| {name} | {mm / mf:.2f} | <= {k} | {st['mean']:+.4f} [{st['ci_low']:+.4f}, "
                    f"{st['ci_high']:+.4f}] | {met} |")
+    return "\n".join(out)
+
+
+BOOK = ("oc", "fl", "lmi", "mpc")
+
+
+def paired_table(sel: Sequence[Mapping[str, Any]]) -> str:
+    """Every book controller against each Nav2 follower: the paired mean difference of the mean
+    cross-track error (book - follower, the same seed) with its 95 % interval; negative: the
+    book's controller is closer to the path."""
+    by: dict[str, dict[int, float]] = {}
+    for r in sel:
+        by.setdefault(r["controller"], {})[int(r["seed"])] = _num(r.get(CT))
+    book = [c for c in BOOK if c in by]
+    fol = [f for f in FOLLOWERS if f in by]
+    if not book or not fol:
+        return ""
+    out = ["| paired cross-track, book - Nav2 [m] | " + " | ".join(fol) + " |", "|---" * (len(fol) + 1) + "|"]
+    for c in book:
+        cells = []
+        for f in fol:
+            seeds = sorted(set(by[c]) & set(by[f]))
+            d = [by[c][s] - by[f][s] for s in seeds]
+            d = [x for x in d if math.isfinite(x)]
+            if not d:
+                cells.append("-")
+                continue
+            st = describe_columns({"d": d})["d"]
+            iv = (f" [{st['ci_low']:+.4f}, {st['ci_high']:+.4f}]"
+                  if math.isfinite(st["ci_low"]) and math.isfinite(st["ci_high"]) else "")
+            cells.append(f"{st['mean']:+.4f}{iv}")
+        out.append(f"| {c} | " + " | ".join(cells) + " |")
     return "\n".join(out)
 
 
@@ -153,13 +194,19 @@ def splice(doc: str, generated: str) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out", nargs="?", default=None, help="the sweep's output folder (runs.csv)")
-    ap.add_argument("--spec", default=None, help="with --store: the spec whose stored runs to table")
-    ap.add_argument("--store", default=None, help="a sweep's run store (a partly run sweep)")
-    ap.add_argument("--seeds", type=int, default=None, help="with --store: the spec's first N seeds")
+    ap.add_argument("--spec", action="append", default=[], help="with --store: the spec whose stored runs to table (repeatable)")
+    ap.add_argument("--store", action="append", default=[], help="a sweep's run store (a partly run sweep), one per --spec")
+    ap.add_argument("--seeds", action="append", type=int, default=[], help="with --store: the spec's first N seeds, one per --spec")
     ap.add_argument("--splice", default=None, help="replace the generated block in this markdown file")
     ap.add_argument("--command", default="fitorobot-nav sweep config/sweeps/nav2.yaml", help="the command shown")
     a = ap.parse_args(argv)
-    rows = read_store(Path(a.spec), Path(a.store), a.seeds) if a.store else None
+    if len(a.store) != len(a.spec) or (a.seeds and len(a.seeds) != len(a.spec)):
+        ap.error("give one --store (and, if any, one --seeds) per --spec")
+    rows = None
+    if a.store:
+        rows = []
+        for k, (spec, store) in enumerate(zip(a.spec, a.store, strict=True)):
+            rows += read_store(Path(spec), Path(store), a.seeds[k] if a.seeds else None)
     if rows is None and a.out is None:
         ap.error("give the sweep's output folder, or --spec and --store")
     text = block(Path(a.out or "."), a.command, rows)
@@ -171,7 +218,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-__all__: list[Any] = ["block", "main", "ratio_table", "splice", "tables"]
+__all__: list[Any] = ["block", "main", "paired_table", "ratio_table", "splice", "tables"]
 
 if __name__ == "__main__":
     raise SystemExit(main())
