@@ -118,7 +118,7 @@ mpc_controller:
 # every key); rpp_tuned_controller is the tuned RPP, chosen by
 # `python3 -m fitorobot_nav.app.experiments.nav2_tune rpp` on two short courses with the square's
 # and the S-shape's turns (seeds 100-101), never on the headline's routes or seeds
-# (docs/nav2.md); mppi_tuned_controller holds the defaults: its tuning did not finish (docs/nav2.md).
+# (docs/nav2.md); mppi_tuned_controller by `... nav2_tune mppi`, a coordinate search on the same courses.
 rpp_controller:
   ros__parameters: {}
 rpp_tuned_controller:
@@ -128,4 +128,6 @@ rpp_tuned_controller:
 mppi_controller:
   ros__parameters: {}
 mppi_tuned_controller:
-  ros__parameters: {}
+  ros__parameters:
+    path_align_weight: 20.0   # of {10, 14, 20}
+    wz_std: 0.3               # of {0.4, 0.3}: least mean cross-track, 0.0219 m (Nav2's defaults: 0.0415 m)
