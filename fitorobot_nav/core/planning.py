@@ -190,6 +190,28 @@ def plan(scenario: Scenario, b: float, dt: float = 0.01) -> Trajectory:
                          "core.path_planner.plan_trajectory (or plan_scenario)")
     segs = scenario.segments
     lengths = [_segment_length(s, b) for s in segs]
+    ts, poses, tracks, seg_idx = _integrate(scenario, lengths, b, dt)
+    tracks.append((0.0, 0.0))
+    seg_idx.append(len(segs) - 1)
+    t_arr = np.asarray(ts)
+    # the grid must be uniform for Trajectory.state's index arithmetic; the very last
+    # cell may be shorter (the plan's end), which state() handles by holding the end.
+    return Trajectory(
+        dt=dt,
+        t=t_arr,
+        pose=np.asarray(poses),
+        tracks=np.asarray(tracks),
+        b=b,
+        name=scenario.name,
+        segment_index=np.asarray(seg_idx, dtype=int),
+        segments=tuple(segs),
+    )
+
+
+def _integrate(scenario: Scenario, lengths: list[float], b: float, dt: float
+               ) -> tuple[list[float], list[np.ndarray], list[tuple[float, float]], list[int]]:
+    """The plan's grid: times, poses, the track speeds held over each cell and its segment."""
+    segs = scenario.segments
     total = float(sum(lengths))
     v0 = 0.5 * (segs[0].v_r + segs[0].v_l)
     a = scenario.accel
@@ -208,57 +230,47 @@ def plan(scenario: Scenario, b: float, dt: float = 0.01) -> Trajectory:
         d_left = total - d_done
         s = min(1.0, a * (t + 0.5 * dt) / v0, math.sqrt(2.0 * a * max(d_left, 0.0)) / v_nom)
         s = max(s, v_stop / v_nom)
-        vr, vl = s * seg.v_r, s * seg.v_l
-        v = s * v_nom
-        step = dt
-        seg_left = lengths[k_seg] - d_in_seg
-        advance_seg = False
-        if v * dt >= seg_left:
-            step = seg_left / v
-            advance_seg = True
-        p = unicycle_step(poses[-1], v, (vr - vl) / b, step)
-        # cells are uniform in time: a segment boundary inside a cell is resolved by
-        # finishing the cell on the next segment at the same speed factor.
-        if advance_seg and k_seg + 1 < len(segs) and step < dt:
-            nxt = segs[k_seg + 1]
-            rest = dt - step
-            vr2, vl2 = s * nxt.v_r, s * nxt.v_l
-            p = unicycle_step(p, 0.5 * (vr2 + vl2), (vr2 - vl2) / b, rest)
-            # record the cell with the speeds of the segment it spends most time in;
-            # the pose at the grid point stays exact.
-            if rest > step:
-                vr, vl = vr2, vl2
-            d_done += seg_left + 0.5 * (vr2 + vl2) * rest
-            k_seg += 1
-            d_in_seg = 0.5 * (vr2 + vl2) * rest
-            step = dt
-        elif advance_seg:
-            d_done += seg_left
-            k_seg += 1
-            d_in_seg = 0.0
-        else:
-            d_done += v * dt
-            d_in_seg += v * dt
+        p, (vr, vl), k_seg, d_in_seg, d_inc, step = _cell(segs, lengths, b, dt, k_seg, d_in_seg, poses[-1], s)
+        d_done += d_inc
         tracks.append((vr, vl))
         seg_idx.append(min(k_seg, len(segs) - 1))
         t += step
         ts.append(t)
         poses.append(p)
-    tracks.append((0.0, 0.0))
-    seg_idx.append(len(segs) - 1)
-    t_arr = np.asarray(ts)
-    # the grid must be uniform for Trajectory.state's index arithmetic; the very last
-    # cell may be shorter (the plan's end), which state() handles by holding the end.
-    return Trajectory(
-        dt=dt,
-        t=t_arr,
-        pose=np.asarray(poses),
-        tracks=np.asarray(tracks),
-        b=b,
-        name=scenario.name,
-        segment_index=np.asarray(seg_idx, dtype=int),
-        segments=tuple(segs),
-    )
+    return ts, poses, tracks, seg_idx
+
+
+def _cell(segs: tuple[Segment, ...], lengths: list[float], b: float, dt: float, k_seg: int, d_in_seg: float,
+          pose: np.ndarray, s: float) -> tuple[np.ndarray, tuple[float, float], int, float, float, float]:
+    """One grid cell at speed factor s from segment k_seg (d_in_seg into it): the pose at its end,
+    the track speeds recorded for it, the segment and distance into it after, the distance
+    travelled and the cell's length in time."""
+    seg = segs[k_seg]
+    v_nom = 0.5 * (seg.v_r + seg.v_l)
+    vr, vl = s * seg.v_r, s * seg.v_l
+    v = s * v_nom
+    step = dt
+    seg_left = lengths[k_seg] - d_in_seg
+    advance_seg = False
+    if v * dt >= seg_left:
+        step = seg_left / v
+        advance_seg = True
+    p = unicycle_step(pose, v, (vr - vl) / b, step)
+    # cells are uniform in time: a segment boundary inside a cell is resolved by
+    # finishing the cell on the next segment at the same speed factor.
+    if advance_seg and k_seg + 1 < len(segs) and step < dt:
+        nxt = segs[k_seg + 1]
+        rest = dt - step
+        vr2, vl2 = s * nxt.v_r, s * nxt.v_l
+        p = unicycle_step(p, 0.5 * (vr2 + vl2), (vr2 - vl2) / b, rest)
+        # record the cell with the speeds of the segment it spends most time in;
+        # the pose at the grid point stays exact.
+        if rest > step:
+            vr, vl = vr2, vl2
+        return p, (vr, vl), k_seg + 1, 0.5 * (vr2 + vl2) * rest, seg_left + 0.5 * (vr2 + vl2) * rest, dt
+    if advance_seg:
+        return p, (vr, vl), k_seg + 1, 0.0, seg_left, step
+    return p, (vr, vl), k_seg, d_in_seg + v * dt, v * dt, step
 
 
 def scenario_from_mapping(name: str, data: dict[str, Any]) -> Scenario:

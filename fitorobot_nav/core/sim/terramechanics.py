@@ -199,39 +199,48 @@ class TrackSoilModel:
         # theirs; the work arrays are reused (out=) and the elementwise kernels see one
         # contiguous broadcast at a time (the step calls this with 6 states, 50-100 times per
         # simulated second: allocation and broadcasting were a third of its cost).
-        veh = self.vehicle
-        d, dq, coef, invK = c.d, c.dq, c.coef, c.invK
         nb = z.shape[0]
         wk = self._work.get(nb)
         if wk is None:
             wk = self._work[nb] = tuple(np.empty((nb, 2, self.x.size)) for _ in range(5))
-        big1, big2, big3, big4, big5 = wk
         zz = z[:, :, None]
         vx, vy, w, V = zz[:, 0:1], zz[:, 1:2], zz[:, 2:3], zz[:, 3:5]
-        inv = 1.0 / np.hypot(V, veh.v_cap_mps)
+        inv = 1.0 / np.hypot(V, self.vehicle.v_cap_mps)
         ux = (vx - V) - w * self._y3  # slip velocity of each element (B, 2, N)
         uy = vy + w * self._x3
-        # r = hypot(ux * inv * d, (vy * d + w * dq) * inv): |j|, the shear displacement
-        np.multiply(ux * inv, d, out=big1)
-        np.multiply(vy, d, out=big2)
-        np.multiply(w, dq, out=big3)
+        r = self._shear_displacement(ux, vy, w, inv, c, wk)
+        T, ty = self._element_stresses(r, ux, uy, w, c, wk)
+        return self._body_forces(z, T, ty, c), T
+
+    def _shear_displacement(self, ux: FloatArray, vy: FloatArray, w: FloatArray, inv: FloatArray,
+                            c: PatchConstants, wk: tuple[FloatArray, ...]) -> FloatArray:
+        """|j| of every element (in wk[0]): hypot(ux * inv * d, (vy * d + w * dq) * inv)."""
+        big1, big2, big3 = wk[0], wk[1], wk[2]
+        np.multiply(ux * inv, c.d, out=big1)
+        np.multiply(vy, c.d, out=big2)
+        np.multiply(w, c.dq, out=big3)
         np.add(big2, big3, out=big2)
         np.multiply(big2, inv, out=big2)
-        r = np.hypot(big1, big2, out=big1)
+        return np.hypot(big1, big2, out=big1)
+
+    def _element_stresses(self, r: FloatArray, ux: FloatArray, uy: FloatArray, w: FloatArray,
+                          c: PatchConstants, wk: tuple[FloatArray, ...]) -> tuple[FloatArray, FloatArray]:
+        """Each track's longitudinal thrust T (B, 2) and the elements' lateral forces ty (B, 2, N)."""
         # |tau| from the shear displacement; its direction against the slip velocity (Wong &
         # Chiang), averaged exactly over each element: u_y varies linearly along it by
         # omega h while u_x is constant, and the lateral direction flips where u_y = 0, so
         # the cell average keeps the forces smooth as the flip moves through the elements
-        m = np.hypot(ux, veh.slip_eps_mps)  # |u_x| regularised over slip_eps
+        big2, big3, big4, big5 = wk[1], wk[2], wk[3], wk[4]
+        m = np.hypot(ux, self.vehicle.slip_eps_mps)  # |u_x| regularised over slip_eps
         dy = np.hypot(w * self.h, 1e-6)  # |omega| h (>= 1e-6 m/s), (B, 1, 1)
         inv_dy = 1.0 / dy
         half = 0.5 * dy
         a, b = uy - half, uy + half
         # g = coef * expm1(-r * invK) * inv_dy: -|tau| dA, over the cell's u_y range
         np.negative(r, out=big2)
-        np.multiply(big2, invK, out=big2)
+        np.multiply(big2, c.invK, out=big2)
         np.expm1(big2, out=big2)
-        np.multiply(coef, big2, out=big2)
+        np.multiply(c.coef, big2, out=big2)
         g = np.multiply(big2, inv_dy, out=big2)
         # ty = g * (hypot(m, b) - hypot(m, a)): the mean of u_y / |u| over the cell
         np.hypot(m, b, out=big3)
@@ -246,20 +255,23 @@ class TrackSoilModel:
         np.subtract(big4, big5, out=big4)
         np.multiply(g, ux, out=big5)
         np.multiply(big5, big4, out=big5)
-        T = big5.sum(-1)  # (B, 2)
+        return big5.sum(-1), ty
+
+    def _body_forces(self, z: FloatArray, T: FloatArray, ty: FloatArray, c: PatchConstants) -> FloatArray:
+        """(F_x, F_y, M_z) (B, 3): the thrusts, the motion resistances and the slope."""
         Ty = ty.sum(-1)
         # motion resistances: ground (compaction, rolling) against the track's ground
         # speed, internal against the track speed; a smooth sign over resistance_eps
         vg = z[:, 0:1] - z[:, 2:3] * self.y
         Vt = z[:, 3:5]
-        e = veh.resistance_eps_mps
+        e = self.vehicle.resistance_eps_mps
         TR = T + self._mr_ground * vg / np.hypot(vg, e) + self._mr_internal * Vt / np.hypot(Vt, e)
-        out = np.empty((nb, 3))
+        out = np.empty((z.shape[0], 3))
         sx, sy = c.slope
         out[:, 0] = TR.sum(-1) + sx
         out[:, 1] = Ty.sum(-1) + sy
         out[:, 2] = (ty @ self.x).sum(-1) - TR @ self.y
-        return out, T
+        return out
 
 
 @dataclass
