@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -99,6 +99,34 @@ __all__ = ["BETA", "BK", "CLONE", "EPS", "FUSED_LAYOUT", "FUSED_SOURCES", "IL", 
            "FusedUpdate", "LinearGaussian", "X", "Y"]
 
 
+@dataclass
+class WindowKalman(GatedKalman):
+    """The gated filter whose recovery knows the window: a reset of the slips (a run of rejections
+    taken as a change of the ground) replaces the old slips' error in the pose, through the
+    window's prediction, by the new slips' (``slip_jacobian``: d(x, y, theta) / d(i_r, i_l)
+    accumulated since the window's clone). Zeroing the slips' rows alone left the window's
+    relative measurements unable to see the new slips (no covariance between them and the pose
+    moved since the clone), and left the old slips' correlation between that motion and the
+    clone: a VO displacement 10 sigma off then moved the pose and its clone together by ~10 times
+    its innovation (the bogged run's +-1 m saw-tooth), the slips not at all."""
+
+    slip_jacobian: FloatArray = field(default_factory=lambda: np.zeros((3, 2)))
+
+    def reset(self) -> None:
+        # the first-order error map for "the slips changed at the window's start":
+        # e_pose' = e_pose - J e_slip_old + J e_slip_new, e_slip' = e_slip_new (variance v each);
+        # with J = 0 this is reset_block's (rows zeroed, variance set)
+        s, p, J = list(self.gate.reset_states), list(POSE), self.slip_jacobian
+        A = np.eye(self.x.size)
+        A[np.ix_(p, s)] = -J
+        A[np.ix_(s, s)] = 0.0
+        B = np.zeros((self.x.size, len(s)))
+        B[p, :] = J
+        B[s, :] = np.eye(len(s))
+        self.P = A @ self.P @ A.T + self.gate.reset_variance * (B @ B.T)
+        self.resets += 1
+
+
 @dataclass(frozen=True)
 class FusedUpdate:
     """One window's update: what was used and rejected, and the normalised innovations."""
@@ -140,7 +168,7 @@ class FusedFilter:
         d[MP] = max(params.radar_multipath_std, 1e-9) ** 2
         P0 = np.diag(d)
         gates = {k: chi2_ppf(params.gate_probability, k) for k in (1, 2)}
-        self.kf = GatedKalman(x0, P0, Gate(gates.__getitem__, params.gate_recover, (IR, IL), slip.initial_slip_std ** 2))
+        self.kf = WindowKalman(x0, P0, Gate(gates.__getitem__, params.gate_recover, (IR, IL), slip.initial_slip_std ** 2))
         # the clones start as copies of the pose (fully correlated with it)
         for c, s in zip((*CLONE, THK), (*POSE, TH)):
             self.kf.clone((c,), (s,))
@@ -241,6 +269,11 @@ class FusedFilter:
         Q[KAP, KAP] = p.compass_scale_walk ** 2 * dt
         Q[MP, MP] = (1.0 - am * am) * p.radar_multipath_std ** 2
         self.kf.predict_rows(xn, _F_ROWS, F, Q)
+        # d(pose)/d(slips) over the window (WindowKalman.reset): J <- F_pose,pose J + F_pose,slips
+        J = self.kf.slip_jacobian
+        J[0] += F[0, TH] * J[2] + F[0, IR:IL + 1]
+        J[1] += F[1, TH] * J[2] + F[1, IR:IL + 1]
+        J[2] += F[2, IR:IL + 1]
         self.v, self.w = ds / dt, dth / dt
         # d(v, v_y, w)/d(i_r, i_l, v_y): the twist's covariance (:meth:`twist`)
         self._vel_jac = np.array([[-0.5 * er / dt, -0.5 * el / dt, 0.0], [0.0, 0.0, 1.0],
@@ -304,6 +337,7 @@ class FusedFilter:
         res = self.kf.update_all(meas, considered(FUSED_CONSIDER, evidence), self._yaw_corroborated(meas))
         self.kf.clamp((IR, IL), sp.slip_limit)
         self.kf.clone(CLONE, POSE)
+        self.kf.slip_jacobian[:] = 0.0
         if camera is not None and camera.compass_key_renewed:
             self.kf.clone((THK,), (TH,))
             self.kf.x[BK] = 0.0  # a new keyframe, a new shared error

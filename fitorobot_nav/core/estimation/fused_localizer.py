@@ -55,7 +55,10 @@ class FusedLocalizer:
         self.filter = FusedFilter(params, slip, robot.b, robot.rho, vo.ground_camera.offset_m, initial_pose, model)
         self.camera = "vo" in params.sources
         method = "vo-vc" if "vc" in params.sources else "vo"
-        self.vo_params = dataclasses.replace(vo, method=method)
+        # one gate, the filter's: the VO's encoder gate tests the same prediction (the filter's)
+        # with a cruder spread, and its own run-of-3 recovery in series with the filter's passed one
+        # ground match in 12 while the slips were wrong (the bogged run: 2.4 s per match used)
+        self.vo_params = dataclasses.replace(vo, method=method, ground=dataclasses.replace(vo.ground, encoder_gate=False, outlier_filter=False))
         self.vo = VisualOdometry(self.vo_params) if self.camera else None
         if self.vo is not None:
             self.vo.reset(np.asarray(initial_pose, dtype=float))

@@ -118,7 +118,7 @@ class SlipFilterParams:
     scale_walk: float = field(default=1e-4, metadata={"range": (0.0, 0.1), "doc": "random walk of the scale error [1/sqrt(s)] (sinkage changes the camera height)"})
     gyro_bias_std: float = field(default=0.0035, metadata={"range": (0.0, 1.0), "doc": "prior std of the gyro bias [rad/s] (0.2 deg/s, a MEMS turn-on bias)"})
     gyro_bias_walk: float = field(default=1e-5, metadata={"range": (0.0, 0.1), "doc": "random walk of the gyro bias [rad/s/sqrt(s)] (the gyro's rate random walk)"})
-    slip_limit: float = field(default=0.9, metadata={"range": (0.1, 0.99), "doc": "the slip state is kept in [-slip_limit, slip_limit] (a guard: the model (2.4) needs i < 1)"})
+    slip_limit: float = field(default=0.99, metadata={"range": (0.1, 0.99), "doc": "the slip state is kept in [-slip_limit, slip_limit] (a guard: the model (2.4) needs i < 1; a bogged robot spins its tracks at 97-100 % slip, where a guard at 0.9 kept the estimate moving at a tenth of the track speed and its gate rejecting the camera)"})
     gate_chi2: float = field(default=16.0, metadata={"range": (1.0, 1e6), "doc": "Mahalanobis gate of each scalar measurement (chi-square, 1 dof; 16 = 4 sigma)"})
     gate_recover: int = field(default=3, metadata={"range": (1, 1000), "doc": "after this many consecutive rejections of one kind the filter takes it as a change, not an outlier: the slips' covariance is reset to the initial one and the measurement is used (no lock-out)"})
     max_valid_std: float = field(default=0.1, metadata={"range": (1e-4, 1.0), "doc": "the estimate is published invalid while either slip's std exceeds this"})

@@ -39,6 +39,7 @@ class VehicleParams:
     v_cap_mps: float = field(default=0.05, metadata={"range": (1e-4, 1.0), "doc": "contact-time cap: shear displacement uses sqrt(V^2 + v_cap^2) for the track speed V"})
     slip_eps_mps: float = field(default=1e-4, metadata={"range": (1e-7, 0.1), "doc": "slip speed over which the shear stress direction turns smoothly (regularised sign)"})
     resistance_eps_mps: float = field(default=0.02, metadata={"range": (1e-5, 1.0), "doc": "speed over which the motion resistances reach their full value (smooth sign)"})
+    belly_eps_mps: float = field(default=0.001, metadata={"range": (1e-5, 1.0), "doc": "speed over which a high-centred belly's drag (terrain maps, plant.belly_clearance_m) reaches its full value: Coulomb friction, nearly static (over resistance_eps_mps the stalled robot crept at 0.017 m/s)"})
     newton_tol: float = field(default=1e-9, metadata={"range": (1e-14, 1e-2), "doc": "Newton convergence: largest velocity update [m/s, rad/s]"})
     newton_max_iter: int = field(default=40, metadata={"range": (1, 1000), "doc": "damped Newton iterations per step at most"})
     linear_step_mps: float = field(default=0.005, metadata={"range": (0.0, 10.0), "doc": "a first Newton update smaller than this [m/s, rad/s] is accepted as it is (the linearly implicit step); 0: always iterate to newton_tol"})

@@ -145,30 +145,31 @@ class TrackSoilMix:
             return self.load_n
         return float(min(self.load_n, k * self.belly_clearance_m ** soil.n * self.width * self.length))
 
-    def per_soil(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Per soil of the map: shear strength tau_max [Pa], modulus K [m] and the ground
-        resistance per track [N] (compaction, rolling and the belly's drag: the load it
-        carries times tan(phi), the soil's friction on the hull)."""
+    def per_soil(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Per soil of the map: shear strength tau_max [Pa], modulus K [m], the ground resistance
+        per track [N] (compaction, rolling) and the belly's drag per track [N] (the load it
+        carries times tan(phi), the soil's friction on the hull; 0 where the tracks carry all)."""
         names = self.terrain_map.soil_names
-        tau, k, r = [], [], []
+        tau, k, r, belly = [], [], [], []
         for n in names:
             soil = self.soils[n]
             w_t = self.track_load(soil)
             tan_phi = math.tan(math.radians(soil.friction_angle_deg))
             tau.append(1000.0 * soil.cohesion_kpa + w_t / (self.width * self.length) * tan_phi)
             k.append(soil.shear_modulus_m)
-            r.append(compaction_resistance(soil, w_t, self.width, self.length) + soil.rolling_resistance * w_t
-                     + (self.load_n - w_t) * tan_phi)
-        return np.array(tau), np.array(k), np.array(r)
+            r.append(compaction_resistance(soil, w_t, self.width, self.length) + soil.rolling_resistance * w_t)
+            belly.append((self.load_n - w_t) * tan_phi)
+        return np.array(tau), np.array(k), np.array(r), np.array(belly)
 
-    def __call__(self, pose: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """(factors (2 fields: strength, K; 2 tracks), ground resistance (2,) [N], shares (2, soils))."""
+    def __call__(self, pose: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """(factors (2 fields: strength, K; 2 tracks), ground resistance (2,) [N], shares (2, soils),
+        the belly's drag (2,) [N])."""
         shares = self.terrain_map.track_shares(pose, self.b, self.length)
-        tau, k, r = self.per_soil()
+        tau, k, r, belly = self.per_soil()
         p = self.load_n / (self.width * self.length)
         tau0 = 1000.0 * self.base.cohesion_kpa + p * math.tan(math.radians(self.base.friction_angle_deg))
         factors = np.stack([shares @ tau / tau0, shares @ k / self.base.shear_modulus_m])
-        return factors, shares @ r, shares
+        return factors, shares @ r, shares, shares @ belly
 
 
 def terrain_map_from_mapping(data: dict, known_soils: tuple[str, ...], where: str,  # type: ignore[type-arg]

@@ -166,6 +166,7 @@ class TrackSoilModel:
         self._y3 = self.y[None, :, None]
         self._x3 = self.x[None, None, :]
         self._mr_ground, self._mr_internal = -self.r_ground, -self.r_internal
+        self._mr_belly: FloatArray | None = None  # a high-centred belly's drag per track (terrain maps)
         self._cache: tuple[tuple[float, ...], PatchConstants] | None = None
         self._work: dict[int, tuple[FloatArray, ...]] = {}  # forces' work arrays, by batch size
 
@@ -266,6 +267,11 @@ class TrackSoilModel:
         Vt = z[:, 3:5]
         e = self.vehicle.resistance_eps_mps
         TR = T + self._mr_ground * vg / np.hypot(vg, e) + self._mr_internal * Vt / np.hypot(Vt, e)
+        if self._mr_belly is not None:
+            # the hull's Coulomb friction: its sign smoothed over belly_eps only (a static friction
+            # in effect; over resistance_eps the stalled robot crept at 0.017 m/s, the speed where
+            # the regularised drag fell to the thrust)
+            TR = TR + self._mr_belly * vg / np.hypot(vg, self.vehicle.belly_eps_mps)
         out = np.empty((z.shape[0], 3))
         sx, sy = c.slope
         out[:, 0] = TR.sum(-1) + sx
@@ -381,7 +387,7 @@ class TerramechanicsPlant:
         self._dt_prev = 0.0
         self._factors = np.ones((2, 2))
         # a terrain map's per-track soils (core.sim.terrain_map.TrackSoilMix), set by the plant node
-        self.track_soils: Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]] | None = None
+        self.track_soils: Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray, FloatArray]] | None = None
         self.track_shares: FloatArray | None = None
         self.state = PlantState(t=0.0, pose=np.asarray(params.initial_pose, dtype=float), track_speed=np.zeros(2),
                                 sprocket_angle=np.zeros(2), slip=np.zeros(2), body_velocity=np.zeros(3))
@@ -407,9 +413,10 @@ class TerramechanicsPlant:
         if s.t + 1e-9 >= self._next_field_t:
             self._factors = self.soil_factors(s.pose)
             if self.track_soils is not None:  # a terrain map: each track's own soil mix
-                f, r_ground, self.track_shares = self.track_soils(s.pose)
+                f, r_ground, self.track_shares, belly = self.track_soils(s.pose)
                 self._factors = self._factors * f
                 self.body.model._mr_ground = -r_ground  # type: ignore[assignment]  # (2,): per track
+                self.body.model._mr_belly = -belly if np.any(belly > 0.0) else None
             self._next_field_t += self.field_period_s
         z, it = self.body.step(z0, v0_new, dt, self._factors, float(s.pose[2]),
                                self._z_prev if self._dt_prev == dt else None)
