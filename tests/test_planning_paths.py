@@ -390,3 +390,37 @@ def test_bogged_ends_failed_to_make_progress_exit_4(tmp_path: Path) -> None:
     after = t["t"] > t_stop
     err = np.hypot(t["x_est"][after] - t["x_true"][after], t["y_est"][after] - t["y_true"][after])
     assert err.max() < 0.4, err.max()
+
+
+def test_kinematic_plant_mixes_each_soils_slip_process_by_its_share() -> None:
+    """The kinematic plant on a map: with the slip processes' noise off, each track's slip is the
+    share-weighted mean of its soils' medians (the book's Table 2.1: sand 12 %, gravel 4.5 %):
+    the robot of test_soil_shares_at_a_boundary_by_hand has 62.5 % of its left track on sand,
+    0.625 * 0.12 + 0.375 * 0.045 = 9.19 %; its right track 4.5 %. Driving along the sand's edge with
+    equal efforts, the left track on sand, it turns left (the slower left track, (2.5))."""
+    from fitorobot_nav.core.models import RobotParams
+    from fitorobot_nav.core.sim.params import TerrainParams
+    from fitorobot_nav.core.sim.plant import Plant, PlantParams
+    from fitorobot_nav.core.sim.terrain_map import KinematicSoilMix
+
+    tm = TerrainMap("gravel", (Region("sand", np.array([[0, 0], [10, 0], [10, 10], [0, 10]], dtype=float)),))
+    quiet = {"sigma_common": 0.0, "sigma_track": 0.0}
+    soils = {"sand": TerrainParams(name="sand", median_slip=0.12, **quiet),
+             "gravel": TerrainParams(name="gravel", median_slip=0.045, **quiet)}
+    robot = RobotParams()
+    plant = Plant(robot, soils["gravel"], PlantParams(dt=0.01, initial_pose=(0.1, 0.0, 0.0)),
+                  np.random.default_rng(0))
+    plant.soil_mix = KinematicSoilMix.make(tm, soils, robot.b, 0.8, plant.rng)
+    s = plant.step(np.array([0.0, 0.0]))
+    assert s.slip[1] == pytest.approx(0.625 * 0.12 + 0.375 * 0.045, abs=1e-12)
+    assert s.slip[0] == pytest.approx(0.045, abs=1e-12)
+    # equal efforts along the boundary (y = 0 is the sand's edge: the left track on it): it yaws
+    plant = Plant(robot, soils["gravel"], PlantParams(dt=0.01, initial_pose=(1.0, 0.0, 0.0)),
+                  np.random.default_rng(0))
+    plant.soil_mix = KinematicSoilMix.make(tm, soils, robot.b, 0.8, plant.rng)
+    for _ in range(100):
+        s = plant.step(np.array([0.25, 0.25]))
+    # (2.5): omega = (v_r (1 - i_r) - v_l (1 - i_l)) / b > 0 with i_l > i_r; measured after 1 s:
+    # slips 4.5 / 12.0 %, heading +0.057 rad
+    assert s.slip[1] - s.slip[0] == pytest.approx(0.12 - 0.045, abs=1e-12)
+    assert s.pose[2] > 0.02

@@ -61,7 +61,7 @@ class PlantNodeParams:
     gyro: GyroParams = field(default_factory=GyroParams)
     publish_oracle_slip: bool = field(default=False, metadata={"doc": "publish /slip_sensor, the true slip plus noise (an oracle no robot has); a run sets it for --slip-source oracle"})
     belly_clearance_m: float = field(default=0.10, metadata={"range": (0.01, 1.0), "doc": "ground clearance of the belly [m] (assumed: the book gives none): on a terrain map soil where a track would sink deeper, the belly carries the rest of the load and drags (docs/plant.md)"})
-    terrain_map: str = field(default="", metadata={"doc": "terrain map: config/terrain_maps/NAME.yaml or a file (docs/plant.md): a default soil and regions of other soils under each track (dynamic plant); empty: the run's --terrain everywhere"})
+    terrain_map: str = field(default="", metadata={"doc": "terrain map: config/terrain_maps/NAME.yaml or a file (docs/plant.md): a default soil and regions of other soils under each track (the dynamic plant: their shear and resistance; the kinematic plant: their slip processes); empty: the run's --terrain everywhere"})
 
 
 @dataclass(frozen=True)
@@ -267,16 +267,20 @@ def make_node(node: NodeHandle) -> PlantNode:
 
 def attach_terrain_map(plant: Any, params: PlantNodeParams, robot: RobotParams, terrain: TerrainParams,
                        terrains_dir: str | None) -> None:
-    """Give the dynamic plant each track's soil from ``params.terrain_map``."""
-    from fitorobot_nav.core.sim.terrain_map import TrackSoilMix, load_terrain_map
+    """Give the plant each track's soil from ``params.terrain_map``: the dynamic plant each soil's
+    shear and resistance, the kinematic one each soil's slip process (docs/plant.md)."""
+    from fitorobot_nav.core.sim.terrain_map import KinematicSoilMix, TrackSoilMix, load_terrain_map, load_terrain_params
 
-    if params.model != "terramechanics":
-        raise ConfigError(f"parameter 'plant.terrain_map' {params.terrain_map!r}: needs plant.model terramechanics")
     try:
         tm, soils = load_terrain_map(params.terrain_map, str(terrains_dir or ""))
+        if params.model == "kinematic":
+            slips = load_terrain_params(tm.soil_names, str(terrains_dir or ""))
     except ValueError as exc:
         raise ConfigError(f"parameter 'plant.terrain_map': {exc}") from None
     v = params.vehicle
+    if params.model == "kinematic":
+        plant.soil_mix = KinematicSoilMix.make(tm, slips, robot.b, v.contact_length_m, plant.rng)
+        return
     load = 0.5 * v.mass_kg * 9.81 * math.cos(math.radians(terrain.soil.slope_deg))
     plant.track_soils = TrackSoilMix(tm, soils, terrain.soil, robot.b, v.contact_length_m, v.track_width_m, load,
                                      params.belly_clearance_m)

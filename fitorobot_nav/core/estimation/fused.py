@@ -112,6 +112,14 @@ class WindowKalman(GatedKalman):
 
     slip_jacobian: FloatArray = field(default_factory=lambda: np.zeros((3, 2)))
 
+    def predict_rows(self, x_new: FloatArray, rows: Sequence[int], F_rows: FloatArray, Q: FloatArray) -> None:
+        super().predict_rows(x_new, rows, F_rows, Q)
+        # J <- F_pose,pose J + F_pose,slips (the rows of x, y, theta come first: _F_ROWS)
+        J = self.slip_jacobian
+        J[0] += F_rows[0, TH] * J[2] + F_rows[0, IR:IL + 1]
+        J[1] += F_rows[1, TH] * J[2] + F_rows[1, IR:IL + 1]
+        J[2] += F_rows[2, IR:IL + 1]
+
     def reset(self) -> None:
         # the first-order error map for "the slips changed at the window's start":
         # e_pose' = e_pose - J e_slip_old + J e_slip_new, e_slip' = e_slip_new (variance v each);
@@ -269,11 +277,6 @@ class FusedFilter:
         Q[KAP, KAP] = p.compass_scale_walk ** 2 * dt
         Q[MP, MP] = (1.0 - am * am) * p.radar_multipath_std ** 2
         self.kf.predict_rows(xn, _F_ROWS, F, Q)
-        # d(pose)/d(slips) over the window (WindowKalman.reset): J <- F_pose,pose J + F_pose,slips
-        J = self.kf.slip_jacobian
-        J[0] += F[0, TH] * J[2] + F[0, IR:IL + 1]
-        J[1] += F[1, TH] * J[2] + F[1, IR:IL + 1]
-        J[2] += F[2, IR:IL + 1]
         self.v, self.w = ds / dt, dth / dt
         # d(v, v_y, w)/d(i_r, i_l, v_y): the twist's covariance (:meth:`twist`)
         self._vel_jac = np.array([[-0.5 * er / dt, -0.5 * el / dt, 0.0], [0.0, 0.0, 1.0],

@@ -33,6 +33,7 @@ from fitorobot_nav.core.sim.state import PlantState as PlantState  # re-exported
 from fitorobot_nav.core.sim.terrain import SlipProcess
 
 if TYPE_CHECKING:
+    from fitorobot_nav.core.sim.terrain_map import KinematicSoilMix
     from fitorobot_nav.core.sim.terramechanics import TerramechanicsPlant
 
 
@@ -66,6 +67,9 @@ class Plant:
         self.terrain = terrain
         self.rng = rng
         self.slip_process = SlipProcess(terrain, rng)
+        # a terrain map's soils under each track (core.sim.terrain_map.KinematicSoilMix), set by the
+        # plant node: each soil's slip process, mixed by its share of each track
+        self.soil_mix: KinematicSoilMix | None = None
         self.state = PlantState(
             t=0.0,
             pose=np.asarray(params.initial_pose, dtype=float),
@@ -84,7 +88,10 @@ class Plant:
         v_new = target + (s.track_speed - target) * a  # exact first-order lag
         v_mean = 0.5 * (s.track_speed + v_new)  # speed held over the step (trapezoid)
         omega_cmd = (v_mean[0] - v_mean[1]) / self.robot.b
-        slip = self.slip_process.step(dt, omega_cmd)
+        if self.soil_mix is None:
+            slip = self.slip_process.step(dt, omega_cmd)
+        else:
+            slip = self.soil_mix.step(s.t, s.pose, dt, omega_cmd)
         v_sl = v_mean * (1.0 - slip)
         v, omega = body_velocities(float(v_sl[0]), float(v_sl[1]), self.robot.b)
         pose = unicycle_step(s.pose, v, omega, dt)

@@ -21,6 +21,8 @@ import numpy as np
 from matplotlib.path import Path as MplPath
 from numpy.typing import NDArray
 
+from fitorobot_nav.core.sim.params import TerrainParams
+from fitorobot_nav.core.sim.terrain import SlipProcess
 from fitorobot_nav.core.sim.terramechanics import SoilParams, compaction_resistance
 
 FloatArray = NDArray[np.float64]
@@ -170,6 +172,58 @@ class TrackSoilMix:
         tau0 = 1000.0 * self.base.cohesion_kpa + p * math.tan(math.radians(self.base.friction_angle_deg))
         factors = np.stack([shares @ tau / tau0, shares @ k / self.base.shear_modulus_m])
         return factors, shares @ r, shares, shares @ belly
+
+
+@dataclass
+class KinematicSoilMix:
+    """The kinematic plant's slips on a terrain map: each soil's own slip process (its
+    config/terrains/ parameters: median, OU components, bounds, turn gain; the book's Table 2.1
+    medians), all stepped every physics step so that the random stream does not depend on the
+    route, and each track's slip the mix of the soils' slips by their shares of its length (as the
+    dynamic plant mixes the soils' shear parameters). The soils under the tracks are refreshed
+    every ``period_s`` (the dynamic plant's 0.1 s)."""
+
+    terrain_map: TerrainMap
+    processes: tuple[SlipProcess, ...]  # one per terrain_map.soil_names
+    b: float
+    length: float
+    period_s: float = 0.1
+    shares: FloatArray | None = None
+    _next_t: float = 0.0
+
+    @staticmethod
+    def make(terrain_map: TerrainMap, terrains: dict[str, TerrainParams], b: float, length: float,
+             rng: np.random.Generator) -> KinematicSoilMix:
+        procs = tuple(SlipProcess(terrains[n], rng) for n in terrain_map.soil_names)
+        return KinematicSoilMix(terrain_map, procs, b, length)
+
+    def step(self, t: float, pose: FloatArray, dt: float, turn_rate: float) -> FloatArray:
+        """Each track's slip (2,) after dt, at the pose at the step's start."""
+        if self.shares is None or t + 1e-9 >= self._next_t:
+            self.shares = self.terrain_map.track_shares(pose, self.b, self.length)
+            self._next_t = t + self.period_s
+        values = np.stack([p.step(dt, turn_rate) for p in self.processes])  # (soils, 2 tracks)
+        return np.asarray(np.einsum("js,sj->j", self.shares, values), dtype=float)
+
+
+def load_terrain_params(names: tuple[str, ...], terrains_dir: str) -> dict[str, TerrainParams]:
+    """Each soil's whole terrain file (``terrains_dir``/<soil>.yaml): the kinematic plant's slip
+    process and the dynamic plant's ``soil``. ValueError names the file."""
+    from pathlib import Path
+
+    import yaml
+
+    from fitorobot_nav.params import ConfigError, from_mapping
+
+    out = {}
+    for name in names:
+        f = Path(terrains_dir) / f"{name}.yaml"
+        try:
+            raw = yaml.safe_load(f.read_text(encoding="utf-8")) or {}
+            out[name] = from_mapping(TerrainParams, raw, where=f"terrain {name}")
+        except (OSError, yaml.YAMLError, ConfigError) as exc:
+            raise ValueError(f"terrain {f}: {exc}") from None
+    return out
 
 
 def terrain_map_from_mapping(data: dict, known_soils: tuple[str, ...], where: str,  # type: ignore[type-arg]
