@@ -424,3 +424,37 @@ def test_kinematic_plant_mixes_each_soils_slip_process_by_its_share() -> None:
     # slips 4.5 / 12.0 %, heading +0.057 rad
     assert s.slip[1] - s.slip[0] == pytest.approx(0.12 - 0.045, abs=1e-12)
     assert s.pose[2] > 0.02
+
+
+def test_split_ground_run_the_slip_estimates_separate(tmp_path: Path) -> None:
+    """A short run (33 s) north along x = 20 m over the field map's split strip: the left track on
+    sand for 18 s, the right on gravel. The fused filter's two slips separate by what the plant's
+    do (nobody tells it where the sand is), and each track's slip error is <= 1 pp on each soil
+    (issue 23's split-ground target)."""
+    import json
+
+    (tmp_path / "straight.yaml").write_text("points:\n  - [20.0, 4.0, 0.5]\n  - [20.0, 20.0]\n")
+    (tmp_path / "map.yaml").write_text("plant:\n  ros__parameters:\n    terrain_map: field\n")
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "fitorobot_nav", "run", "--quiet", "--duration", "33",
+                        "--path", str(tmp_path / "straight.yaml"), "--config", str(tmp_path / "map.yaml"),
+                        "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["navigation"]["outcome"] == "goal_reached"
+    t = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
+    whole = (t["soil_share_l"] >= 1.0) & (t["soil_share_r"] >= 1.0) & (t["soil_r"] == "gravel")
+    strip, gravel = whole & (t["soil_l"] == "sand"), whole & (t["soil_l"] == "gravel") & (t["t"] > 5.0)
+    assert strip.sum() > 300 and gravel.sum() > 30  # measured 368 and 53 samples (18.4 s, 2.6 s)
+
+    def diff_pp(col: str, m: np.ndarray) -> float:
+        return float(100.0 * np.mean(t[f"slip_l_{col}"][m] - t[f"slip_r_{col}"][m]))
+
+    # measured: true left - right 0.329 pp on the strip, -0.031 on gravel; estimated 0.327 and -0.065
+    assert diff_pp("true", strip) > 0.2
+    assert diff_pp("est", strip) - diff_pp("est", gravel) > 0.2
+    assert abs(diff_pp("est", strip) - diff_pp("true", strip)) < 0.15  # half the separation
+    per = s["navigation"]["terrain"]["per_soil"]
+    errs = [per["gravel"]["right_mean_abs_error_pp"], per["gravel"]["left_mean_abs_error_pp"],
+            per["sand"]["left_mean_abs_error_pp"]]
+    assert max(errs) <= 1.0, errs  # the target; measured 0.49 / 0.60 / 0.42 pp
