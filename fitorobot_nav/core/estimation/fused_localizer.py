@@ -2,10 +2,13 @@
 measurements, the encoders, the gyro and the radar into :class:`~fitorobot_nav.core.estimation.fused.FusedFilter`.
 
 Plain core code: the localiser node converts messages and calls it. The VO keeps its own
-matching and integrity checks (score, second peak, encoder gate, threshold filter): a match
+matching and integrity checks on the match itself (score, second peak, peak curvature): a match
 they reject is not measured; a match they keep enters the filter with a covariance from its
-quality (peak curvature, second-peak ratio) and is gated again by the filter's Mahalanobis
-distance, with the filter's own prediction of the frame's motion centring the search window.
+quality (peak curvature, second-peak ratio) and is gated by the filter's Mahalanobis distance,
+with the filter's own prediction of the frame's motion centring the search window. The checks
+against a prediction (the VO's encoder gate and threshold filter) are the filter's gate's: the
+ground matcher runs without them here (``localiser.vo.ground.encoder_gate`` and
+``outlier_filter`` apply to the vo / vo-vc localisers).
 """
 
 from __future__ import annotations
@@ -55,10 +58,12 @@ class FusedLocalizer:
         self.filter = FusedFilter(params, slip, robot.b, robot.rho, vo.ground_camera.offset_m, initial_pose, model)
         self.camera = "vo" in params.sources
         method = "vo-vc" if "vc" in params.sources else "vo"
-        # one gate, the filter's: the VO's encoder gate tests the same prediction (the filter's)
-        # with a cruder spread, and its own run-of-3 recovery in series with the filter's passed one
-        # ground match in 12 while the slips were wrong (the bogged run: 2.4 s per match used)
-        self.vo_params = dataclasses.replace(vo, method=method, ground=dataclasses.replace(vo.ground, encoder_gate=False, outlier_filter=False))
+        # one gate, the filter's: the VO's encoder gate (against the filter's own prediction, with a
+        # cruder spread) and its threshold filter (against the recent history) each had a run-of-3
+        # recovery in series with the filter's gate: while the slips were wrong one ground match in
+        # 12 reached the filter (the bogged run: one every 2.4 s, docs/planning.md)
+        ground = dataclasses.replace(vo.ground, encoder_gate=False, outlier_filter=False)
+        self.vo_params = dataclasses.replace(vo, method=method, ground=ground)
         self.vo = VisualOdometry(self.vo_params) if self.camera else None
         if self.vo is not None:
             self.vo.reset(np.asarray(initial_pose, dtype=float))
