@@ -70,9 +70,17 @@ lmi_controller:
     lyapunov: parameter_dependent
     e_max: [0.5, 0.5]        # [m] state box E for e_x, e_y (Table 4.1)
     e_theta_max_deg: 20.0    # [deg] state box E for e_theta (Table 4.1)
-    psi: [0.2, 0.2]          # [m] performance region Psi for e_x, e_y
+    # Psi's e_y 0.1 m (book 0.25): with the integral state below, Psi's 0.2 m left the LMI only a weak
+    # integral gain (K_z -0.19 against -0.45..-0.50 /m^2; chosen on seed 100, docs/lmi.md)
+    psi: [0.2, 0.1]          # [m] performance region Psi for e_x, e_y
     psi_theta_deg: 8.0       # [deg] performance region Psi for e_theta
     input_bound: uniform     # eta of (4.26) (book); or per_vertex
+    # integral action on e_y (issue 25): z(k+1) = z(k) + Ts v^rf e_y(k), a 4th state of the design;
+    # without it the gain-scheduled law keeps a steady e_y offset on constant turns (lateral skid)
+    integral: lateral
+    q_i: 1.0                 # [1/m^4] its weight in Q_L
+    e_i_max: 5.0             # [m^2] |z| in E (the design's ellipsoid reaches 0.98)
+    psi_i: 0.001             # [m^2] |z| in Psi
     s_min: 1.0e-7
     lmi_margin: 1.0e-7
     eig_tol: 1.0e-6

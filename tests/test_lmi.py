@@ -49,9 +49,10 @@ ROOT = Path(__file__).resolve().parents[1]
 ROBOT = RobotParams()
 
 
-# the book's form: slips in [0, 0.25] and one common S (4.19) (the signed box with the
-# parameter-dependent S, the default, is tested in test_signed_slip.py)
-BOOK_FORM = LmiDesignParams(slip_range=(0.0, 0.25), lyapunov="common")
+# the book's form: slips in [0, 0.25], one common S (4.19), the three states of (2.27) (the signed
+# box with the parameter-dependent S is tested in test_signed_slip.py, the default's integral state
+# in test_mpc_cert.py)
+BOOK_FORM = LmiDesignParams(slip_range=(0.0, 0.25), lyapunov="common", integral="none", psi=(0.2, 0.2))
 
 
 @pytest.fixture(scope="module")
@@ -320,7 +321,8 @@ def test_run_design_writes_artefacts(tmp_path: Path) -> None:
     png = tmp_path / "out" / "lmi_ellipsoid.png"
     for colour in ((0.12, 0.47, 0.71), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16)):
         assert count_colour(png, colour) > 100, colour
-    bad = run_design({"psi": [0.45, 0.45], "psi_theta_deg": 18.0, "lyapunov": "common", "slip_range": [0.0, 0.25]},
+    bad = run_design({"psi": [0.45, 0.45], "psi_theta_deg": 18.0, "lyapunov": "common", "slip_range": [0.0, 0.25],
+                      "integral": "none"},
                      tmp_path / "bad")
     assert bad["status"] == "infeasible" and not bad["psi_inside"]
     assert bad["infeasibility"]["culprits"] and bad["infeasibility"]["geometric_psi_in_e"] is False
@@ -359,7 +361,7 @@ def test_infeasible_design_stops_the_cli_with_the_diagnosis(tmp_path, capsys) ->
     cfg = tmp_path / "c.yaml"
     # the book's common-S form: its diagnosis is quick (the default's 256-pair problem takes ~4 s a solve)
     cfg.write_text("lmi_controller: {ros__parameters: {psi: [0.45, 0.45], psi_theta_deg: 18.0, lyapunov: common, "
-                   "slip_range: [0.0, 0.25]}}\n")
+                   "slip_range: [0.0, 0.25], integral: none}}\n")
     assert main(["run", "--controller", "lmi", "--config", str(cfg), "--duration", "2", "--quiet",
                  "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err

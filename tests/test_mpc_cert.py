@@ -10,7 +10,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -195,15 +194,31 @@ def test_tube_design_json_verifies_independently(tube_json):
     assert np.all(np.array(cd["stop_mode"]["entry_half_widths"]) <= e) and cd["stop_mode"]["alpha"] > 0
 
 
-def test_lmi_design_json_verifies_independently(tmp_path: Path):
-    """Reads only the LMI's design.json: at every vertex pair (i, j) the decrease condition
-    (A_i + B K_i)' S_j^-1 (A_i + B K_i) - S_i^-1 + (Q + K_i' R K_i) / mu <= 0 by eigenvalues, and
-    every ellipsoid {e' S_j^-1 e <= 1} inside E (diag S_j <= E^2)."""
+@pytest.fixture(scope="module")
+def lmi_shipped(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, object]:
+    """`design lmi` on config/default.yaml's lmi_controller (the integral state on e_y): the
+    design.json report and the design itself (from the run's own cache)."""
     from fitorobot_nav.app.experiments.design_lmi import run_design
+    from fitorobot_nav.app.launch import load_config
+    from fitorobot_nav.core.control.lmi_design import LmiDesign
+    from fitorobot_nav.params import to_mapping
 
-    run_design(None, tmp_path, cache_dir=Path(tmp_path) / "cache")
-    cd = json.loads((tmp_path / "design.json").read_text())["certificate_data"]
+    params = load_config(None).controller_config("lmi").params
+    out = tmp_path_factory.mktemp("lmi_design")
+    run_design({"lmi_controller": to_mapping(params)}, out, cache_dir=out / "cache")
+    (artefact,) = (out / "cache").glob("lmi_design_*.json")
+    return json.loads((out / "design.json").read_text()), LmiDesign.load(artefact)
+
+
+def test_lmi_design_json_verifies_independently(lmi_shipped):
+    """Reads only the shipped LMI's design.json (4 states with the integral of e_y): at every vertex
+    pair (i, j) the decrease condition
+    (A_i + B K_i)' S_j^-1 (A_i + B K_i) - S_i^-1 + (Q + K_i' R K_i) / mu <= 0 by eigenvalues, and
+    every ellipsoid {x' S_j^-1 x <= 1} inside E (diag S_j <= E^2)."""
+    report, _ = lmi_shipped
+    cd = report["certificate_data"]
     a, bd, k = np.array(cd["A_vertices"]), np.array(cd["B_d"]), np.array(cd["gains"])
+    assert cd["integral"] == "lateral" and a.shape == (16, 4, 4) and k.shape == (16, 2, 4)
     s = np.array(cd["S_vertices"])
     q, r, mu = np.array(cd["Q"]), np.array(cd["R"]), float(cd["mu"])
     p = np.array([np.linalg.inv(sj) for sj in s])
@@ -214,9 +229,37 @@ def test_lmi_design_json_verifies_independently(tmp_path: Path):
         for j in range(len(a)):
             m = acl.T @ p[j] @ acl + base
             worst = max(worst, float(np.linalg.eigvalsh(0.5 * (m + m.T)).max()) / np.linalg.norm(p[i]))
-    assert worst <= 1e-6  # measured -1.25e-5 (relative to |S_i^-1|): decreasing at all 256 pairs
+    # measured +2.3e-7 relative to |S_i^-1| (Clarabel's accuracy on the 14x14 LMIs: the min eigenvalue
+    # of (4.19) is -3e-6 against the 1e-7 margin); the Q/mu term it eats into is >= 3.7e-5 x |S_i^-1|,
+    # so V strictly decreases at all 256 pairs
+    assert worst <= 1e-6
     e = np.array(cd["E_half_widths"])
     assert np.all(np.diagonal(s, axis1=1, axis2=2) <= e**2 + 1e-9)
+
+
+def test_lmi_integral_action_removes_a_constant_lateral_disturbance(lmi_shipped):
+    """The linear error model (2.27) with a constant e_y disturbance d per period (a constant turn's
+    lateral skid), closed by the controller at a fixed gamma: with the integral state e_y -> 0; the
+    same gains without z (the book's proportional law u = K_e e) settle at the closed-form offset
+    e* = (I - A - B K_e)^-1 d, which is not 0."""
+    from fitorobot_nav.core.control.base import ReferenceState, SlipEstimate
+    from fitorobot_nav.core.control.lmi import LmiController
+    from fitorobot_nav.core.models import discrete_error_matrices
+
+    _, design = lmi_shipped
+    gamma = (0.6, 0.5, 0.05, -0.04)  # the circle's reference track speeds and slips
+    a, b_d = discrete_error_matrices(gamma, design.ts, design.b)
+    ctrl = LmiController(design)
+    ref = ReferenceState(0.0, 0.0, 0.0, 0.0, gamma[0], gamma[1])
+    d = np.array([0.0, 0.002, 0.0])  # 2 mm per period, the order of the gravel circle's skid
+    e = np.zeros(3)
+    for _ in range(300):
+        out = ctrl.step(e, ref, SlipEstimate(gamma[2], gamma[3]))
+        e = a @ e + b_d @ np.array([out.diagnostics["u1"], out.diagnostics["u2"]]) + d
+    assert abs(e[1]) < 1e-6  # measured 2.4e-8 m after 300 periods: the offset is gone
+    k_e = ctrl.gain(gamma)[:, :3]
+    offset = np.linalg.solve(np.eye(3) - a - b_d @ k_e, d)
+    assert abs(offset[1]) > 5e-3  # measured 0.0217 m: the proportional law's steady offset
 
 
 # --------------------------------------------------------------------------- what degraded means

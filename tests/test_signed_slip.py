@@ -97,14 +97,15 @@ def test_fl_clips_to_the_signed_range() -> None:
 @pytest.fixture(scope="module")
 def pd_design() -> LmiDesign:
     # 256 pair LMIs: ~5 s with Clarabel on this machine
-    out = solve_lmi_design(LmiDesignParams(slip_range=SIGNED, lyapunov="parameter_dependent"), diagnose=False)
+    out = solve_lmi_design(LmiDesignParams(slip_range=SIGNED, lyapunov="parameter_dependent", integral="none",
+                                           psi=(0.2, 0.2)), diagnose=False)
     assert out.design is not None, out.status
     return out.design
 
 
 def test_common_lyapunov_is_infeasible_on_the_signed_box() -> None:
     # why the design is lifted (docs/lmi.md): certified infeasible, not a solver failure
-    out = solve_lmi_design(LmiDesignParams(slip_range=SIGNED, lyapunov="common"), diagnose=False)
+    out = solve_lmi_design(LmiDesignParams(slip_range=SIGNED, lyapunov="common", integral="none", psi=(0.2, 0.2)), diagnose=False)
     assert out.design is None and out.status == "infeasible"
 
 

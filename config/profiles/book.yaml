@@ -38,6 +38,9 @@ lmi_controller:
     # the book's box Gamma (slip in [0, 0.25], Table 4.1) and its common Lyapunov function (4.19)
     slip_range: [0.0, 0.25]
     lyapunov: common
+    # the book's three-state error model (no integral state) and Psi's 0.2 m of e_y (0.8 x Table 4.1)
+    integral: none
+    psi: [0.2, 0.2]
 mpc_controller:
   ros__parameters:
     slip_range: [0.0, 0.25]  # the book's slips in [0, 1)

@@ -55,13 +55,13 @@ def plot_lmi_design(design: LmiDesign, path: Path, title: str | None = None) -> 
 def _panel_3d(ax3: Any, design: LmiDesign) -> None:
     """The invariant ellipsoid as a wireframe, with the edges of Psi and E."""
     e_box, psi_box = design.params.e_box, design.params.psi_box
-    lam, vec = np.linalg.eigh(np.asarray(design.s))
+    lam, vec = np.linalg.eigh(np.asarray(design.s)[:3, :3])  # the projection on e (without an integral state)
     uu, vv = np.meshgrid(np.linspace(0, 2 * math.pi, 40), np.linspace(0, math.pi, 20))
     sph = np.stack([np.cos(uu) * np.sin(vv), np.sin(uu) * np.sin(vv), np.cos(vv)])
     pts = np.einsum("ij,jkl->ikl", vec * np.sqrt(np.maximum(lam, 0.0)), sph) * _UNIT[:, None, None]
     ax3.plot_wireframe(pts[0], pts[1], pts[2], color="tab:blue", linewidth=0.4, alpha=0.6)
     for half, color in ((psi_box, "tab:green"), (e_box, "tab:red")):
-        h = half * _UNIT
+        h = half[:3] * _UNIT
         for a in range(3):
             b_, c_ = [k for k in range(3) if k != a]
             for sb in (-1, 1):

@@ -65,7 +65,8 @@ def design_checks(design: LmiDesign, tol: float = 1e-6) -> dict[str, Any]:
         "psi_max_level": max(psi_levels),
         "state_constraints_ok": bool(np.all(extents <= params.e_box * (1 + tol))),
         "ellipsoid_extents": {"e_x_m": float(extents[0]), "e_y_m": float(extents[1]),
-                              "e_theta_deg": math.degrees(float(extents[2]))},
+                              "e_theta_deg": math.degrees(float(extents[2])),
+                              **({"z_m2": float(extents[3])} if extents.size == 4 else {})},
         "input_constraints_ok": bool(input_ratio <= 1.0 + tol),
         "input_max_ratio": float(input_ratio),
         "ellipsoid_semi_axes": {"lengths": lam.tolist(), "directions": vec.T.tolist()},
@@ -119,7 +120,8 @@ def certificate_data(design: LmiDesign) -> dict[str, Any]:
     """Everything needed to verify the LMI certificate without the code (issue 25): the 16 vertex
     models A_j and B_d of (2.27) (vertices in the order of box.vertices(): v_r, v_l, i_r, i_l),
     the gains K_j, the vertex Lyapunov matrices S_j (the common S repeated for the book's form),
-    mu, Q_L, R_L and E. The decrease condition at every vertex pair (i, j):
+    mu, Q_L, R_L and E; with ``integral: lateral`` all of them over the 4 states [e; z] (the
+    augmented A_j of lmi_design.augment_integral). The decrease condition at every vertex pair (i, j):
     (A_i + B K_i)' S_j^-1 (A_i + B K_i) - S_i^-1 + (Q + K_i' R K_i) / mu <= 0."""
     from fitorobot_nav.core.control.lmi_design import problem_data
 
@@ -127,7 +129,8 @@ def certificate_data(design: LmiDesign) -> dict[str, Any]:
     return {"A_vertices": data.a.tolist(), "B_d": data.b_d.tolist(), "gains": design.gains.tolist(),
             "S_vertices": design.s_stack().tolist(), "mu": design.mu, "Q": design.q_l.tolist(),
             "R": design.r_l.tolist(), "E_half_widths": design.params.e_box.tolist(),
-            "vertices": design.box.vertices().tolist(), "lyapunov": design.params.lyapunov}
+            "vertices": design.box.vertices().tolist(), "lyapunov": design.params.lyapunov,
+            "integral": design.params.integral}
 
 
 def run_design(config: Mapping[str, Any] | None, out_dir: Path, cache_dir: Path | None = None) -> dict[str, Any]:

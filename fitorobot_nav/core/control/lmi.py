@@ -158,10 +158,15 @@ class LmiController:
             raise ValueError(f"design was synthesised for b = {design.b}, robot has b = {self.robot.b}")
         self.weights_method = weights
         self._box = design.box
-        self._gains = np.ascontiguousarray(design.gains.reshape(16, 6))
+        self._n = design.params.n_state
+        self._gains = np.ascontiguousarray(design.gains.reshape(16, 2 * self._n))
         self._p = np.asarray(design.p)
         # parameter-dependent Lyapunov function: V = e' S(gamma)^-1 e, S(gamma) = sum_j rho_j S_j
-        self._s_flat = None if design.s_vertices is None else np.ascontiguousarray(design.s_vertices.reshape(16, 9))
+        self._s_flat = (None if design.s_vertices is None
+                        else np.ascontiguousarray(design.s_vertices.reshape(16, self._n * self._n)))
+        # integral state z(k+1) = z(k) + Ts v^rf(k) e_y(k) of the augmented design (integral: lateral)
+        self._z = 0.0
+        self._z_max = float(design.params.e_i_max)
         self._lp = lp_weight_data(design.box) if weights == "lp" else None
         self._v_max = design.v_max
         self._b = design.b
@@ -172,6 +177,21 @@ class LmiController:
 
     def reset(self) -> None:
         self._last_slip = self._default_slip
+        self._z = 0.0
+
+    def _state(self, e: FloatArray, reference: ReferenceState) -> FloatArray:
+        """The design's state: e, or [e; z] with the integral state, advanced here to z(k+1).
+
+        z integrates e_y over the reference's travelled distance (the model of
+        :func:`~fitorobot_nav.core.control.lmi_design.augment_integral`), so it stands still
+        with the reference; |z| is clipped to E's e_i_max (the certificate's ellipsoid lies
+        inside E, so the clip is inactive while the certificate holds)."""
+        if self._n == 3:
+            return e
+        x = np.array([e[0], e[1], e[2], self._z])
+        v_rf = max(0.5 * (reference.v_r + reference.v_l), 0.0)
+        self._z = min(max(self._z + self.design.ts * v_rf * float(e[1]), -self._z_max), self._z_max)
+        return x
 
     def weights(self, gamma: ArrayLike) -> FloatArray:
         if self._lp is not None:
@@ -184,7 +204,7 @@ class LmiController:
 
     def gain(self, gamma: ArrayLike) -> FloatArray:
         """K(gamma) = sum_j rho_j K_j (4.9); gamma is clipped to the box."""
-        return (self.weights(gamma) @ self._gains).reshape(2, 3)
+        return (self.weights(gamma) @ self._gains).reshape(2, self._n)
 
     def step(self, error: np.ndarray, reference: ReferenceState, slip: SlipEstimate) -> ControlOutput:
         e = np.asarray(error, dtype=float)
@@ -198,8 +218,9 @@ class LmiController:
         failures = self.lp_failures
         w = self.weights(gamma)  # both methods clip gamma to the box
         lp_failed = self.lp_failures > failures
-        k_gain = (w @ self._gains).reshape(2, 3)
-        u = k_gain @ e  # (4.8)
+        k_gain = (w @ self._gains).reshape(2, self._n)
+        x = self._state(e, reference)
+        u = k_gain @ x  # (4.8)
         # constraint mapping (2.24)-(2.25) with the current (real, signed) slip estimate; only the
         # scheduling above uses the box-clipped gamma (a clip there is counted as params_clipped)
         ir = min(max(i_r, -SLIP_GUARD), SLIP_GUARD)
@@ -210,9 +231,9 @@ class LmiController:
         margin_r, margin_l = self._v_max - abs(v_r), self._v_max - abs(v_l)
         v_r_s, v_l_s, saturated = saturate_tracks(v_r, v_l, self._v_max)
         if self._s_flat is None:
-            level = float(e @ self._p @ e)
+            level = float(x @ self._p @ x)
         else:
-            level = float(e @ np.linalg.solve((w @ self._s_flat).reshape(3, 3), e))
+            level = float(x @ np.linalg.solve((w @ self._s_flat).reshape(self._n, self._n), x))
         diag: dict[str, float] = {}
         diag.update({
             "lyapunov_level": level,  # e'Pe: <= 1 inside the invariant ellipsoid
@@ -227,6 +248,8 @@ class LmiController:
             "saturated": 1.0 if saturated else 0.0,
             "slip_valid": 1.0 if slip.valid else 0.0,
         })
+        if self._n == 4:
+            diag["integral_ey"] = float(x[3])  # z(k) of the integral action [m^2]
         flags = [name for name, on in (("lp_failed_closed_form_used", lp_failed),
                                        ("params_clipped", clipped), ("saturated", saturated),
                                        ("outside_ellipsoid", level > 1.0)) if on]

@@ -30,6 +30,7 @@ Notes on the book's text (see docs/lmi.md):
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import math
 import time
@@ -50,7 +51,7 @@ from fitorobot_nav.params import from_mapping, to_mapping
 FloatArray = NDArray[np.float64]
 
 #: Bumped whenever the formulation changes, so cached artefacts are invalidated.
-FORMULATION_VERSION = "lmi-4.40-v2"  # v2: signed slip box, optional parameter-dependent Lyapunov function
+FORMULATION_VERSION = "lmi-4.40-v3"  # v2: signed slip box, parameter-dependent Lyapunov function; v3: integral state
 
 #: Constraint families of (4.40), in the book's order.
 FAMILIES: tuple[str, ...] = ("stability_4_19", "input_right_4_30", "input_left_4_31", "state_4_36", "psi_4_39")
@@ -83,9 +84,9 @@ class LmiDesignParams:
         "range": (1e-4, 100.0), "doc": "state box E (2.31): |e_x| <= e_max[0], |e_y| <= e_max[1] [m], Table 4.1"})
     e_theta_max_deg: float = field(default=20.0, metadata={
         "range": (0.01, 180.0), "doc": "state box E (2.31): |e_theta| <= this [deg], Table 4.1"})
-    psi: tuple[float, float] = field(default=(0.2, 0.2), metadata={
+    psi: tuple[float, float] = field(default=(0.2, 0.1), metadata={
         "range": (0.0, 100.0), "doc": "performance region Psi (4.37): |e_x| <= psi[0], |e_y| <= psi[1] [m]; "
-                                      "Table 4.1: 0.25, 0.25"})
+                                      "Table 4.1: 0.25, 0.25 (e_y 0.1 with the integral state: docs/lmi.md)"})
     psi_theta_deg: float = field(default=8.0, metadata={
         "range": (0.0, 180.0), "doc": "performance region Psi (4.37): |e_theta| <= this [deg], Table 4.1: 10"})
     input_bound: str = field(default="uniform", metadata={
@@ -96,6 +97,19 @@ class LmiDesignParams:
         "doc": "'common': the book's one S = P^-1 for all of Gamma (4.19); 'parameter_dependent': S(gamma) = "
                "sum_j rho_j S_j with a slack G (Daafouz & Bernussou 2001), (4.19) over all 256 vertex pairs, "
                "valid for any rate of change of gamma (docs/lmi.md)"})
+    integral: str = field(default="lateral", metadata={
+        "choices": ("none", "lateral"),
+        "doc": "'lateral': integral action on the lateral error, an augmented state z(k+1) = z(k) + Ts v^rf e_y(k) "
+               "(e_y integrated over the travelled distance) in the design (4 states; removes the steady e_y offset of constant turns, issue 25); 'none': the book's "
+               "three states"})
+    q_i: float = field(default=1.0, metadata={
+        "range": (1e-6, 1e6), "doc": "weight of the integral state z in Q_L (integral: lateral) [1/m^4]"})
+    e_i_max: float = field(default=5.0, metadata={
+        "range": (1e-4, 100.0), "doc": "state box E on the integral state: |z| <= this [m^2] (integral: lateral); "
+                                       "online z is clipped to it (anti-windup)"})
+    psi_i: float = field(default=0.001, metadata={
+        "range": (0.0, 100.0), "doc": "performance region Psi on the integral state: |z| <= this [m^2] "
+                                      "(integral: lateral)"})
     s_min: float = field(default=1e-7, metadata={"range": (0.0, 1.0), "doc": "S >= s_min I (strict S > 0)"})
     lmi_margin: float = field(default=1e-7, metadata={
         "range": (0.0, 1.0), "doc": "every LMI of (4.40) is imposed as >= lmi_margin I (scalar ones with the same "
@@ -122,14 +136,26 @@ class LmiDesignParams:
             raise ValueError("v_ref_range: reference track speeds must be positive (Assumption 1)")
 
     @property
+    def n_state(self) -> int:
+        """3: the error (2.9); 4 with the integral state z of e_y (``integral: lateral``)."""
+        return 4 if self.integral == "lateral" else 3
+
+    @property
     def e_box(self) -> FloatArray:
-        """E half-widths [e_x, e_y, e_theta] in m, m, rad."""
-        return np.array([self.e_max[0], self.e_max[1], math.radians(self.e_theta_max_deg)])
+        """E half-widths [e_x, e_y, e_theta(, z)] in m, m, rad(, m^2)."""
+        box = [self.e_max[0], self.e_max[1], math.radians(self.e_theta_max_deg)]
+        return np.array(box + ([self.e_i_max] if self.n_state == 4 else []))
 
     @property
     def psi_box(self) -> FloatArray:
-        """Psi half-widths [e_x, e_y, e_theta] in m, m, rad."""
-        return np.array([self.psi[0], self.psi[1], math.radians(self.psi_theta_deg)])
+        """Psi half-widths [e_x, e_y, e_theta(, z)] in m, m, rad(, m^2)."""
+        box = [self.psi[0], self.psi[1], math.radians(self.psi_theta_deg)]
+        return np.array(box + ([self.psi_i] if self.n_state == 4 else []))
+
+    @property
+    def q_diag(self) -> FloatArray:
+        """Diagonal of Q_L over the design's states (q_l, and q_i for the integral state)."""
+        return np.array(list(self.q_l) + ([self.q_i] if self.n_state == 4 else []))
 
 
 def params_from_mapping(values: Mapping[str, Any] | None) -> LmiDesignParams:
@@ -203,6 +229,8 @@ def problem_data(params: LmiDesignParams, box: ParameterBox, robot: RobotParams)
     for j, g in enumerate(verts):
         a[j], b_d = discrete_error_matrices(g, ts, b)  # (2.27)
     _, b_d = discrete_error_matrices(verts[0], ts, b)
+    if params.n_state == 4:
+        a, b_d = augment_integral(a, b_d, ts, 0.5 * (verts[:, 0] + verts[:, 1]))
     ir, il = verts[:, 2], verts[:, 3]
     # (4.21): v_r = C_r^j u + d_r^j, C_r^j = [-1, -b/2] / (1 - i_r), d_r^j = v_r^rf / (1 - i_r)
     c_r = np.stack([-1.0 / (1 - ir), -0.5 * b / (1 - ir)], axis=1)
@@ -217,15 +245,32 @@ def problem_data(params: LmiDesignParams, box: ParameterBox, robot: RobotParams)
     else:
         eta_r, eta_l = eta_r_j, eta_l_j
     psi_h = params.psi_box
-    psi_vertices = np.array([[sx * psi_h[0], sy * psi_h[1], st * psi_h[2]]
-                             for sx in (-1, 1) for sy in (-1, 1) for st in (-1, 1)])
+    psi_vertices = np.array(list(itertools.product((-1.0, 1.0), repeat=params.n_state))) * psi_h
     return LmiProblemData(
         a=a, b_d=b_d, c_r=c_r, c_l=c_l, eta_r=eta_r, eta_l=eta_l,
-        q_half=np.diag(np.sqrt(params.q_l)), r_half=np.diag(np.sqrt(params.r_l)),
+        q_half=np.diag(np.sqrt(params.q_diag)), r_half=np.diag(np.sqrt(params.r_l)),
         e_box=params.e_box, psi_vertices=psi_vertices,
         c_r0=np.array([-1.0, -0.5 * b]), c_l0=np.array([-1.0, 0.5 * b]),
         eta_pd_r=float(np.min(vm * (1 - ir) - verts[:, 0])), eta_pd_l=float(np.min(vm * (1 - il) - verts[:, 1])),
     )
+
+
+def augment_integral(a: FloatArray, b_d: FloatArray, ts: float, v_rf: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(2.27) with the integral state z(k+1) = z(k) + Ts v^rf(k) e_y(k) appended (e_y integrated over
+    the reference's travelled distance, [m^2]): the vertex matrices [[A_j, 0], [Ts v^rf_j f_y, 1]] and
+    [B_d; 0], affine in gamma like A_gamma (v^rf = (v_r^rf + v_l^rf) / 2), so the vertex weights of
+    (4.10) interpolate them too. u = K [e; z] (4.8) then rejects a constant disturbance of e_y (the
+    lateral skid of a constant turn) in steady state: z settles only where e_y = 0. Integrating over
+    distance rather than time keeps z from winding up where e_y is barely controllable (slow
+    reference; at rest it stops by itself); a time integral needed |z| up to 10 m s at v^rf = 0.1 m/s,
+    which left the LMI only a weak integral gain."""
+    n = a.shape[0]
+    a4 = np.zeros((n, 4, 4))
+    a4[:, :3, :3] = a
+    a4[:, 3, 1] = ts * np.asarray(v_rf, dtype=float)
+    a4[:, 3, 3] = 1.0
+    b4 = np.vstack([b_d, np.zeros((1, 2))])
+    return a4, b4
 
 
 # --------------------------------------------------------------------------- LMI assembly
@@ -233,20 +278,21 @@ def problem_data(params: LmiDesignParams, box: ParameterBox, robot: RobotParams)
 
 def stability_matrix(a: FloatArray, b_d: FloatArray, s: Any, y: Any, mu: Any, q_half: FloatArray,
                      r_half: FloatArray, xp: Any = np) -> Any:
-    """The 11x11 matrix of (4.19) (numpy with ``xp=np``, cvxpy with ``xp=cp``)."""
-    z33, z32, z23 = np.zeros((3, 3)), np.zeros((3, 2)), np.zeros((2, 3))
+    """The (3n+2)x(3n+2) matrix of (4.19), n states (numpy with ``xp=np``, cvxpy with ``xp=cp``)."""
+    n = a.shape[0]
+    z33, z32, z23 = np.zeros((n, n)), np.zeros((n, 2)), np.zeros((2, n))
     ays = a @ s + b_d @ y
     if xp is np:
         return np.block([
             [s, ays.T, s @ q_half, y.T @ r_half],
             [ays, s, z33, z32],
-            [q_half @ s, z33, mu * np.eye(3), z32],
+            [q_half @ s, z33, mu * np.eye(n), z32],
             [r_half @ y, z23, z23, mu * np.eye(2)],
         ])
     return xp.bmat([
         [s, ays.T, s @ q_half, y.T @ r_half],
         [ays, s, z33, z32],
-        [q_half @ s, z33, mu * np.eye(3), z32],
+        [q_half @ s, z33, mu * np.eye(n), z32],
         [r_half @ y, z23, z23, mu * np.eye(2)],
     ])
 
@@ -266,37 +312,39 @@ def stability_pair_matrix(a: FloatArray, b_d: FloatArray, g: Any, s_i: Any, s_j:
     Every block is affine in the i-data or in the j-data alone, so the 256 vertex pairs give the
     inequality for every gamma(k) -> gamma(k+1) in Gamma, whatever the rate. With G = S_i = S_j
     it is :func:`stability_matrix`."""
-    z33, z32, z23 = np.zeros((3, 3)), np.zeros((3, 2)), np.zeros((2, 3))
+    n = a.shape[0]
+    z33, z32, z23 = np.zeros((n, n)), np.zeros((n, 2)), np.zeros((2, n))
     ag = a @ g + b_d @ y
     if xp is np:
         return np.block([
             [g + g.T - s_i, ag.T, g.T @ q_half, y.T @ r_half],
             [ag, s_j, z33, z32],
-            [q_half @ g, z33, mu * np.eye(3), z32],
+            [q_half @ g, z33, mu * np.eye(n), z32],
             [r_half @ y, z23, z23, mu * np.eye(2)],
         ])
     return xp.bmat([
         [g + g.T - s_i, ag.T, g.T @ q_half, y.T @ r_half],
         [ag, s_j, z33, z32],
-        [q_half @ g, z33, mu * np.eye(3), z32],
+        [q_half @ g, z33, mu * np.eye(n), z32],
         [r_half @ y, z23, z23, mu * np.eye(2)],
     ])
 
 
 def input_matrix(c: FloatArray, eta: float, s: Any, y: Any, xp: Any = np) -> Any:
-    """The 4x4 matrix of (4.30)/(4.31): [[eta^2, C Y], [(C Y)', S]]."""
-    cy = (c @ y).reshape(1, 3) if xp is np else xp.reshape(c @ y, (1, 3), order="C")
+    """The (n+1)x(n+1) matrix of (4.30)/(4.31): [[eta^2, C Y], [(C Y)', S]]."""
+    n = s.shape[0]
+    cy = (c @ y).reshape(1, n) if xp is np else xp.reshape(c @ y, (1, n), order="C")
     if xp is np:
         return np.block([[np.array([[eta**2]]), cy], [cy.T, s]])
     return xp.bmat([[np.array([[eta**2]]), cy], [cy.T, s]])
 
 
 def psi_matrix(psi: FloatArray, s: Any, xp: Any = np, scale: Any = 1.0) -> Any:
-    """The 4x4 matrix of (4.39): [[1, psi'], [psi, S]] (psi scaled by ``scale``)."""
+    """The (n+1)x(n+1) matrix of (4.39): [[1, psi'], [psi, S]] (psi scaled by ``scale``)."""
     if xp is np:
-        p = scale * psi.reshape(3, 1)
+        p = scale * psi.reshape(-1, 1)
         return np.block([[np.ones((1, 1)), p.T], [p, s]])
-    p = scale * psi.reshape(3, 1)
+    p = scale * psi.reshape(-1, 1)
     return xp.bmat([[np.ones((1, 1)), p.T], [p, s]])
 
 
@@ -311,26 +359,27 @@ def _build_problem(data: LmiProblemData, params: LmiDesignParams, families: Sequ
 
     if params.lyapunov == "parameter_dependent":
         return _build_problem_pd(data, params, families, feasibility_only)
-    s = cp.Variable((3, 3), symmetric=True, name="S")
-    ys = [cp.Variable((2, 3), name=f"Y{j}") for j in range(16)]
+    n = data.a.shape[1]
+    s = cp.Variable((n, n), symmetric=True, name="S")
+    ys = [cp.Variable((2, n), name=f"Y{j}") for j in range(16)]
     mu = cp.Variable(nonneg=True, name="mu")
     psi_scale = cp.Parameter(nonneg=True, value=1.0, name="psi_scale")
     m = params.lmi_margin
-    cons: list[Any] = [s >> params.s_min * np.eye(3)]  # S = P^-1 > 0
+    cons: list[Any] = [s >> params.s_min * np.eye(n)]  # S = P^-1 > 0
     for j in range(16):
         if "stability_4_19" in families:  # (4.19)
             cons.append(_sym(stability_matrix(data.a[j], data.b_d, s, ys[j], mu, data.q_half, data.r_half, cp))
-                        >> m * np.eye(11))
+                        >> m * np.eye(3 * n + 2))
         if "input_right_4_30" in families:  # (4.30)
-            cons.append(_sym(input_matrix(data.c_r[j], float(data.eta_r[j]), s, ys[j], cp)) >> m * np.eye(4))
+            cons.append(_sym(input_matrix(data.c_r[j], float(data.eta_r[j]), s, ys[j], cp)) >> m * np.eye(n + 1))
         if "input_left_4_31" in families:  # (4.31)
-            cons.append(_sym(input_matrix(data.c_l[j], float(data.eta_l[j]), s, ys[j], cp)) >> m * np.eye(4))
+            cons.append(_sym(input_matrix(data.c_l[j], float(data.eta_l[j]), s, ys[j], cp)) >> m * np.eye(n + 1))
     if "state_4_36" in families:
-        for i in range(3):
+        for i in range(n):
             cons.append(s[i, i] <= data.e_box[i] ** 2 - m)  # (4.36) f_i S f_i' <= (e_i^M)^2
     if "psi_4_39" in families:
         for v in data.psi_vertices:  # (4.39)
-            cons.append(_sym(psi_matrix(v, s, cp, psi_scale)) >> m * np.eye(4))
+            cons.append(_sym(psi_matrix(v, s, cp, psi_scale)) >> m * np.eye(n + 1))
     objective = cp.Minimize(0 if feasibility_only else mu)
     return cp.Problem(objective, cons), {"S": s, "Y": ys, "mu": mu, "psi_scale": psi_scale}
 
@@ -348,29 +397,30 @@ def _build_problem_pd(data: LmiProblemData, params: LmiDesignParams, families: S
     - (4.36) and (4.39) on every S_j (both are convex in S, so they hold for S(gamma))."""
     import cvxpy as cp
 
-    g = cp.Variable((3, 3), name="G")
-    ss = [cp.Variable((3, 3), symmetric=True, name=f"S{j}") for j in range(16)]
-    ys = [cp.Variable((2, 3), name=f"Y{j}") for j in range(16)]
+    n = data.a.shape[1]
+    g = cp.Variable((n, n), name="G")
+    ss = [cp.Variable((n, n), symmetric=True, name=f"S{j}") for j in range(16)]
+    ys = [cp.Variable((2, n), name=f"Y{j}") for j in range(16)]
     mu = cp.Variable(nonneg=True, name="mu")
     psi_scale = cp.Parameter(nonneg=True, value=1.0, name="psi_scale")
     m = params.lmi_margin
-    cons: list[Any] = [sj >> params.s_min * np.eye(3) for sj in ss]
+    cons: list[Any] = [sj >> params.s_min * np.eye(n) for sj in ss]
     for i in range(16):
         if "stability_4_19" in families:
             for j in range(16):
                 cons.append(_sym(stability_pair_matrix(data.a[i], data.b_d, g, ss[i], ss[j], ys[i], mu,
-                                                       data.q_half, data.r_half, cp)) >> m * np.eye(11))
+                                                       data.q_half, data.r_half, cp)) >> m * np.eye(3 * n + 2))
         slack = g + g.T - ss[i]
         if "input_right_4_30" in families:
-            cons.append(_sym(input_matrix(data.c_r0, data.eta_pd_r, slack, ys[i], cp)) >> m * np.eye(4))
+            cons.append(_sym(input_matrix(data.c_r0, data.eta_pd_r, slack, ys[i], cp)) >> m * np.eye(n + 1))
         if "input_left_4_31" in families:
-            cons.append(_sym(input_matrix(data.c_l0, data.eta_pd_l, slack, ys[i], cp)) >> m * np.eye(4))
+            cons.append(_sym(input_matrix(data.c_l0, data.eta_pd_l, slack, ys[i], cp)) >> m * np.eye(n + 1))
         if "state_4_36" in families:
-            for k in range(3):
+            for k in range(n):
                 cons.append(ss[i][k, k] <= data.e_box[k] ** 2 - m)
         if "psi_4_39" in families:
             for v in data.psi_vertices:
-                cons.append(_sym(psi_matrix(v, ss[i], cp, psi_scale)) >> m * np.eye(4))
+                cons.append(_sym(psi_matrix(v, ss[i], cp, psi_scale)) >> m * np.eye(n + 1))
     objective = cp.Minimize(0 if feasibility_only else mu)
     return cp.Problem(objective, cons), {"S": ss, "G": g, "Y": ys, "mu": mu, "psi_scale": psi_scale}
 
@@ -397,9 +447,9 @@ def _solve(problem: Any) -> tuple[str, float]:
 class LmiDesign:
     """A certified solution of (4.40): the vertex gains, P, mu and their provenance."""
 
-    gains: FloatArray  # (16, 2, 3) K_j = Y_j S^-1, ordered like ParameterBox.vertices()
-    p: FloatArray  # (3, 3) P = S^-1
-    s: FloatArray  # (3, 3) S
+    gains: FloatArray  # (16, 2, n) K_j = Y_j S^-1, ordered like ParameterBox.vertices(); n = params.n_state
+    p: FloatArray  # (n, n) P = S^-1
+    s: FloatArray  # (n, n) S
     mu: float
     box: ParameterBox
     params: LmiDesignParams
@@ -433,7 +483,7 @@ class LmiDesign:
 
     @property
     def q_l(self) -> FloatArray:
-        return np.diag(self.params.q_l)
+        return np.diag(self.params.q_diag)
 
     @property
     def r_l(self) -> FloatArray:
@@ -452,7 +502,7 @@ class LmiDesign:
         return np.sqrt(np.diag(self.s))
 
     def s_stack(self) -> FloatArray:
-        """(16, 3, 3): S_j per vertex (the common S repeated for the book's form)."""
+        """(16, n, n): S_j per vertex (the common S repeated for the book's form)."""
         if self.s_vertices is not None:
             return np.asarray(self.s_vertices)
         return np.repeat(np.asarray(self.s)[None], 16, axis=0)
@@ -761,6 +811,7 @@ __all__ = [
     "LmiProblemData",
     "LmiSolveOutcome",
     "artefact_path",
+    "augment_integral",
     "box_from_params",
     "box_from_trajectory",
     "diagnose_infeasibility",
