@@ -143,6 +143,32 @@ def test_stop_phase_certified_by_monte_carlo():
     assert worst_state <= 1.0 and worst_input <= 1.0  # measured 0.37 / 0.43 (the box tube is conservative)
 
 
+def test_a_long_rest_does_not_use_up_the_stop_tube():
+    """The finite tube counts the stop's moving periods: at rest (the hold, v^rf = 0: e(k+1) = e(k))
+    the robot is still for any duration, so a 40-period rest after the stop (the field route ends
+    with 28) is inside the certified ranges; a slow moving phase longer than stop_steps is not."""
+    from fitorobot_nav.core.control.base import ReferenceState, SlipEstimate
+    from fitorobot_nav.core.control.tube_mpc import TubeMpcController
+
+    prm = MpcParams()
+    ctrl = TubeMpcController(design_tube_mpc(prm, ROBOT))
+    e, slip = np.array([0.01, 0.005, 0.01]), SlipEstimate(0.05, 0.05)
+
+    def tick(t: float, v: float) -> dict:
+        out = ctrl.step(e, ReferenceState(t, 0.0, 0.0, 0.0, v, v), slip)
+        return {"status": out.status, **out.diagnostics}
+
+    seq = [tick(0.35 * k, 0.1) for k in range(2)] + [tick(0.35 * (2 + k), 0.0) for k in range(40)]
+    assert all(d["stop_mode"] == 1.0 for d in seq)
+    assert sum(d["at_rest"] for d in seq) == 40
+    assert all(d["speed_clipped"] == 0.0 and "stop_longer" not in d["status"] for d in seq)
+    assert seq[-1]["stop_steps"] == 2.0  # the moving periods only
+    ctrl.reset()
+    slow = [tick(0.35 * k, 0.1) for k in range(prm.stop_steps + 1)]
+    assert [d["speed_clipped"] for d in slow] == [0.0] * prm.stop_steps + [1.0]
+    assert "stop_longer_than_certified" in slow[-1]["status"]
+
+
 def test_the_stop_is_inside_the_design_on_the_default_run():
     """The default run (circle, gravel, mpc): no step outside the certified ranges; the stop and the
     start run in the stopping mode."""
@@ -286,3 +312,34 @@ def test_degraded_means_a_failed_certificate_not_a_statistical_accident():
     assert certificate_reasons(cert(101, 5, 0.99)) == []
     assert len(certificate_reasons(cert(101, 8, 0.99))) == 1
     assert len(certificate_reasons(cert(1000, 25, 0.99))) == 1  # 2.5 % outside a 99 % set over a long run
+
+
+# --------------------------------------------------------------------------- the online W's localisation part
+
+
+def test_localisation_set_covers_a_consistent_gaussian_at_the_stated_level():
+    """A Gaussian pose error with exactly the covariance the filter reports (a correlated position
+    block, the heading apart), in the error frame of (2.9) as the evaluation forms it: the set the
+    box bounds, {d' Sigma_e^-1 d <= r^2} with r^2 the chi-square(3) quantile, holds the stated 95 %
+    (closed form); the box itself holds more (it bounds the ellipsoid). The former per-component
+    Sidak box at Phi^-1((1 + p^(1/3)) / 2) holds 95 % only when the three components are independent."""
+    from fitorobot_nav.core.control.tube_mpc import chi2_radius, localisation_box, localisation_cov
+
+    rng = np.random.default_rng(11)
+    cov_xy = np.array([[4e-4, 3e-4], [3e-4, 9e-4]])  # correlation 0.5
+    var_yaw, heading, p = 3e-4, 0.7, 0.95
+    n = 40000
+    d_world = rng.multivariate_normal(np.zeros(2), cov_xy, n)
+    c, s_ = math.cos(heading), math.sin(heading)
+    delta = np.column_stack([c * d_world[:, 0] + s_ * d_world[:, 1], -s_ * d_world[:, 0] + c * d_world[:, 1],
+                             rng.normal(0.0, math.sqrt(var_yaw), n)])
+    vx, vy, cxy, vt = localisation_cov(cov_xy, var_yaw, heading)
+    sig = np.array([[vx, cxy, 0.0], [cxy, vy, 0.0], [0.0, 0.0, vt]])
+    np.testing.assert_allclose(np.cov(delta.T), sig, rtol=0.05, atol=1e-5)  # the rotation, sampled (sd ~3e-6)
+    r = chi2_radius(p)
+    assert r == pytest.approx(math.sqrt(7.814728), rel=1e-6)  # chi-square(3) 95 % quantile, tables
+    inside = np.einsum("ij,ij->i", delta, np.linalg.solve(sig, delta.T).T) <= r * r
+    # binomial sd 0.0011; measured 0.949 (the bounding box 0.984, the Sidak box of before 0.952 here)
+    assert inside.mean() == pytest.approx(p, abs=0.005)
+    box = localisation_box(cov_xy, var_yaw, heading, p)
+    assert np.all(np.abs(delta[inside]) <= box + 1e-12)  # the box bounds the ellipsoid

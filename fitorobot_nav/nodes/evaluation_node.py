@@ -297,7 +297,18 @@ class EvaluationNode:
         box = np.array([d["loc_box_x"], d["loc_box_y"], d["loc_box_t"]])
         cov = self._loc_cov
         cov["steps"] += 1
-        cov["inside"] += int(bool(np.all(np.abs(delta) <= box)))
+        in_box = bool(np.all(np.abs(delta) <= box))
+        if "loc_radius" in d:  # the stated set is the ellipsoid the box bounds (tube_mpc.localisation_box)
+            sig = np.array([[d["loc_var_x"], d["loc_cov_xy"], 0.0], [d["loc_cov_xy"], d["loc_var_y"], 0.0],
+                            [0.0, 0.0, d["loc_var_t"]]])
+            try:
+                inside = float(delta @ np.linalg.solve(sig, delta)) <= d["loc_radius"] ** 2
+            except np.linalg.LinAlgError:
+                inside = in_box
+        else:
+            inside = in_box
+        cov["inside"] += int(inside)
+        cov["inside_box"] = cov.get("inside_box", 0) + int(in_box)
         for j, name in enumerate(("x", "y", "theta")):
             cov[f"inside_{name}"] += int(abs(delta[j]) <= box[j])
         cov["confidence"] = float(d.get("loc_confidence", float("nan")))
@@ -309,6 +320,7 @@ class EvaluationNode:
             return None
         n = c["steps"]
         return {"confidence": c["confidence"], "steps": n, "coverage": c["inside"] / n,
+                "coverage_bounding_box": c.get("inside_box", 0) / n,
                 **{f"coverage_{k}": c[f"inside_{k}"] / n for k in ("x", "y", "theta")},
                 "oracle": "ground truth, evaluation only"}
 

@@ -89,12 +89,14 @@ class MpcParams:
         "the box L_k the fused filter's pose covariance gives at w_loc_confidence (the true error = the measured "
         "one - the localisation error); robust for W, probabilistic at that level for L_k (docs/mpc.md)")})
     w_loc_confidence: float = field(default=0.95, metadata={"range": (0.5, 0.9999), "doc": (
-        "joint confidence of the localisation box L_k: per component z sigma with z = Phi^-1((1 + p^(1/3)) / 2) "
-        "(Sidak: the box holds a Gaussian error with probability >= p)")})
+        "confidence of the localisation set: the ellipsoid d' Sigma^-1 d <= chi2_3(p) of the filter's pose "
+        "covariance (exactly p for a consistent Gaussian error); the tightening uses its bounding box L_k, "
+        "sqrt(chi2_3(p)) sigma per component (docs/mpc.md)")})
     stop_steps: int = field(default=10, metadata={"range": (0, 10000), "doc": (
         "terminal stopping mode (docs/mpc.md): while the period's reference is below v_ref_range (the start and the "
         "final stop, down to rest) u = K_s e (e_x, e_theta) moving and the hold u = 0 at rest; its certificate is "
-        "the finite tube over this many steps from an entry box alpha E; 0: no stopping mode")})
+        "the finite tube over this many moving periods from an entry box alpha E (at rest the hold keeps the robot "
+        "still for any duration); 0: no stopping mode")})
     fallback_solver: str = field(default="clarabel", metadata={"choices": ("clarabel", "piqp"), "doc": "second solver of the defensive chain"})
 
     def __post_init__(self) -> None:
@@ -278,6 +280,11 @@ def stop_certificate(params: MpcParams, gains: Mapping[str, FloatArray], b: floa
     hulls, u_need = _stop_tube(params, gains, b, max(alpha, 0.0))
     return {"steps": params.stop_steps, "speed_box": [0.0, params.v_ref_range[0]], "alpha": alpha,
             "laws": "u = K_s e while the reference moves, u = 0 at rest",
+            # the tube's steps are the stop's moving periods; at rest the hold is certified for any duration
+            "steps_count": "moving periods (reference not at rest)",
+            "rest": "u = 0 and v^rf = 0: e(k+1) = e(k) in (2.28), the robot still; the input 0 is in U and the "
+                    "true error constant for any duration (the measured error's one-step drift at rest, the "
+                    "estimate settling, is checked against W_rest each period, not accumulated)",
             "entry_half_widths": (max(alpha, 0.0) * e_box).tolist(), "tube_hulls": hulls.tolist(),
             "input_need": u_need.tolist(), "input_room": u_room, "certified": bool(alpha > 0.0)}
 

@@ -362,27 +362,44 @@ class _Osqp:
 
 
 def sidak_z(confidence: float) -> float:
-    """z of a 3-component box at joint level ``confidence``: Phi^-1((1 + p^(1/3)) / 2)."""
+    """z of a 3-component box at joint level ``confidence``: Phi^-1((1 + p^(1/3)) / 2) (the box of
+    independent components; kept for comparison, the controller uses :func:`chi2_radius`)."""
     from statistics import NormalDist
 
     return float(NormalDist().inv_cdf(0.5 * (1.0 + confidence ** (1.0 / 3.0))))
 
 
-def localisation_box(cov_xy: FloatArray, var_yaw: float, heading: float, confidence: float,
-                     z: float | None = None) -> FloatArray:
-    """Half-widths (e_x, e_y, e_theta) of the box L holding the localisation error in the error frame
-    of (2.9) with probability >= ``confidence`` for a Gaussian error with the filter's covariance:
-    the position covariance rotated into the robot's frame (e = R(theta) (p_ref - p)), each
-    component at z sigma, z = Phi^-1((1 + p^(1/3)) / 2) (Sidak's inequality: the joint coverage of
-    the three intervals is at least the product of their levels, whatever the correlation)."""
-    if z is None:
-        z = sidak_z(confidence)
+def chi2_radius(confidence: float, dof: int = 3) -> float:
+    """r with P(chi^2_dof <= r^2) = ``confidence``: the ellipsoid {d' Sigma^-1 d <= r^2} holds a
+    Gaussian error of covariance Sigma with exactly that probability (dof 3: e_x, e_y, e_theta)."""
+    from scipy.stats import chi2
+
+    return float(math.sqrt(chi2.ppf(confidence, dof)))
+
+
+def localisation_cov(cov_xy: FloatArray, var_yaw: float, heading: float) -> tuple[float, float, float, float]:
+    """The filter's pose covariance in the error frame of (2.9), e = R(theta) (p_ref - p):
+    (var e_x, var e_y, cov(e_x, e_y), var e_theta); the position block rotated, the heading apart."""
     c, s_ = math.cos(heading), math.sin(heading)
     sxx, sxy, syy = float(cov_xy[0][0]), 0.5 * (float(cov_xy[0][1]) + float(cov_xy[1][0])), float(cov_xy[1][1])
-    # diagonal of R Sigma R', R = [[c, s], [-s, c]] (scalars: this runs every step)
+    # R Sigma R', R = [[c, s], [-s, c]] (scalars: this runs every step)
     vx = c * c * sxx + 2.0 * c * s_ * sxy + s_ * s_ * syy
     vy = s_ * s_ * sxx - 2.0 * c * s_ * sxy + c * c * syy
-    return np.array([z * math.sqrt(max(vx, 0.0)), z * math.sqrt(max(vy, 0.0)), z * math.sqrt(max(var_yaw, 0.0))])
+    cxy = c * s_ * (syy - sxx) + (c * c - s_ * s_) * sxy
+    return max(vx, 0.0), max(vy, 0.0), cxy, max(float(var_yaw), 0.0)
+
+
+def localisation_box(cov_xy: FloatArray, var_yaw: float, heading: float, confidence: float,
+                     z: float | None = None) -> FloatArray:
+    """Half-widths (e_x, e_y, e_theta) of the box L bounding the localisation set of the error frame
+    of (2.9): the ellipsoid {d' Sigma^-1 d <= r^2}, Sigma = :func:`localisation_cov` (the filter's
+    position block and heading variance), r = :func:`chi2_radius` (3 dof), which holds a Gaussian
+    error with exactly ``confidence`` when the covariance is consistent. Its bounding box, r sigma_i
+    per component, is what the tightening E - R_i - L needs (the ellipsoid's support along each axis)."""
+    if z is None:
+        z = chi2_radius(confidence)
+    vx, vy, _, vt = localisation_cov(cov_xy, var_yaw, heading)
+    return np.array([z * math.sqrt(vx), z * math.sqrt(vy), z * math.sqrt(vt)])
 
 
 class StopMode:
@@ -441,7 +458,7 @@ class TubeMpcController:
         self._w_box = design.params.w_box
         self._w_rest_box = design.params.w_rest_box
         self._w_stop_box = design.params.w_stop_box
-        self._z = sidak_z(self.prm.w_loc_confidence)
+        self._z = chi2_radius(self.prm.w_loc_confidence)
         # the chain's solver levels, in order (tests replace one to force the next)
         self.solvers: list[QpSolver] = [_Osqp(self, warm=True), _Osqp(self, warm=False),
                                         DenseSecondSolver(self.prm.fallback_solver)]
@@ -459,6 +476,7 @@ class TubeMpcController:
         self._past = np.zeros((max(len(self.prm.track_response), len(self.prm.track_response_omega), 1), 2))
         self._was_stop = False
         self._loc_box: FloatArray | None = None
+        self._loc_cov: tuple[float, float, float, float] | None = None
         self._prev_rest = False
         self._prev_stop = False
         self._stop_count = 0
@@ -496,8 +514,11 @@ class TubeMpcController:
         if not self.prm.w_online:
             self._loc_box = None
             return
-        box = localisation_box(cov_xy, var_yaw, heading, self.prm.w_loc_confidence, self._z)
-        self._loc_box = box if math.isfinite(box[0] + box[1] + box[2]) else None
+        cov = localisation_cov(cov_xy, var_yaw, heading)
+        box = np.array([self._z * math.sqrt(cov[0]), self._z * math.sqrt(cov[1]), self._z * math.sqrt(cov[3])])
+        ok = math.isfinite(box[0] + box[1] + box[2] + cov[2])
+        self._loc_box = box if ok else None
+        self._loc_cov = cov if ok else None
 
     def _tighten_for_localisation(self, lb: FloatArray, u: FloatArray) -> None:
         """E - R_i - L_k on x_1..x_N (bounds only, in place): the true error is the measured one
@@ -566,8 +587,13 @@ class TubeMpcController:
         horizon_out = bool(np.any(v_ref[1:] < lo_v - 1e-9) or np.any(v_ref[1:] > hi_v + 1e-9))
         speed_out = bool(np.any(v_ref[0] > hi_v + 1e-9)) or (not stop and bool(np.any(v_ref[0] < lo_v - 1e-9)))
         stop_long = False
+        entering = stop and not self._was_stop
         if stop:
-            self._stop_count = self._stop_count + 1 if self._was_stop else 1
+            # the finite tube counts the moving periods of the stop; at rest (the hold u = 0, v^rf = 0:
+            # e(k+1) = e(k) in (2.28), the robot still) the true error and the input stay put for any
+            # duration, so rest periods do not use up the tube (docs/mpc.md)
+            moving = bool(np.any(np.abs(v_ref[0]) > 1e-9))
+            self._stop_count = (self._stop_count if self._was_stop else 0) + int(moving)
             stop_long = self._stop_count > self.prm.stop_steps
             speed_out = speed_out or stop_long
         self._was_stop = stop
@@ -582,7 +608,7 @@ class TubeMpcController:
         x: FloatArray | None
         if stop:
             assert self._stop is not None
-            u, x1, entry = self._stop.step(e, v_ref[0], self._past, self._stop_count == 1)
+            u, x1, entry = self._stop.step(e, v_ref[0], self._past, entering)
             rest = bool(np.all(np.abs(v_ref[0]) <= 1e-9))
             diag["at_rest"] = 1.0 if rest else 0.0
             z, level, info = None, "stop", {"qp_iterations": 0.0, "qp_solve_ms": 0.0}
@@ -636,6 +662,10 @@ class TubeMpcController:
             for j, c in enumerate("xyt"):
                 diag[f"loc_box_{c}"] = float(self._loc_box[j])
             diag["loc_confidence"] = float(self.prm.w_loc_confidence)
+            if self._loc_cov is not None:  # the ellipsoid the box bounds (its coverage is the stated level)
+                for key, v in zip(("loc_var_x", "loc_var_y", "loc_cov_xy", "loc_var_t"), self._loc_cov):
+                    diag[key] = float(v)
+                diag["loc_radius"] = float(self._z)
         if self._prev_x1 is not None:
             mis = e - self._prev_x1
             # the W of the step that predicted: the MPC's, the stopping mode's moving, or at rest
@@ -720,5 +750,5 @@ def make_mpc_controller(ctx: ControllerContext) -> TubeMpcController:
 
 
 __all__ = ["FALLBACKS", "PREPARER", "SECOND_SOLVERS", "DenseSecondSolver", "QpData", "QpProblem", "QpResult",
-           "QpSolver", "TubeMpcController", "build_qp", "localisation_box", "sidak_z", "dense_problem", "make_mpc_controller",
+           "QpSolver", "TubeMpcController", "build_qp", "localisation_box", "localisation_cov", "chi2_radius", "sidak_z", "dense_problem", "make_mpc_controller",
            "second_solver_available", "solve_clarabel", "solve_piqp", "update_qp"]
