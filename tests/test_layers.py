@@ -67,9 +67,6 @@ TABLES: frozenset[str] = frozenset()
 #: changing (the tube MPC's certificates, paths, the Kalman core and the localiser registry);
 #: each is to be split there, and its name taken off this list
 ALLOWED_LONG: frozenset[str] = frozenset({
-    "fitorobot_nav.core.control.tube_design.design_tube_mpc",  # certificates work (core/control/tube_*)
-    "fitorobot_nav.core.control.tube_mpc.build_qp",
-    "fitorobot_nav.core.control.tube_mpc.TubeMpcController.step",
     "fitorobot_nav.core.planning.plan",  # paths and goals work (core/planning.py)
     "fitorobot_nav.core.vision.odometry.VisualOdometry.update",  # the localiser's covariance work (vision/)
     "fitorobot_nav.core.vision.odometry.VisualOdometry._ground_step",

@@ -404,29 +404,18 @@ class TubeDesign:
         )
 
 
-def design_tube_mpc(params: MpcParams, robot: RobotParams) -> TubeDesign:
-    """The whole offline design; :class:`TubeDesignError` with the partial report on failure."""
-    t_all = time.perf_counter()
-    timings: dict[str, float] = {}
-    b, v_max, n = robot.b, robot.v_max, params.horizon
-    bd = b_matrix(params.ts)
-    report: dict[str, Any] = {"status": "running", "N": n, "W_half_widths": {"w_x_m": params.w_box[0], "w_y_m": params.w_box[1],
-                                                                          "w_theta_deg": params.w_max[2]}}
-    t0 = time.perf_counter()
-    gains = local_gains(params, b)
+def _tightenings(params: MpcParams, gains: Mapping[str, FloatArray], b: float, v_max: float,
+                 report: dict[str, Any]) -> tuple[list[Zonotope], FloatArray, FloatArray, float, float]:
+    """Reachable sets (5.18), the exact tightenings (5.19)-(5.20), U (2.33) and Assumption 4:
+    (R_0..R_N, E - R_i half-widths, input tightenings, u_lo, u_hi)."""
     vbar = float(gains["vbar"][0])
     dv = (max(abs(params.v_ref_range[0] - vbar), abs(params.v_ref_range[1] - vbar)),) * 2
-    timings["gains_s"] = time.perf_counter() - t0
-    report["spectral_radius"] = {"A_cl_n": float(max(abs(np.linalg.eigvals(gains["Acl_n"]))))}
-    # reachable sets and tightenings (exact by support functions)
-    t0 = time.perf_counter()
     w = Zonotope.box(params.w_box)
-    sets = reachable_sets(gains, w, n, dv)
+    sets = reachable_sets(gains, w, params.horizon, dv)
     zs = input_tightening_sets(gains, sets, dv)
     c_rows = input_rows(b)
     e_tight = np.array([params.e_box - r.interval_hull() for r in sets])
     u_tight = np.array([z.support(c_rows) for z in zs])
-    timings["reachable_and_tightening_s"] = time.perf_counter() - t0
     # the input set U: worst case over the whole reference range and slip range (2.33)
     vr_lo, vr_hi = params.v_ref_range
     s_u = v_max * (1.0 - params.slip_range[1])
@@ -449,8 +438,12 @@ def design_tube_mpc(params: MpcParams, robot: RobotParams) -> TubeDesign:
                               f"(smallest state margin {e_tight.min():.4g}; reduce mpc_controller.w_max, horizon or v_ref_range, or "
                               "enlarge e_max / e_theta_max_deg)",
                               report)
-    # terminal cost (LMI on the A_v vertices) and terminal set (5.21)
-    t0 = time.perf_counter()
+    return sets, e_tight, u_tight, u_lo, u_hi
+
+
+def _terminal_cost(params: MpcParams, b: float, report: dict[str, Any]) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The terminal cost: the LMI on the A_v vertices; (A_v vertices, P, vertex gains K_j)."""
+    bd = b_matrix(params.ts)
     a_v = vertex_matrices(params, b)
     try:
         p_term, k_v, mu = terminal_lmi(a_v, bd, np.diag(params.q_lqr), np.diag(params.r_lqr))
@@ -458,17 +451,22 @@ def design_tube_mpc(params: MpcParams, robot: RobotParams) -> TubeDesign:
         report["status"] = "terminal_cost_failed"
         raise TubeDesignError(f"the terminal-cost LMI on the A_v vertices was not solved ({exc}): check "
                               "mpc_controller.v_ref_range, q_lqr and r_lqr", report) from None
-    timings["terminal_lmi_s"] = time.perf_counter() - t0
     closed = [a_v[j] + bd @ k_v[j] for j in range(len(a_v))]
     report["spectral_radius"]["vertex_closed_loops"] = [float(max(abs(np.linalg.eigvals(m)))) for m in closed]
     report["terminal_cost"] = {"mu": mu, "P": p_term.tolist()}
-    t0 = time.perf_counter()
+    return a_v, p_term, k_v
+
+
+def _terminal_set(params: MpcParams, b: float, closed: list[FloatArray], k_v: FloatArray, u_lo: float, u_hi: float,
+                  r_n: Zonotope, report: dict[str, Any]) -> tuple[Polytope, FloatArray]:
+    """The terminal set (5.21), the maximal RPI set of the vertex closed loops under W inside E and
+    {K_j e in U}, and its tightening Omega - R_N; (Omega, the tightened right-hand sides)."""
+    c_rows = input_rows(b)
     omega0 = Polytope.box(-params.e_box, params.e_box)
     for kj in k_v:
         omega0 = omega0.intersect(Polytope(np.vstack([c_rows @ kj, -(c_rows @ kj)]),
                                            np.concatenate([np.full(2, u_hi), np.full(2, -u_lo)])))
-    rpi = maximal_rpi(omega0, closed, w, max_iter=params.rpi_max_iter)
-    timings["terminal_set_s"] = time.perf_counter() - t0
+    rpi = maximal_rpi(omega0, closed, Zonotope.box(params.w_box), max_iter=params.rpi_max_iter)
     report["terminal_set"] = {"iterations": rpi.iterations, "converged": rpi.converged, "empty": rpi.empty,
                               "facets": rpi.omega.n_facets, "facets_per_iteration": list(rpi.facets_per_iteration)}
     if rpi.empty:
@@ -480,13 +478,18 @@ def design_tube_mpc(params: MpcParams, robot: RobotParams) -> TubeDesign:
         raise TubeDesignError(f"the pre-set iteration (5.21) did not converge in {rpi.iterations} iterations "
                               "(raise rpi_max_iter or shrink W)", report)
     omega = rpi.omega
-    hv_tight = omega.h_vec - sets[n].support(omega.h_mat)
+    hv_tight = omega.h_vec - r_n.support(omega.h_mat)
     centre, radius = Polytope(omega.h_mat, hv_tight).chebyshev()
     report["terminal_set"]["omega_minus_R_N_inradius"] = radius
     report["terminal_set"]["extent"] = [omega.maximize(np.eye(3)[i]) for i in range(3)]
     if radius <= 0:
         report["status"] = "terminal_set_too_small"
         raise TubeDesignError("Omega - R_N is empty: the terminal constraint of (5.22) cannot be met", report)
+    return omega, hv_tight
+
+
+def _stop_mode(params: MpcParams, b: float, v_max: float, report: dict[str, Any]) -> tuple[FloatArray, FloatArray]:
+    """The terminal stopping mode's gain and certified entry box (zeros without the mode)."""
     stop_k, stop_entry = np.zeros((2, 3)), np.zeros(3)
     if params.stop_steps > 0:
         sg = stop_gains(params, b)
@@ -497,6 +500,34 @@ def design_tube_mpc(params: MpcParams, robot: RobotParams) -> TubeDesign:
             report["status"] = "stop_mode_uncertified"
             raise TubeDesignError(f"the stopping mode's finite tube over {params.stop_steps} steps leaves E or U from any "
                                   f"entry set (alpha {stop['alpha']:.3g}): reduce W or stop_steps", report)
+    return stop_k, stop_entry
+
+
+def design_tube_mpc(params: MpcParams, robot: RobotParams) -> TubeDesign:
+    """The whole offline design; :class:`TubeDesignError` with the partial report on failure."""
+    t_all = time.perf_counter()
+    timings: dict[str, float] = {}
+    b, v_max, n = robot.b, robot.v_max, params.horizon
+    bd = b_matrix(params.ts)
+    report: dict[str, Any] = {"status": "running", "N": n, "W_half_widths": {"w_x_m": params.w_box[0], "w_y_m": params.w_box[1],
+                                                                          "w_theta_deg": params.w_max[2]}}
+    t0 = time.perf_counter()
+    gains = local_gains(params, b)
+    timings["gains_s"] = time.perf_counter() - t0
+    report["spectral_radius"] = {"A_cl_n": float(max(abs(np.linalg.eigvals(gains["Acl_n"]))))}
+    # reachable sets and tightenings (exact by support functions)
+    t0 = time.perf_counter()
+    sets, e_tight, u_tight, u_lo, u_hi = _tightenings(params, gains, b, v_max, report)
+    timings["reachable_and_tightening_s"] = time.perf_counter() - t0
+    # terminal cost (LMI on the A_v vertices) and terminal set (5.21)
+    t0 = time.perf_counter()
+    a_v, p_term, k_v = _terminal_cost(params, b, report)
+    timings["terminal_lmi_s"] = time.perf_counter() - t0
+    closed = [a_v[j] + bd @ k_v[j] for j in range(len(a_v))]
+    t0 = time.perf_counter()
+    omega, hv_tight = _terminal_set(params, b, closed, k_v, u_lo, u_hi, sets[n], report)
+    timings["terminal_set_s"] = time.perf_counter() - t0
+    stop_k, stop_entry = _stop_mode(params, b, v_max, report)
     timings["total_s"] = time.perf_counter() - t_all
     report["timings"] = timings
     report["status"] = "ok"

@@ -83,70 +83,93 @@ def a_v_entries(v_ref: FloatArray, nominal_slip: tuple[float, float], ts: float,
     return np.stack([ts * w, -ts * w, ts * 0.5 * (v_ref[:, 0] + v_ref[:, 1])], axis=1)
 
 
-def build_qp(design: TubeDesign) -> QpData:
-    """Sparsity pattern and constant data of (5.22); the A_v entries hold placeholders."""
+@dataclass
+class _Triplets:
+    """COO entries of the constraint matrix under construction."""
+
+    rows: list[int] = field(default_factory=list)
+    cols: list[int] = field(default_factory=list)
+    vals: list[float] = field(default_factory=list)
+
+    def put(self, rr: int, cc: int, v: float) -> None:
+        self.rows.append(rr)
+        self.cols.append(cc)
+        self.vals.append(v)
+
+
+def _dynamics_rows(design: TubeDesign, qd: QpData, t: _Triplets) -> tuple[int, list[tuple[int, int]]]:
+    """x_{i+1} - A_i x_i - B sum_m w_m g_{i-m} = A_0 e0 + B o_0 (i = 0), B o_i (i > 0): the closed track
+    loops apply each interval's command with their step response (track_response; lag_weights).
+    Returns the row count and the (row, col) of the varying A_v entries (placeholders)."""
     prm = design.params
-    n = prm.horizon
-    nz = 5 * n
     bd = b_matrix(prm.ts)
-    q, r = np.diag(prm.q_m), np.diag(prm.r_m)
-    blocks = [r] * n + [q] * (n - 1) + [design.p_terminal]
-    p = sp.triu(sp.block_diag([2.0 * bk for bk in blocks], format="csc"), format="csc")
-    rows: list[int] = []
-    cols: list[int] = []
-    vals: list[float] = []
-    qd = QpData(p=p, a=sp.csc_matrix((0, nz)), lb=np.zeros(0), u=np.zeros(0), n=n)
-
-    def put(rr: int, cc: int, v: float) -> None:
-        rows.append(rr)
-        cols.append(cc)
-        vals.append(v)
-
-    varying: list[tuple[int, int]] = []
     wts = lag_weights(prm.track_response, prm.track_response_omega)
+    varying: list[tuple[int, int]] = []
     row = 0
-    # x_{i+1} - A_i x_i - B sum_m w_m g_{i-m} = A_0 e0 + B o_0 (i = 0), B o_i (i > 0): the closed track
-    # loops apply each interval's command with their step response (track_response; lag_weights)
-    for i in range(n):
+    for i in range(qd.n):
         for a in range(3):
-            put(row + a, qd.xi(i + 1) + a, 1.0)
+            t.put(row + a, qd.xi(i + 1) + a, 1.0)
             for c in range(2):
                 if bd[a, c] != 0:
                     for m, wm in enumerate(wts[:, c]):
                         if i - m >= 0 and wm != 0.0:
-                            put(row + a, qd.gi(i - m) + c, -wm * bd[a, c])
+                            t.put(row + a, qd.gi(i - m) + c, -wm * bd[a, c])
         if i > 0:
             for a in range(3):
-                put(row + a, qd.xi(i) + a, -1.0)  # -I part of -A_i
+                t.put(row + a, qd.xi(i) + a, -1.0)  # -I part of -A_i
             for (a, c) in ((0, 1), (1, 0), (1, 2)):
-                put(row + a, qd.xi(i) + c, 1.0)  # placeholder for -A_i[a, c]
+                t.put(row + a, qd.xi(i) + c, 1.0)  # placeholder for -A_i[a, c]
                 varying.append((row + a, qd.xi(i) + c))
         row += 3
-    n_dyn = row
+    return row, varying
+
+
+def _constraint_rows(design: TubeDesign, qd: QpData, t: _Triplets, row: int) -> int:
+    """The rows of E - R_i (5.19), U_i (5.20) and Omega - R_N after the dynamics; the next row."""
+    n = qd.n
     for i in range(1, n + 1):  # E - R_i (5.19)
         for a in range(3):
-            put(row + a, qd.xi(i) + a, 1.0)
+            t.put(row + a, qd.xi(i) + a, 1.0)
         row += 3
     c_rows = input_rows(design.b)
     for i in range(n):  # U_i (5.20): C_j g_i
         for j in range(2):
             for c in range(2):
-                put(row + j, qd.gi(i) + c, c_rows[j, c])
+                t.put(row + j, qd.gi(i) + c, c_rows[j, c])
         row += 2
     hmat = design.terminal_h
     for k in range(hmat.shape[0]):  # Omega - R_N
         for c in range(3):
             if hmat[k, c] != 0:
-                put(row + k, qd.xi(n) + c, hmat[k, c])
-    row += hmat.shape[0]
-    a_mat = sp.csc_matrix((vals, (rows, cols)), shape=(row, nz))
-    a_mat.sort_indices()
+                t.put(row + k, qd.xi(n) + c, hmat[k, c])
+    return row + int(hmat.shape[0])
+
+
+def _data_positions(a_mat: sp.csc_matrix, entries: list[tuple[int, int]]) -> FloatArray:
+    """Indices into a_mat.data of the given (row, col) entries (a_mat with sorted indices)."""
     idx = []
-    for rr, cc in varying:
+    for rr, cc in entries:
         start, end = a_mat.indptr[cc], a_mat.indptr[cc + 1]
         pos = start + int(np.searchsorted(a_mat.indices[start:end], rr))
         assert a_mat.indices[pos] == rr
         idx.append(pos)
+    return np.array(idx, dtype=np.int64)
+
+
+def build_qp(design: TubeDesign) -> QpData:
+    """Sparsity pattern and constant data of (5.22); the A_v entries hold placeholders."""
+    prm = design.params
+    n = prm.horizon
+    nz = 5 * n
+    q, r = np.diag(prm.q_m), np.diag(prm.r_m)
+    blocks = [r] * n + [q] * (n - 1) + [design.p_terminal]
+    p = sp.triu(sp.block_diag([2.0 * bk for bk in blocks], format="csc"), format="csc")
+    qd = QpData(p=p, a=sp.csc_matrix((0, nz)), lb=np.zeros(0), u=np.zeros(0), n=n)
+    t = _Triplets()
+    n_dyn, varying = _dynamics_rows(design, qd, t)
+    row = _constraint_rows(design, qd, t, n_dyn)
+    a_mat = sp.csc_matrix((t.vals, (t.rows, t.cols)), shape=(row, nz))
+    a_mat.sort_indices()
     lb = np.full(row, -INF)
     u = np.full(row, INF)
     lb[:n_dyn] = u[:n_dyn] = 0.0
@@ -154,8 +177,8 @@ def build_qp(design: TubeDesign) -> QpData:
     for i in range(1, n + 1):
         s = n_dyn + 3 * (i - 1)
         lb[s:s + 3], u[s:s + 3] = -e_t[i], e_t[i]
-    u[row - hmat.shape[0]:] = design.terminal_hv_tight
-    qd.a, qd.lb, qd.u, qd.a_idx = a_mat, lb, u, np.array(idx, dtype=np.int64)
+    u[row - design.terminal_h.shape[0]:] = design.terminal_hv_tight
+    qd.a, qd.lb, qd.u, qd.a_idx = a_mat, lb, u, _data_positions(a_mat, varying)
     return qd
 
 
@@ -402,6 +425,17 @@ def localisation_box(cov_xy: FloatArray, var_yaw: float, heading: float, confide
     return np.array([z * math.sqrt(vx), z * math.sqrt(vy), z * math.sqrt(vt)])
 
 
+@dataclass(frozen=True)
+class _Mode:
+    """The period's mode and its range flags (TubeMpcController._mode)."""
+
+    stop: bool
+    entering: bool
+    stop_long: bool
+    speed_out: bool
+    horizon_out: bool
+
+
 class StopMode:
     """The terminal stopping mode (docs/mpc.md): u = K_s e (:func:`tube_design.stop_gains`) while the
     period's reference is below the MPC's speed box; certified by the finite tube of
@@ -578,9 +612,51 @@ class TubeMpcController:
         if slip.valid and math.isfinite(slip.i_r) and math.isfinite(slip.i_l):
             self._last_slip = (slip.i_r, slip.i_l)
         v_ref = self.horizon_references(reference)
+        m = self._mode(v_ref)
+        # signed slips (negative = skid) outside the certified slip_range are clipped to it below
+        lo_i, hi_i = self.prm.slip_range
+        slip_out = any(i < lo_i - 1e-9 or i > hi_i + 1e-9 for i in self._last_slip)
+        ir = min(max(self._last_slip[0], lo_i), hi_i)
+        il = min(max(self._last_slip[1], lo_i), hi_i)
+        flags: list[str] = []
+        diag: dict[str, float] = {}
+        u, x, x1, level, info = self._act(e, v_ref, m, diag, flags)
+        if level not in ("osqp", "stop"):
+            flags.append(level)
+        if not np.all(np.isfinite(u)):
+            u = np.zeros(2)
+            flags.append("non_finite_input_zeroed")
+        diag.update(info)
+        self._certificate_diagnostics(e, u, x, v_ref, diag, flags)
+        self._prev_x1 = x1 if m.stop else (None if x is None else x[0].copy())
+        self._prev_rest = bool(m.stop and diag.get("at_rest", 0.0) > 0.5)
+        self._prev_stop = bool(m.stop)
+        for key in ("input", "state", "terminal"):  # the summary keeps maxima: a violation's size
+            diag[f"violation_{key}"] = max(0.0, -diag.get(f"margin_{key}", 0.0))
+        diag["violation_mismatch"] = max(0.0, -diag.get("mismatch_margin", 0.0))
+        diag["w_coverage"] = float(self.prm.w_coverage)  # 1: W is a bound; p < 1: a coverage level
+        diag["fallback_level"] = float(FALLBACKS.index(level)) if level in FALLBACKS else (0.0 if m.stop else 5.0)
+        diag["terminal_cost"] = float(e @ self.design.p_terminal @ e)
+        v_r_s, v_l_s, saturated = self._tracks(u, v_ref, ir, il, diag)
+        clipped = m.speed_out or slip_out
+        diag["params_clipped"] = 1.0 if clipped else 0.0
+        diag["speed_clipped"] = 1.0 if m.speed_out else 0.0
+        diag["horizon_speed_clipped"] = 1.0 if m.horizon_out and not m.stop else 0.0
+        diag["slip_clipped"] = 1.0 if slip_out else 0.0
+        if saturated:
+            flags.append("saturated")
+        if clipped:
+            flags.append("params_clipped")
+        detail = {}
+        if x is not None:
+            detail = {f"x{i + 1}_{c}": float(x[i, j]) for i in (0, self.n - 1) for j, c in enumerate("xyt")}
+        return ControlOutput(v_r=v_r_s, v_l=v_l_s, saturated=saturated, status="+".join(flags) or "ok",
+                             diagnostics=diag, detail=detail)
+
+    def _mode(self, v_ref: FloatArray) -> _Mode:
+        """The period's mode from its own reference: inside the MPC's box the QP (5.22); below it
+        (the start and the final stop, down to rest) the stopping mode with its finite tube."""
         lo_v, hi_v = self.prm.v_ref_range
-        # the period's own reference decides the mode: inside the MPC's box the QP (5.22); below it
-        # (the start and the final stop, down to rest) the stopping mode with its finite tube
         stop = self._stop is not None and bool(np.any(v_ref[0] < lo_v - 1e-9)) and bool(np.all(v_ref[0] <= hi_v + 1e-9))
         # later intervals below the box (the stop ahead) enter the QP at the box's edge: the
         # nominal plan only; the step's certificate (R_1 = W) concerns the first interval
@@ -597,36 +673,30 @@ class TubeMpcController:
             stop_long = self._stop_count > self.prm.stop_steps
             speed_out = speed_out or stop_long
         self._was_stop = stop
-        # signed slips (negative = skid) outside the certified slip_range are clipped to it below
-        lo_i, hi_i = self.prm.slip_range
-        slip_out = any(i < lo_i - 1e-9 or i > hi_i + 1e-9 for i in self._last_slip)
-        clipped = speed_out or slip_out
-        ir = min(max(self._last_slip[0], lo_i), hi_i)
-        il = min(max(self._last_slip[1], lo_i), hi_i)
-        flags: list[str] = []
-        diag: dict[str, float] = {}
-        x: FloatArray | None
-        if stop:
+        return _Mode(stop=stop, entering=entering, stop_long=stop_long, speed_out=speed_out, horizon_out=horizon_out)
+
+    def _act(self, e: FloatArray, v_ref: FloatArray, m: _Mode, diag: dict[str, float], flags: list[str]
+             ) -> tuple[FloatArray, FloatArray | None, FloatArray | None, str, dict[str, float]]:
+        """(u, the QP's predicted states or None, the stopping mode's x_1 or None, the level, the
+        solver's info): the stopping mode, or the QP with its fallback chain."""
+        lo_v, hi_v = self.prm.v_ref_range
+        if m.stop:
             assert self._stop is not None
-            u, x1, entry = self._stop.step(e, v_ref[0], self._past, entering)
+            u, x1, entry = self._stop.step(e, v_ref[0], self._past, m.entering)
             rest = bool(np.all(np.abs(v_ref[0]) <= 1e-9))
             diag["at_rest"] = 1.0 if rest else 0.0
-            z, level, info = None, "stop", {"qp_iterations": 0.0, "qp_solve_ms": 0.0}
             diag["stop_mode"] = 1.0
             diag["stop_steps"] = float(self._stop_count)
             if entry is not None:
                 diag["margin_stop_entry"] = entry
                 if entry < -1e-9:
                     flags.append("stop_entry_outside")
-            if stop_long:
+            if m.stop_long:
                 flags.append("stop_longer_than_certified")
-            x = None
-        else:
-            z, level, info = self.solve(e, np.clip(v_ref, lo_v, hi_v), self._past)
-            x1 = None
-        if stop:
-            pass
-        elif z is not None:
+            return u, None, x1, "stop", {"qp_iterations": 0.0, "qp_solve_ms": 0.0}
+        z, level, info = self.solve(e, np.clip(v_ref, lo_v, hi_v), self._past)
+        x: FloatArray | None
+        if z is not None:
             u = z[0:2].copy()
             x = z[2 * self.n:].reshape(self.n, 3)
             self._prev_z = z
@@ -643,17 +713,15 @@ class TubeMpcController:
             u = self.design.vertex_gain(np.clip(v_ref[0], lo_v, hi_v)) @ e
             x = None
             self._prev_z = None
-        if level not in ("osqp", "stop"):
-            flags.append(level)
-        if not np.all(np.isfinite(u)):
-            u = np.zeros(2)
-            flags.append("non_finite_input_zeroed")
-        # certificate
+        return u, x, None, level, info
+
+    def _certificate_diagnostics(self, e: FloatArray, u: FloatArray, x: FloatArray | None, v_ref: FloatArray,
+                                 diag: dict[str, float], flags: list[str]) -> None:
+        """The step's certificate: u in U, the prediction's margins, the localisation part, and the
+        one-step mismatch against the W of the step that predicted it."""
         lo_u, hi_u = input_bounds(v_ref[0:1], self.design.v_max, self.prm.slip_range[1])
         cu = self._c_rows @ u
-        margin_u = float(min(np.min(hi_u[0] - cu), np.min(cu - lo_u[0])))
-        diag.update(info)
-        diag["margin_input"] = margin_u
+        diag["margin_input"] = float(min(np.min(hi_u[0] - cu), np.min(cu - lo_u[0])))
         if x is not None:
             lbox = self._loc_box if self._loc_box is not None else np.zeros(3)
             diag["margin_state"] = float(np.min(self.design.e_tight[1:] - lbox - np.abs(x)))
@@ -666,32 +734,27 @@ class TubeMpcController:
                 for key, v in zip(("loc_var_x", "loc_var_y", "loc_cov_xy", "loc_var_t"), self._loc_cov):
                     diag[key] = float(v)
                 diag["loc_radius"] = float(self._z)
-        if self._prev_x1 is not None:
-            mis = e - self._prev_x1
-            # the W of the step that predicted: the MPC's, the stopping mode's moving, or at rest
-            w_chk = self._w_rest_box if self._prev_rest else (self._w_stop_box if self._prev_stop else self._w_box)
-            diag["mismatch_from_rest"] = 1.0 if self._prev_rest else 0.0
-            diag["mismatch_from_stop"] = 1.0 if self._prev_stop else 0.0
-            mm = float(np.min(w_chk - np.abs(mis)))
-            diag["mismatch_margin"] = mm
-            # the residual itself, per component and relative to W (the summary names the worst)
-            for j, c in enumerate("xyt"):
-                diag[f"mismatch_{c}"] = float(mis[j])
-                diag[f"mismatch_ratio_{c}"] = float(abs(mis[j]) / w_chk[j]) if w_chk[j] > 0 else 0.0
-            if mm < -1e-9:  # float noise at W's boundary is not a violation
-                self.counters["mismatch_outside_W"] += 1
-                flags.append("mismatch_outside_W")
-        self._prev_x1 = x1 if stop else (None if x is None else x[0].copy())
-        self._prev_rest = bool(stop and diag.get("at_rest", 0.0) > 0.5)
-        self._prev_stop = bool(stop)
-        for key in ("input", "state", "terminal"):  # the summary keeps maxima: a violation's size
-            diag[f"violation_{key}"] = max(0.0, -diag.get(f"margin_{key}", 0.0))
-        diag["violation_mismatch"] = max(0.0, -diag.get("mismatch_margin", 0.0))
-        diag["w_coverage"] = float(self.prm.w_coverage)  # 1: W is a bound; p < 1: a coverage level
-        diag["fallback_level"] = float(FALLBACKS.index(level)) if level in FALLBACKS else (0.0 if stop else 5.0)
-        diag["terminal_cost"] = float(e @ self.design.p_terminal @ e)
-        # track speeds (2.24)-(2.25) with the current signed slip estimate, clipped to the
-        # certified slip_range (the bound U of (2.33) holds only inside it)
+        if self._prev_x1 is None:
+            return
+        mis = e - self._prev_x1
+        # the W of the step that predicted: the MPC's, the stopping mode's moving, or at rest
+        w_chk = self._w_rest_box if self._prev_rest else (self._w_stop_box if self._prev_stop else self._w_box)
+        diag["mismatch_from_rest"] = 1.0 if self._prev_rest else 0.0
+        diag["mismatch_from_stop"] = 1.0 if self._prev_stop else 0.0
+        mm = float(np.min(w_chk - np.abs(mis)))
+        diag["mismatch_margin"] = mm
+        # the residual itself, per component and relative to W (the summary names the worst)
+        for j, c in enumerate("xyt"):
+            diag[f"mismatch_{c}"] = float(mis[j])
+            diag[f"mismatch_ratio_{c}"] = float(abs(mis[j]) / w_chk[j]) if w_chk[j] > 0 else 0.0
+        if mm < -1e-9:  # float noise at W's boundary is not a violation
+            self.counters["mismatch_outside_W"] += 1
+            flags.append("mismatch_outside_W")
+
+    def _tracks(self, u: FloatArray, v_ref: FloatArray, ir: float, il: float, diag: dict[str, float]
+                ) -> tuple[float, float, bool]:
+        """Track speeds (2.24)-(2.25) with the current signed slip estimate, clipped to the certified
+        slip_range (the bound U of (2.33) holds only inside it); records the commanded body input."""
         half_b_u2 = 0.5 * self.design.b * float(u[1])
         # with the interval's reference (the one the model used): v^sl = v^rf - u_1 over the period
         v_r = (float(v_ref[0, 0]) - float(u[0]) - half_b_u2) / (1.0 - ir)
@@ -701,19 +764,7 @@ class TubeMpcController:
         v_body = body_input(np.array([(1.0 - ir) * v_r_s, (1.0 - il) * v_l_s]), self.design.b)
         self._past = np.vstack([v_body, self._past[:-1]])
         diag["saturated"] = 1.0 if saturated else 0.0
-        diag["params_clipped"] = 1.0 if clipped else 0.0
-        diag["speed_clipped"] = 1.0 if speed_out else 0.0
-        diag["horizon_speed_clipped"] = 1.0 if horizon_out and not stop else 0.0
-        diag["slip_clipped"] = 1.0 if slip_out else 0.0
-        if saturated:
-            flags.append("saturated")
-        if clipped:
-            flags.append("params_clipped")
-        detail = {}
-        if x is not None:
-            detail = {f"x{i + 1}_{c}": float(x[i, j]) for i in (0, self.n - 1) for j, c in enumerate("xyt")}
-        return ControlOutput(v_r=v_r_s, v_l=v_l_s, saturated=saturated, status="+".join(flags) or "ok",
-                             diagnostics=diag, detail=detail)
+        return v_r_s, v_l_s, saturated
 
 
 # --------------------------------------------------------------------------- registry hooks
