@@ -92,7 +92,10 @@ mpc_controller:
     # ts follows controller.period_s
     horizon: 10                 # N (the book does not give it)
     nominal_slip: [0.10, 0.10]  # Assumption 2, book 5.4
-    slip_range: [-0.30, 0.25]   # certified signed slips (the box of lmi_controller); worst case of (2.33)
+    # certified signed slips: U of (2.33) takes the largest; a skid (negative) only lowers the track speeds
+    # (|v_j| = |v_j^rf - ...| / (1 - i_j)), so the design holds for any skid: the lower end is the mapping's
+    # guard, not the LMI's box (-0.30 left the square's inner-track skid, -0.44 estimated, outside; issue 25)
+    slip_range: [-0.90, 0.25]
     v_ref_range: [0.2, 0.7]     # [m/s] A_v polytope (5.9)-(5.10); covers the circle and the U-shape
     # W [m, m, deg], a BOUND (issue 25): `fitorobot-nav design tube-w --seeds 2 --first-seed 100`
     # (circle and U-shape on sand, gravel, grass, pavement, seeds 100-101; the default fused

@@ -45,10 +45,12 @@ class MpcParams:
     horizon: int = field(default=10, metadata={"range": (1, 60), "doc": "prediction horizon N (the book does not give it)"})
     nominal_slip: tuple[float, float] = field(default=(0.10, 0.10), metadata={
         "range": (-0.9, 0.9), "doc": "nominal signed slips [i_r, i_l] of A_v (2.29), Assumption 2; book 5.4: 0.10"})
-    slip_range: tuple[float, float] = field(default=(-0.30, 0.25), metadata={
+    slip_range: tuple[float, float] = field(default=(-0.90, 0.25), metadata={
         "range": (-0.9, 0.9), "doc": "certified signed slip range (negative = skid): the input constraint mapping "
-                                     "(2.33) takes its worst case (the largest slip); online a slip estimate outside "
-                                     "it is clipped to it and counted as params_clipped"})
+                                     "(2.33) takes its worst case (the largest slip; a skid only lowers the track "
+                                     "speeds, so the lower end is not part of the design: -0.90, the square's and the "
+                                     "calibration drive's inner tracks skid to -0.44 .. -0.70); online a slip "
+                                     "estimate outside it is clipped to it and counted as params_clipped"})
     v_ref_range: tuple[float, float] = field(default=(0.2, 0.7), metadata={
         "range": (0.0, 10.0), "doc": "[min, max] reference track speed [m/s] of the A_v polytope (5.9)-(5.10); book: [0.1, 1.4]"})
     w_max: tuple[float, float, float] = field(default=(0.0431, 0.0184, 3.70), metadata={

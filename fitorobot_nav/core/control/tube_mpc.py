@@ -493,6 +493,7 @@ class TubeMpcController:
         self._w_rest_box = design.params.w_rest_box
         self._w_stop_box = design.params.w_stop_box
         self._z = chi2_radius(self.prm.w_loc_confidence)
+        self._e_tight_min = np.min(design.e_tight[1:], axis=0)  # the smallest E - R_i half-widths, i = 1..N
         # the chain's solver levels, in order (tests replace one to force the next)
         self.solvers: list[QpSolver] = [_Osqp(self, warm=True), _Osqp(self, warm=False),
                                         DenseSecondSolver(self.prm.fallback_solver)]
@@ -511,6 +512,7 @@ class TubeMpcController:
         self._was_stop = False
         self._loc_box: FloatArray | None = None
         self._loc_cov: tuple[float, float, float, float] | None = None
+        self._loc_too_large = False
         self._prev_rest = False
         self._prev_stop = False
         self._stop_count = 0
@@ -560,7 +562,13 @@ class TubeMpcController:
         is the measured error's invariant set (W robust), and x_N's state rows already keep
         x_N + R_N + L_k inside E."""
         box = self._loc_box
+        self._loc_too_large = False
         if box is None:
+            return
+        if bool(np.any(box >= self._e_tight_min)):
+            # L_k does not fit in E - R_i: the tightened set would be empty (OSQP rejects l > u). The
+            # step keeps the measured error's robust certificate and says the localisation part is void
+            self._loc_too_large = True
             return
         n = self.n
         s = 3 * n  # the state rows follow the dynamics rows
@@ -723,7 +731,7 @@ class TubeMpcController:
         cu = self._c_rows @ u
         diag["margin_input"] = float(min(np.min(hi_u[0] - cu), np.min(cu - lo_u[0])))
         if x is not None:
-            lbox = self._loc_box if self._loc_box is not None else np.zeros(3)
+            lbox = self._loc_box if self._loc_box is not None and not self._loc_too_large else np.zeros(3)
             diag["margin_state"] = float(np.min(self.design.e_tight[1:] - lbox - np.abs(x)))
             diag["margin_terminal"] = float(np.min(self.design.terminal_hv_tight - self.design.terminal_h @ x[-1]))
         if self._loc_box is not None:  # the online localisation part (probabilistic at its level)
@@ -734,6 +742,9 @@ class TubeMpcController:
                 for key, v in zip(("loc_var_x", "loc_var_y", "loc_cov_xy", "loc_var_t"), self._loc_cov):
                     diag[key] = float(v)
                 diag["loc_radius"] = float(self._z)
+            if self._loc_too_large and x is not None:  # this step's QP went without L_k
+                diag["loc_set_too_large"] = 1.0
+                flags.append("localisation_set_too_large")
         if self._prev_x1 is None:
             return
         mis = e - self._prev_x1
