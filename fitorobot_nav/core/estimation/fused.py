@@ -155,6 +155,8 @@ class FusedFilter:
         self._buffers: dict[str, list[Sample]] = {s: [] for s in SAMPLED_SOURCES}
         self._win_enc = np.zeros(2)  # encoder angle travel over the window [rad]
         self._turn_ratio: float | None = None  # smoothed (V_r - V_l) / (|V_r| + |V_l|)
+        self._turn_ratio0: float | None = None  # ... at the window's start
+        self._turn_d2 = 0.0  # the largest squared change of it in the window so far (its noise added)
         self.v = self.w = 0.0  # last encoder step's EKM velocities
         self._vel_jac = np.zeros((3, 3))
         self._enc_var = 0.0
@@ -223,16 +225,24 @@ class FusedFilter:
         Q[Y, Y] += 0.5 * qe
         Q[TH, TH] = p.heading_walk ** 2 * travel + 2.0 * qe / (b * b)
         Q[IR:IL + 1, IR:IL + 1] = self._q_slip * dt
-        # a change of the turn moves both slips at once (outer track forward, inner backward): the
-        # slips' noise grows with the change of the track-speed ratio, step by step, so that the
-        # window's heading and position increments carry it (smoothed over ~0.1 s: the encoders'
-        # reading noise alone must not read as turning)
+        # a change of the turn moves both slips at once (outer track forward, inner backward): each
+        # slip's std grows by turn_change_std times the change of the track-speed ratio since the
+        # window's start (the slip filter's "since the last update"), added step by step as that
+        # change grows so that the window's heading and position increments carry it. Per step as
+        # (std x the step's change)^2 instead, a change spread over n encoder steps gave 1/sqrt(n)
+        # of the std (a square corner's entry: 0.03 for a measured 0.3 change of the inner slip,
+        # the gyro then gated out and its turn lost, docs/localisation.md). The ratio is smoothed
+        # over ~0.1 s: the encoders' reading noise alone must not read as turning.
         if abs(er) + abs(el) > 1e-9:
             k_step = (er - el) / (abs(er) + abs(el))
             k_prev = self._turn_ratio
             self._turn_ratio = k_step if k_prev is None else k_prev + dt / (0.1 + dt) * (k_step - k_prev)
-            if k_prev is not None:
-                q_turn = (self.slip_params.turn_change_std * (self._turn_ratio - k_prev)) ** 2
+            if self._turn_ratio0 is None:
+                self._turn_ratio0 = self._turn_ratio
+            d2 = (self._turn_ratio - self._turn_ratio0) ** 2
+            if d2 > self._turn_d2:
+                q_turn = self.slip_params.turn_change_std ** 2 * (d2 - self._turn_d2)
+                self._turn_d2 = d2
                 Q[IR, IR] += q_turn
                 Q[IL, IL] += q_turn
         Q[VY, VY] = (1.0 - a * a) * p.lateral_velocity_std_mps ** 2
@@ -304,6 +314,7 @@ class FusedFilter:
         res = self.kf.update_all(meas, considered(FUSED_CONSIDER, evidence), self._yaw_corroborated(meas))
         self.kf.clamp((IR, IL), sp.slip_limit)
         self.kf.clone(CLONE, POSE)
+        self._turn_ratio0, self._turn_d2 = self._turn_ratio, 0.0
         if camera is not None and camera.compass_key_renewed:
             self.kf.clone((THK,), (TH,))
             self.kf.x[BK] = 0.0  # a new keyframe, a new shared error
