@@ -316,3 +316,69 @@ def test_a_turn_both_yaw_sensors_see_is_taken_at_once_one_sensor_alone_is_gated(
     assert both.kf.x[TH] == pytest.approx(0.02, abs=0.002)
     up = _window(alone, 4.0, 0.1, None)
     assert up.rejected == ("gyro",) and alone.counts == {"gate_gyro": 1}
+
+
+def _turn_ramp(steps_per_s: int, k_final: float) -> float:
+    """The slip variance a turn's start adds (no measurement, no slip walk): the track-speed ratio
+    ramped from 0 to ``k_final`` over 1 s at ``steps_per_s`` encoder readings, then held 1 s."""
+    slip = SlipFilterParams(slip_walk=0.0, slip_difference_walk=0.0, turn_change_std=0.5)
+    f = _filter(slip=slip)
+    v = 0.4  # mean track speed [m/s]
+    ang, dt = np.zeros(2), 1.0 / steps_per_s
+    f.on_encoders(0.0, ang.copy())
+    p0 = f.kf.P[IR, IR]
+    for i in range(1, 2 * steps_per_s + 1):
+        k = k_final * min(1.0, i * dt)
+        ang += np.array([v * (1 + k), v * (1 - k)]) * dt / RHO
+        f.on_encoders(i * dt, ang.copy())
+    return float(f.kf.P[IR, IR] - p0)
+
+
+def test_turn_change_noise_is_the_std_times_the_ratio_change_whatever_the_encoder_rate() -> None:
+    """turn_change_std 0.5 and a ratio change of 0.4 within one window: each slip's variance grows
+    by (0.5 x 0.4)^2 = 0.04, at 50 and at 500 readings a second (the per-step form gave 1/n of it;
+    the change counts from the first step's ratio, 0.4 / rate)."""
+    for rate in (50, 500):
+        # measured 0.038415 (50/s) and 0.039840 (500/s), the closed form to 1e-4 relative
+        assert _turn_ramp(rate, 0.4) == pytest.approx((0.5 * (0.4 - 0.4 / rate)) ** 2, rel=2e-3)
+
+
+class _Direct:
+    """A scalar state measured directly, R given (a stand-in for one VO component)."""
+
+    kind, angular = "vo", False
+
+    def __init__(self, r: float) -> None:
+        self.R = np.array([[r]])
+
+    def h(self, x):
+        return x[:1].copy(), np.array([[1.0]]), self.R
+
+
+def test_adaptive_r_grows_to_the_innovations_and_covers_a_shadowed_stretch() -> None:
+    """Covariance matching (kalman.AdaptiveNoise) on a random walk measured directly: while the
+    sensor's errors keep its model's std the factor stays near 1; over a stretch where they are
+    4x it (a shadow's edge crossing the VO's template) it grows to about 16 and the grown R covers
+    the errors (2-sigma share near 95 %), where the model's R covers a third of them."""
+    from fitorobot_nav.core.estimation.kalman import AdaptiveNoise, Gate, GatedKalman, Measurement
+    rng = np.random.default_rng(3)
+    q, r = 1e-4, 1e-2
+    kf = GatedKalman(np.zeros(1), np.eye(1), Gate(lambda d: 1e9, 3, (0,), 1.0), adaptive={"vo": AdaptiveNoise(25)})
+    x, model = 0.0, _Direct(r)
+    lam_clean, inside_grown, inside_model = [], [], []
+    for k in range(600):
+        x += rng.normal(0.0, math.sqrt(q))
+        shadow = 300 <= k < 500
+        e = rng.normal(0.0, (4.0 if shadow else 1.0) * math.sqrt(r))
+        lam = float(kf.adaptive["vo"].factor(1)[0])
+        if 100 <= k < 300:
+            lam_clean.append(lam)
+        if 350 <= k < 500:  # once the window holds the shadow
+            inside_grown.append(abs(e) <= 2.0 * math.sqrt(lam * r))
+            inside_model.append(abs(e) <= 2.0 * math.sqrt(r))
+        kf.predict(kf.x, np.eye(1), np.array([[q]]))
+        kf.update_all([Measurement(np.array([x + e]), model)], ())
+    # measured: factor 1.03 on average without the shadow (>= 1 by construction), 2-sigma shares
+    # 90.7 % (grown) / 33.3 % (model's R) over the shadowed stretch
+    assert 1.0 <= np.mean(lam_clean) < 1.3
+    assert np.mean(inside_grown) > 0.85 and np.mean(inside_model) < 0.5

@@ -80,6 +80,7 @@ from fitorobot_nav.core.estimation.fused_sensors import (
     Y,
 )
 from fitorobot_nav.core.estimation.kalman import (
+    AdaptiveNoise,
     Gate,
     GatedKalman,
     LinearGaussian,
@@ -141,6 +142,8 @@ class FusedFilter:
         P0 = np.diag(d)
         gates = {k: chi2_ppf(params.gate_probability, k) for k in (1, 2)}
         self.kf = GatedKalman(x0, P0, Gate(gates.__getitem__, params.gate_recover, (IR, IL), slip.initial_slip_std ** 2))
+        if params.vo_adaptive_frames > 0:
+            self.kf.adaptive["vo"] = AdaptiveNoise(params.vo_adaptive_frames, max_factor=params.vo_adaptive_max)
         # the clones start as copies of the pose (fully correlated with it)
         for c, s in zip((*CLONE, THK), (*POSE, TH)):
             self.kf.clone((c,), (s,))
@@ -225,26 +228,9 @@ class FusedFilter:
         Q[Y, Y] += 0.5 * qe
         Q[TH, TH] = p.heading_walk ** 2 * travel + 2.0 * qe / (b * b)
         Q[IR:IL + 1, IR:IL + 1] = self._q_slip * dt
-        # a change of the turn moves both slips at once (outer track forward, inner backward): each
-        # slip's std grows by turn_change_std times the change of the track-speed ratio since the
-        # window's start (the slip filter's "since the last update"), added step by step as that
-        # change grows so that the window's heading and position increments carry it. Per step as
-        # (std x the step's change)^2 instead, a change spread over n encoder steps gave 1/sqrt(n)
-        # of the std (a square corner's entry: 0.03 for a measured 0.3 change of the inner slip,
-        # the gyro then gated out and its turn lost, docs/localisation.md). The ratio is smoothed
-        # over ~0.1 s: the encoders' reading noise alone must not read as turning.
-        if abs(er) + abs(el) > 1e-9:
-            k_step = (er - el) / (abs(er) + abs(el))
-            k_prev = self._turn_ratio
-            self._turn_ratio = k_step if k_prev is None else k_prev + dt / (0.1 + dt) * (k_step - k_prev)
-            if self._turn_ratio0 is None:
-                self._turn_ratio0 = self._turn_ratio
-            d2 = (self._turn_ratio - self._turn_ratio0) ** 2
-            if d2 > self._turn_d2:
-                q_turn = self.slip_params.turn_change_std ** 2 * (d2 - self._turn_d2)
-                self._turn_d2 = d2
-                Q[IR, IR] += q_turn
-                Q[IL, IL] += q_turn
+        q_turn = self._turn_change_noise(er, el, dt)
+        Q[IR, IR] += q_turn
+        Q[IL, IL] += q_turn
         Q[VY, VY] = (1.0 - a * a) * p.lateral_velocity_std_mps ** 2
         Q[EPS, EPS] = self.slip_params.scale_walk ** 2 * dt
         Q[BETA, BETA] = self.slip_params.gyro_bias_walk ** 2 * dt
@@ -256,6 +242,31 @@ class FusedFilter:
         self._vel_jac = np.array([[-0.5 * er / dt, -0.5 * el / dt, 0.0], [0.0, 0.0, 1.0],
                                   [-er / (b * dt), el / (b * dt), 0.0]])
         self._enc_var = qe / (dt * dt)
+
+    def _turn_change_noise(self, er: float, el: float, dt: float) -> float:
+        """The slips' extra variance of one encoder step (each slip) for the change of the turn.
+
+        A change of the turn moves both slips at once (outer track forward, inner backward): each
+        slip's std grows by turn_change_std times the change of the track-speed ratio since the
+        window's start (the slip filter's "since the last update"), added step by step as that
+        change grows so that the window's heading and position increments carry it. Per step as
+        (std x the step's change)^2 instead, a change spread over n encoder steps gave 1/sqrt(n)
+        of the std (a square corner's entry: 0.03 for a measured 0.3 change of the inner slip,
+        the gyro then gated out and its turn lost, docs/localisation.md). The ratio is smoothed
+        over ~0.1 s: the encoders' reading noise alone must not read as turning."""
+        if not abs(er) + abs(el) > 1e-9:
+            return 0.0
+        k_step = (er - el) / (abs(er) + abs(el))
+        k_prev = self._turn_ratio
+        self._turn_ratio = k_step if k_prev is None else k_prev + dt / (0.1 + dt) * (k_step - k_prev)
+        if self._turn_ratio0 is None:
+            self._turn_ratio0 = self._turn_ratio
+        d2 = (self._turn_ratio - self._turn_ratio0) ** 2
+        if not d2 > self._turn_d2:
+            return 0.0
+        q = self.slip_params.turn_change_std ** 2 * (d2 - self._turn_d2)
+        self._turn_d2 = d2
+        return q
 
     # ------------------------------------------------------------------ window measurements
     def add_sample(self, source: str, t: float, value: float, variance: float) -> None:

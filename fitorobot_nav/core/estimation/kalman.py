@@ -219,6 +219,46 @@ class UpdateResult:
 
 
 @dataclass
+class AdaptiveNoise:
+    """Innovation-driven adaptive R for one measurement kind (covariance matching, Mehra 1972;
+    Mohamed and Schwarz 1999): over the last ``frames`` measurements (an exponential window) the
+    innovations' mean square per component, less the prediction's part H P H^T, against the
+    model's R gives a factor lambda >= 1 on that component's variance, applied to the next
+    measurement. A sensor whose errors outgrow its model for a while (the VO over a shadow's edge)
+    is then weighted down and its covariance grown to what its innovations show, and a model that
+    holds keeps lambda near 1. Each squared innovation is clipped at ``clip`` times its predicted
+    variance (a single outlier, gated anyway, must not inflate the next ``frames``); the factor is
+    capped at ``max_factor``."""
+
+    frames: int
+    clip: float = 25.0
+    max_factor: float = 100.0
+    _nu2: FloatArray | None = None
+    _hph: FloatArray | None = None
+    _r: FloatArray | None = None
+    _n: int = 0
+
+    def factor(self, size: int) -> FloatArray:
+        """lambda per component (ones before any measurement, or of another size)."""
+        if self._nu2 is None or self._hph is None or self._r is None or self._nu2.size != size:
+            return np.ones(size)
+        lam = (self._nu2 - self._hph) / np.maximum(self._r, 1e-300)
+        return np.asarray(np.clip(lam, 1.0, self.max_factor), dtype=float)
+
+    def observe(self, nu: FloatArray, hph: FloatArray, r: FloatArray) -> None:
+        """One measurement's innovation, its prediction part diag(H P H^T) and its model R's diagonal."""
+        nu2 = np.minimum(np.asarray(nu, dtype=float) ** 2, self.clip * (hph + r))
+        if self._nu2 is None or self._hph is None or self._r is None or self._nu2.size != nu2.size:
+            self._nu2, self._hph, self._r, self._n = nu2, np.array(hph, dtype=float), np.array(r, dtype=float), 1
+            return
+        self._n += 1
+        a = 1.0 / min(self._n, self.frames)  # the plain mean until the window fills
+        self._nu2 = self._nu2 + a * (nu2 - self._nu2)
+        self._hph = self._hph + a * (hph - self._hph)
+        self._r = self._r + a * (r - self._r)
+
+
+@dataclass
 class GatedKalman(LinearGaussian):
     """(x, P) with a gate: :meth:`update_all` takes a window's measurements in order, each gated,
     recovered after a run of rejections, and used in a Joseph update with the window's
@@ -230,6 +270,7 @@ class GatedKalman(LinearGaussian):
     counts: dict[str, int] = field(default_factory=dict)  # rejections by reason, cumulative
     resets: int = 0
     scalar_form: bool = False
+    adaptive: dict[str, AdaptiveNoise] = field(default_factory=dict)  # by measurement kind
     _run: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -243,9 +284,18 @@ class GatedKalman(LinearGaussian):
         self.reset_block(self.gate.reset_states, self.gate.reset_variance)
         self.resets += 1
 
-    def measure(self, m: Measurement) -> tuple[FloatArray, FloatArray, float, FloatArray, FloatArray]:
-        """(innovation, its covariance, squared Mahalanobis distance, H, R) of ``m`` now."""
+    def measure(self, m: Measurement, observe: bool = False) -> tuple[FloatArray, FloatArray, float, FloatArray, FloatArray]:
+        """(innovation, its covariance, squared Mahalanobis distance, H, R) of ``m`` now; a kind
+        with an :class:`AdaptiveNoise` has its R scaled by the factor of the measurements before
+        it (and, with ``observe``, this innovation is then added to them against the model's R)."""
         h, H, R = m.model.h(self.x)
+        ad = self.adaptive.get(m.kind)
+        if ad is not None:
+            d = np.sqrt(ad.factor(R.shape[0]))
+            if observe:
+                nu0 = np.atleast_1d(m.z - h)
+                ad.observe(wrap(nu0) if m.model.angular else nu0, np.einsum("ij,jk,ik->i", H, self.P, H), np.diag(R).copy())
+            R = R * np.outer(d, d)
         nu, S, d2 = self.innovation(m.z, h, H, R)
         if m.model.angular:
             nu = np.atleast_1d(wrap(nu))
@@ -262,7 +312,7 @@ class GatedKalman(LinearGaussian):
         nis: list[tuple[str, float, int]] = []
         for m in measurements:
             kind = m.kind
-            nu, S, d2, H, R = self.measure(m)
+            nu, S, d2, H, R = self.measure(m, observe=True)
             if d2 > g.threshold(nu.size):
                 run = self._run.get(kind, 0) + 1
                 self._run[kind] = run
