@@ -73,3 +73,31 @@ def test_nees_stats_reports_the_tests_for_position_and_heading() -> None:
     assert s["nees_heading_one_sided_95_pct"] == t1["one_sided_95_pct"] and s["nees_heading_median"] == t1["median"]
     empty = nees_stats(np.full(3, np.nan), np.full(3, np.nan))
     assert empty["nees_position_anees_inside"] is None and empty["nees_heading_median"] is None
+
+
+def test_a_consistent_filter_with_an_unobservable_constant_fails_the_per_run_interval() -> None:
+    """Why a single run's time-averaged ANEES is not a test of a filter whose error is one random
+    constant integrated (the circle's heading: the gyro's turn-on bias and the compass's scale, only
+    their combination observed on a constant-rate turn, docs/localisation.md): a heading driven by
+    an unknown constant rate b ~ N(0, s^2), the filter consistent (it carries b's variance, nothing
+    measures b). Each run's 700 samples share one draw of b, so its ANEES is about b^2 / s^2, a
+    chi-square(1) draw, and falls inside Bar-Shalom's independent-sample interval [0.90, 1.11] on few
+    runs; across the runs at each time (his Monte Carlo form) the ANEES is inside its interval."""
+    rng = np.random.default_rng(11)
+    runs, steps, dt, s_b, q = 200, 700, 0.05, 1e-3, 1e-8
+    per_run, nees_t = [], np.zeros((runs, steps))
+    for i in range(runs):
+        b = rng.normal(0.0, s_b)
+        kf = LinearGaussian(np.zeros(2), np.diag([0.0, s_b * s_b]))  # (heading, rate); the true heading starts at 0
+        th, F = 0.0, np.array([[1.0, dt], [0.0, 1.0]])
+        for k in range(steps):
+            th += b * dt + rng.normal(0.0, np.sqrt(q))
+            kf.predict(F @ kf.x, F, np.diag([q, 0.0]))
+            nees_t[i, k] = (th - kf.x[0]) ** 2 / kf.P[0, 0]
+        per_run.append(anees_test(nees_t[i], 1)["anees_inside"])
+    mc = nees_t.mean(axis=0)
+    lo, hi = chi2.ppf(0.025, runs) / runs, chi2.ppf(0.975, runs) / runs
+    # measured: 9.0 % of the runs inside the per-run interval; the Monte Carlo ANEES inside at
+    # 100 % of the times (its mean over the times 0.95)
+    assert np.mean(per_run) < 0.25
+    assert np.mean((mc >= lo) & (mc <= hi)) > 0.85 and 0.85 < mc.mean() < 1.15
