@@ -375,6 +375,86 @@ def test_bogged_ends_failed_to_make_progress_exit_4(tmp_path: Path) -> None:
     nav = s["navigation"]
     assert s["status"] == "failed_to_make_progress" and nav["outcome"] == "failed_to_make_progress"
     assert nav["nav2_error_code"] == 105 and nav["nav2_error_name"] == "FAILED_TO_MAKE_PROGRESS"
-    # stopped in the patch: measured 11.0 m travelled, the robot at x = 10.5-11.0 m
+    # stopped in the patch: measured 10.5 m travelled, the robot at x = 10.5 m
     assert 9.5 < s["distance_m"] < 13.0
     assert "failed_to_make_progress" in r.stderr
+    # within the progress checker's allowance after the robot stops (true speed below 0.05 m/s):
+    # measured stop 21.8 s, outcome 31.15 s (9.35 s; before the fused filter's reset and the
+    # belly's friction were fixed: 38 s after, the estimate saw-toothing by +-1 m at 99 % slip)
+    t = np.genfromtxt(tmp_path / "out" / "trajectory.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
+    moving = t["t"] > 5.0
+    t_stop = float(t["t"][moving][np.argmax(t["v_x_true"][moving] < 0.05)])
+    allowance = 10.0
+    assert nav["outcome_time_s"] - t_stop <= allowance, (t_stop, nav["outcome_time_s"])
+    # the estimate stands still with the ground the camera sees: measured error <= 0.20 m after the stop
+    after = t["t"] > t_stop
+    err = np.hypot(t["x_est"][after] - t["x_true"][after], t["y_est"][after] - t["y_true"][after])
+    assert err.max() < 0.4, err.max()
+
+
+def test_kinematic_plant_mixes_each_soils_slip_process_by_its_share() -> None:
+    """The kinematic plant on a map: with the slip processes' noise off, each track's slip is the
+    share-weighted mean of its soils' medians (the book's Table 2.1: sand 12 %, gravel 4.5 %):
+    the robot of test_soil_shares_at_a_boundary_by_hand has 62.5 % of its left track on sand,
+    0.625 * 0.12 + 0.375 * 0.045 = 9.19 %; its right track 4.5 %. Driving along the sand's edge with
+    equal efforts, the left track on sand, it turns left (the slower left track, (2.5))."""
+    from fitorobot_nav.core.models import RobotParams
+    from fitorobot_nav.core.sim.params import TerrainParams
+    from fitorobot_nav.core.sim.plant import Plant, PlantParams
+    from fitorobot_nav.core.sim.terrain_map import KinematicSoilMix
+
+    tm = TerrainMap("gravel", (Region("sand", np.array([[0, 0], [10, 0], [10, 10], [0, 10]], dtype=float)),))
+    quiet = {"sigma_common": 0.0, "sigma_track": 0.0}
+    soils = {"sand": TerrainParams(name="sand", median_slip=0.12, **quiet),
+             "gravel": TerrainParams(name="gravel", median_slip=0.045, **quiet)}
+    robot = RobotParams()
+    plant = Plant(robot, soils["gravel"], PlantParams(dt=0.01, initial_pose=(0.1, 0.0, 0.0)),
+                  np.random.default_rng(0))
+    plant.soil_mix = KinematicSoilMix.make(tm, soils, robot.b, 0.8, plant.rng)
+    s = plant.step(np.array([0.0, 0.0]))
+    assert s.slip[1] == pytest.approx(0.625 * 0.12 + 0.375 * 0.045, abs=1e-12)
+    assert s.slip[0] == pytest.approx(0.045, abs=1e-12)
+    # equal efforts along the boundary (y = 0 is the sand's edge: the left track on it): it yaws
+    plant = Plant(robot, soils["gravel"], PlantParams(dt=0.01, initial_pose=(1.0, 0.0, 0.0)),
+                  np.random.default_rng(0))
+    plant.soil_mix = KinematicSoilMix.make(tm, soils, robot.b, 0.8, plant.rng)
+    for _ in range(100):
+        s = plant.step(np.array([0.25, 0.25]))
+    # (2.5): omega = (v_r (1 - i_r) - v_l (1 - i_l)) / b > 0 with i_l > i_r; measured after 1 s:
+    # slips 4.5 / 12.0 %, heading +0.057 rad
+    assert s.slip[1] - s.slip[0] == pytest.approx(0.12 - 0.045, abs=1e-12)
+    assert s.pose[2] > 0.02
+
+
+def test_split_ground_run_the_slip_estimates_separate(tmp_path: Path) -> None:
+    """A short run (33 s) north along x = 20 m over the field map's split strip: the left track on
+    sand for 18 s, the right on gravel. The fused filter's two slips separate by what the plant's
+    do (nobody tells it where the sand is), and each track's slip error is <= 1 pp on each soil
+    (issue 23's split-ground target)."""
+    import json
+
+    (tmp_path / "straight.yaml").write_text("points:\n  - [20.0, 4.0, 0.5]\n  - [20.0, 20.0]\n")
+    (tmp_path / "map.yaml").write_text("plant:\n  ros__parameters:\n    terrain_map: field\n")
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "fitorobot_nav", "run", "--quiet", "--duration", "33",
+                        "--path", str(tmp_path / "straight.yaml"), "--config", str(tmp_path / "map.yaml"),
+                        "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["navigation"]["outcome"] == "goal_reached"
+    t = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
+    whole = (t["soil_share_l"] >= 1.0) & (t["soil_share_r"] >= 1.0) & (t["soil_r"] == "gravel")
+    strip, gravel = whole & (t["soil_l"] == "sand"), whole & (t["soil_l"] == "gravel") & (t["t"] > 5.0)
+    assert strip.sum() > 300 and gravel.sum() > 30  # measured 368 and 53 samples (18.4 s, 2.6 s)
+
+    def diff_pp(col: str, m: np.ndarray) -> float:
+        return float(100.0 * np.mean(t[f"slip_l_{col}"][m] - t[f"slip_r_{col}"][m]))
+
+    # measured: true left - right 0.329 pp on the strip, -0.031 on gravel; estimated 0.327 and -0.065
+    assert diff_pp("true", strip) > 0.2
+    assert diff_pp("est", strip) - diff_pp("est", gravel) > 0.2
+    assert abs(diff_pp("est", strip) - diff_pp("true", strip)) < 0.15  # half the separation
+    per = s["navigation"]["terrain"]["per_soil"]
+    errs = [per["gravel"]["right_mean_abs_error_pp"], per["gravel"]["left_mean_abs_error_pp"],
+            per["sand"]["left_mean_abs_error_pp"]]
+    assert max(errs) <= 1.0, errs  # the target; measured 0.49 / 0.60 / 0.42 pp

@@ -123,8 +123,28 @@ def _instrument(ff: Any, records: list[list[dict[str, Any]]]) -> None:
         _add(parts, "b_k_reset" if i == [BK] else "gate_reset", _diag(n, {k: variance for k in i}))
         reset_block(states, variance)
 
-    kf.predict_rows, kf.update, kf.relax, kf.clone, kf.reset_block, kf.measure = (
-        predict_rows_, update_, relax_, clone_, reset_block_, measure_)
+    def reset_(*a: Any) -> None:
+        # the gate's recovery: WindowKalman's map (the old slips' error in the window's motion
+        # replaced by the new slips'), or GatedKalman's reset_block (wrapped above)
+        J = getattr(kf, "slip_jacobian", None)
+        if J is None:
+            reset(*a)
+            return
+        s, p = list(kf.gate.reset_states), [X, Y, TH]
+        A = np.eye(n)
+        A[np.ix_(p, s)] = -J
+        A[np.ix_(s, s)] = 0.0
+        B = np.zeros((n, len(s)))
+        B[p, :] = J
+        B[s, :] = np.eye(len(s))
+        for key in parts:
+            parts[key] = A @ parts[key] @ A.T
+        _add(parts, "gate_reset", kf.gate.reset_variance * (B @ B.T))
+        reset(*a)
+
+    reset = kf.reset
+    kf.predict_rows, kf.update, kf.relax, kf.clone, kf.reset_block, kf.measure, kf.reset = (
+        predict_rows_, update_, relax_, clone_, reset_block_, measure_, reset_)
 
 
 def _predict_(self: Any, dphi: Any, dt: float, angle_noise_rad: float) -> None:
