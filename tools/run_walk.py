@@ -160,7 +160,12 @@ def _run_object(obj: Any) -> bool:
 
 
 def _constructing(frame: types.FrameType | None) -> bool:
+    """A dataclass's generated ``__init__`` (compiled from ``<string>``) or its
+    ``__post_init__`` on the stack, below the command line's ``main`` (what called it, a
+    test runner's code compiled from a string among it, is not the walk's)."""
     while frame is not None:
+        if frame.f_code.co_name == "main" and frame.f_globals.get("__name__") == "fitorobot_nav.app.cli":
+            return False
         if frame.f_code.co_filename == "<string>" or frame.f_code.co_name == "__post_init__":
             return True
         frame = frame.f_back
