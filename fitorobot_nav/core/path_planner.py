@@ -168,7 +168,8 @@ def _arc_pieces(pts: FloatArray, lim: PathLimits, protected: frozenset[int]) -> 
                         f"{lim.min_radius_m:g} m within its legs"))
         del keep[worst]
         kp = pts[keep]
-        if np.any(np.hypot(*np.diff(kp, axis=0).T) < 1e-6):
+        # a leg shorter than the curve's sample step is no path (a reversal cut to a few mm: Hypothesis)
+        if np.any(np.hypot(*np.diff(kp, axis=0).T) < max(1e-6, lim.ds_m)):
             raise PathError(keep[worst - 1], "the path turns back onto itself here (a reversal: the robot "
                                              "drives forward only)")
     pieces: list[tuple[float, float]] = []
