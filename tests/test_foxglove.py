@@ -48,7 +48,7 @@ class Client(threading.Thread):
         try:
             with connect(self.url, subprotocols=["foxglove.sdk.v1"], open_timeout=20) as ws:
                 subs: dict[int, str] = {}
-                limit = time.monotonic() + 60  # a guard, not a speed assertion
+                limit = time.monotonic() + 300  # a guard, not a speed assertion (a loaded machine: minutes)
                 while not self.done.is_set() and time.monotonic() < limit:
                     try:
                         frame = ws.recv(timeout=0.5)
@@ -90,11 +90,11 @@ def test_foxglove_client_receives_odom_and_a_camera_frame_and_the_run_is_unchang
     client.start()
 
     def wait_for_the_client(bus: Any) -> None:  # the run starts once the client listens
-        assert subscribed.wait(30), client.error
+        assert subscribed.wait(120), client.error
 
     try:
         with_view = run(opts, bus_hooks=[view.attach, wait_for_the_client]).summary
-        assert client.done.wait(30), {t: len(v) for t, v in client.got.items()}
+        assert client.done.wait(120), {t: len(v) for t, v in client.got.items()}
     finally:
         view.close()
     assert client.error is None, client.error
@@ -130,10 +130,14 @@ def test_replay_view_serves_the_played_camera_and_the_replayed_estimate(tmp_path
     view = FoxgloveView(port=0, server_listener=listener)
     client = Client(view.url, ("/replay/odom", "/groundcam/image_raw"), {"/replay/odom": 10, "/groundcam/image_raw": 2})
     client.start()
+
+    def wait_for_the_client(bus: Any) -> None:  # the replay starts once the client listens
+        assert subscribed.wait(120), (client.error, sorted(listener.seen))
+
     try:
         res = replay(ReplayOptions(bag=bag, rate=None),
-                     bus_hooks=[partial(view.attach, also=bag_topics(bag)), lambda bus: subscribed.wait(30)])
-        assert client.done.wait(30), {t: len(v) for t, v in client.got.items()}
+                     bus_hooks=[partial(view.attach, also=bag_topics(bag)), wait_for_the_client])
+        assert client.done.wait(120), {t: len(v) for t, v in client.got.items()}
     finally:
         view.close()
     assert client.error is None

@@ -26,6 +26,7 @@ from fitorobot_nav.runtime.api import QoS
 
 DEFAULT_PORT = 8765
 LATCHED_PER_TOPIC = 64  # publishers of one latched topic whose last message is kept
+GRAPH_POLL_S = 1.0  # how often a discovered graph is looked at again for new topics
 
 
 class FoxgloveView:
@@ -63,6 +64,16 @@ class FoxgloveView:
         for topic, row in (also or {}).items():
             table.setdefault(topic, row)
         now = clock_ns if clock_ns is not None else getattr(node, "now_ns", None) or (lambda: round(node.now() * 1e9))
+        self._bridge(node, table, now, exclude)
+        if topics is None and not callable(getattr(bus, "published_topics", None)):
+            # a discovered graph (DDS, rclpy): a writer discovered after this call (a loaded
+            # machine's late SEDP, a node started later) gets its channel at the next look, as
+            # foxglove_bridge polls the ROS graph
+            node.create_timer(GRAPH_POLL_S, lambda: self._bridge(node, graph_topics(bus, node), now, exclude))
+
+    def _bridge(self, node: Any, table: Mapping[str, tuple[type, Sequence[QoS]]], now: Callable[[], int],
+                exclude: Sequence[str]) -> None:
+        """A channel and a subscription for each topic of ``table`` not bridged yet."""
         for topic in sorted(table):
             if topic in exclude or topic in self.channels:
                 continue
