@@ -71,8 +71,6 @@ ALLOWED_LONG: frozenset[str] = frozenset({
     "fitorobot_nav.core.control.tube_mpc.build_qp",
     "fitorobot_nav.core.control.tube_mpc.TubeMpcController.step",
     "fitorobot_nav.core.planning.plan",  # paths and goals work (core/planning.py)
-    "fitorobot_nav.core.vision.odometry.VisualOdometry.update",  # the localiser's covariance work (vision/)
-    "fitorobot_nav.core.vision.odometry.VisualOdometry._ground_step",
     "fitorobot_nav.core.sim.terramechanics.TrackSoilModel.forces",  # the run's speed work (core/sim/)
     "fitorobot_nav.app.bench.bench_loop",
     "fitorobot_nav.reporting.output.summary_table",  # the robustness work (reporting/output.py)

@@ -528,6 +528,12 @@ class VisualOdometry:
         self._propagate_covariance(step, fwd_pos, c, s)
         renewed = self._remember(ground_img, pan_img, pan.dtheta)
 
+        return self._result(ground, pan, step, fwd_pos, first, renewed, t0)
+
+    def _result(self, ground: _GroundStep, pan: _PanStep, step: _Step, fwd_pos: float, first: bool,
+                renewed: bool, t0: float) -> VOResult:
+        """Count the frame's rejections and return what it measured and integrated."""
+        vc = self.params.method == "vo-vc"
         lost = ground.lost or (pan.lost if vc else False)
         if not first:
             self._lost += int(lost)
@@ -677,24 +683,8 @@ class VisualOdometry:
         # A CCW turn rotates the ground content by -dtheta in getRotationMatrix2D's sense.
         ang = -(dth_for_pred or 0.0)
         m, retried = self._match(prm.ground, self._g.prev, ground_img, tmpl, pred_g, ang)
-        reject = ""
-        if m.score < prm.ground.min_score or m.template_std < prm.ground.min_template_std:
-            reject = "lost"
-        else:
-            sf = (predicted_sigma_forward_m if predicted_sigma_forward_m is not None
-                  else prm.prediction_sigma_fraction * abs(predicted_forward_m or 0.0))
-            if dth_pan is not None:  # the compass predicts the turn to its match precision
-                st = prm.pan.match_sigma_px / prm.pan_camera.fx
-            else:
-                st = (predicted_sigma_dtheta if predicted_sigma_dtheta is not None
-                      else prm.prediction_sigma_fraction * abs(predicted_dtheta or 0.0))
-            k, b0 = prm.ground.encoder_gate_sigmas, prm.ground.encoder_gate_px
-            gate = (b0 + k * math.hypot(sf, abs(pt[1]) * st) / zu, b0 + k * math.hypot(pt[0] * st, 0.0) / zv)
-            reject = self._integrity(prm.ground, m, enc, gate, self._g.prev, ground_img, tmpl,
-                                     lateral_only=dth_pan is not None and enc[1] is not None)
-            if reject == "encoder" and self._g.gate_run >= prm.ground.max_consecutive_outliers:
-                reject = ""  # the encoders disagree persistently: trust the camera again (as the filter does)
-            self._g.gate_run = self._g.gate_run + 1 if reject == "encoder" else 0
+        reject = self._ground_reject(m, ground_img, tmpl, pt, enc, dth_pan, predicted_forward_m, predicted_dtheta,
+                                     predicted_sigma_forward_m, predicted_sigma_dtheta)
         if reject in ("", "lateral"):
             ref = pred.hist_g_px
             if ref is not None and prm.method == "vo-vc" and dth_pan is not None:
@@ -715,6 +705,33 @@ class VisualOdometry:
                            forward_m=fwd, lateral_m=lat, reject=reject, template=(tmpl.s, tmpl.v),
                            template_size=(tmpl.w, tmpl.h), curvature=min(m.curvature_s, m.curvature_v),
                            second_ratio=m.second_score / m.score if m.score > 0 else 1.0)
+
+    def _ground_reject(self, m: Match, ground_img: U8, tmpl: Rect, pt: tuple[float, float],
+                       enc: tuple[float | None, float | None], dth_pan: float | None,
+                       predicted_forward_m: float | None, predicted_dtheta: float | None,
+                       predicted_sigma_forward_m: float | None, predicted_sigma_dtheta: float | None) -> str:
+        """The ground match's lost test and integrity checks (the encoder gate sized by the
+        predictions' stds): the reason for rejecting it, or ""."""
+        prm, gg = self.params, self.params.ground_camera
+        assert self._g.prev is not None
+        if m.score < prm.ground.min_score or m.template_std < prm.ground.min_template_std:
+            return "lost"
+        sf = (predicted_sigma_forward_m if predicted_sigma_forward_m is not None
+              else prm.prediction_sigma_fraction * abs(predicted_forward_m or 0.0))
+        if dth_pan is not None:  # the compass predicts the turn to its match precision
+            st = prm.pan.match_sigma_px / prm.pan_camera.fx
+        else:
+            st = (predicted_sigma_dtheta if predicted_sigma_dtheta is not None
+                  else prm.prediction_sigma_fraction * abs(predicted_dtheta or 0.0))
+        k, b0 = prm.ground.encoder_gate_sigmas, prm.ground.encoder_gate_px
+        zu, zv = gg.metres_per_px_u, gg.metres_per_px_v
+        gate = (b0 + k * math.hypot(sf, abs(pt[1]) * st) / zu, b0 + k * math.hypot(pt[0] * st, 0.0) / zv)
+        reject = self._integrity(prm.ground, m, enc, gate, self._g.prev, ground_img, tmpl,
+                                 lateral_only=dth_pan is not None and enc[1] is not None)
+        if reject == "encoder" and self._g.gate_run >= prm.ground.max_consecutive_outliers:
+            reject = ""  # the encoders disagree persistently: trust the camera again (as the filter does)
+        self._g.gate_run = self._g.gate_run + 1 if reject == "encoder" else 0
+        return reject
 
     def _fallback(self, ground: _GroundStep, pan: _PanStep, pred: _Predictions, dt: float,
                   predicted_forward_m: float | None, predicted_dtheta: float | None) -> _Step:
