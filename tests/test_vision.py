@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -189,6 +190,50 @@ def test_encoder_prediction_vouches_for_a_real_change(gravel, pano):
         flags.append(vo.update(cam.render(q), pc.render(q), 0.2, predicted_forward_m=pred).ground_outlier)
         q = _unicycle_step(q, v, 0.0, 0.2)
     assert not any(flags)
+
+
+def test_turn_start_between_the_history_and_the_over_turning_encoders_is_vouched(gravel, pano):
+    # A skid-steered turn begins: the compass sees 26 px per frame (0.087 rad), the recent
+    # frames 0 px, the encoders (2.5) 44 px (the robot turns 0.59 of what its tracks say, the
+    # ratio not learnt yet): farther than the 15 px threshold from both, as on the S-shape of
+    # `experiment localization`. "near" rejects three frames (then the run rule accepts) and
+    # the heading keeps the encoders' over-turn; "between" uses every frame.
+    cam, pc = GroundCamera(GEO, gravel, CameraEffects.none()), PanCamera(PGEO, pano, CameraEffects.none())
+    dt, v, w_true = 0.2, 0.45, 0.433
+    out = {}
+    for rule in ("near", "between"):
+        mp = dict(outlier_vouch=rule)
+        vo = VisualOdometry(VOParams(ground=MatcherParams(**mp), pan=replace(VOParams().pan, **mp)))
+        q = np.zeros(3)
+        flags = []
+        for k in range(9):
+            w = 0.0 if k < 4 else w_true
+            r = vo.update(cam.render(q), pc.render(q), dt, predicted_forward_m=v * dt,
+                          predicted_dtheta=w / 0.59 * dt if k > 4 else 0.0)
+            flags.append(r.pan_outlier)
+            th_true = q[2]
+            q = _unicycle_step(q, v, w, dt)
+        out[rule] = (flags, r.theta, th_true)
+    flags, th, th_true = out["between"]
+    assert not any(flags)
+    assert abs(th - th_true) < 0.005  # measured 0.0015 rad
+    flags, th, th_true = out["near"]
+    assert flags[5:8] == [True, True, True]
+    assert abs(th - th_true) > 0.1  # the encoders' over-turn on three frames: 3 x 0.06 rad (measured 0.18)
+
+
+def test_a_false_match_beyond_the_encoders_prediction_stays_an_outlier(gravel, pano):
+    # the span rule widens nothing beyond the encoders: a compass jump past their prediction is still rejected
+    cam, pc = GroundCamera(GEO, gravel, CameraEffects.none()), PanCamera(PGEO, pano, CameraEffects.none())
+    vo = VisualOdometry()
+    q = np.zeros(3)
+    flags = []
+    for k in range(7):
+        qp = q + ([0.0, 0.0, 0.25] if k == 5 else 0.0)  # frame 5's pan image seen 0.25 rad (75 px) turned
+        r = vo.update(cam.render(q), pc.render(qp), 0.2, predicted_forward_m=0.08, predicted_dtheta=0.03)
+        flags.append(r.pan_outlier)
+        q = _unicycle_step(q, 0.4, 0.0, 0.2)
+    assert flags[5] and not any(flags[:5])
 
 
 def test_featureless_frames_are_lost_and_fall_back(gravel, sand, pano):

@@ -48,6 +48,7 @@ from fitorobot_nav.params import check_choices
 
 METHODS: tuple[str, ...] = ("vo", "vo-vc")
 PLACEMENTS: tuple[str, ...] = ("centred", "motion")
+VOUCH_RULES: tuple[str, ...] = ("near", "between")
 # Why a match was not used, as counted in VOResult.reject_counts and the diagnostics.
 REJECT_REASONS: tuple[str, ...] = ("lost", "outlier", "ambiguous", "flat_peak", "encoder", "forward_backward",
                                    "lateral")
@@ -85,6 +86,11 @@ class MatcherParams:
         "range": (0.0, 4096.0), "doc": "max. deviation from the recent displacements [px]"})
     outlier_history: int = field(default=3, metadata={"range": (1, 100),
                                                       "doc": "number of recent displacements compared with"})
+    outlier_vouch: str = field(default="between", metadata={
+        "choices": VOUCH_RULES,
+        "doc": "the encoders vouch for a change the threshold filter flags when the measurement is within "
+               "the threshold of their prediction (near), or of the span from the recent displacement to "
+               "their prediction (between: a skid-steered turn starts somewhere between the two)"})
     max_consecutive_outliers: int = field(default=3, metadata={
         "range": (1, 1000), "doc": "after this many rejections in a row the measurement is accepted"})
     match_sigma_px: float = field(default=0.5, metadata={"range": (0.0, 100.0),
@@ -123,6 +129,9 @@ class MatcherParams:
         "range": (0.0, 100.0),
         "doc": "match the found patch back into the previous image: reject when it lands farther than "
                "this from the template [px]; 0: off"})
+
+    def __post_init__(self) -> None:
+        check_choices(self)
 
 
 def _ground_defaults() -> MatcherParams:
@@ -376,6 +385,20 @@ def _centre_displacement(pt: tuple[float, float], pc: tuple[float, float], fwd_t
     return fwd, lat
 
 
+def _vouched(rule: str, meas: float, hist: float, enc: float, thr: float) -> bool:
+    """The encoders vouch for a change the threshold filter flagged: the measurement is within
+    ``thr`` of their prediction ("near"), or of the span from the recent rate to it ("between").
+
+    Why "between": a skid-steered robot turns less than its tracks' speed difference says (by a
+    ratio learnt only after a few turning frames, docs/vision.md), so at the start of a turn
+    the true shift lies between the constant-rate prediction and the encoders' one, and can be
+    farther than ``thr`` from both (S-shape: compass 26 px, history 7.5 px, encoders 44 px).
+    """
+    if rule == "between":
+        return min(hist, enc) - thr <= meas <= max(hist, enc) + thr
+    return abs(meas - enc) <= thr
+
+
 def _match_back(prev: U8, curr: U8, tmpl: Rect, m: Match, margin: int = 4) -> tuple[float, float] | None:
     """Forward-backward check: the patch of ``curr`` at the match, matched back into ``prev``
     near the template; returns its (Delta s, Delta v) (about -(m.ds, m.dv) if consistent)."""
@@ -480,7 +503,7 @@ class VisualOdometry:
             ref = hist_pred[k]
             if abs(meas[k] - ref) > thr:
                 e = enc_pred[k]
-                if e is not None and abs(meas[k] - e) <= thr:
+                if e is not None and _vouched(mp.outlier_vouch, meas[k], ref, e, thr):
                     continue  # the encoders vouch for the change
                 if ch.run >= mp.max_consecutive_outliers:
                     return False  # persistent change: accept it (history is reset by the caller)
