@@ -14,8 +14,10 @@ shows where motion blur breaks matching (lost frames).
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -48,9 +50,31 @@ METHODS = {  # name -> (localiser method, outlier filter on, fused sources)
 GRAVEL_SLIP_CH3 = 0.06  # "slip is around 6 %" on the Chapter 3 site
 
 
-def _localisers(cfg: StackConfig) -> dict[str, LocaliserNodeParams]:
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Extra command-line options of ``experiment localization`` (see cli.py): a bounded run."""
+    p.add_argument("--trajectories", nargs="+", default=None, choices=TRAJECTORIES, metavar="T",
+                   help=f"trajectories (default: {' '.join(TRAJECTORIES)})")
+    p.add_argument("--methods", nargs="+", default=None, choices=tuple(METHODS), metavar="M",
+                   help=f"localisers side by side (default: all: {' '.join(METHODS)})")
+    p.add_argument("--calibration", choices=("default", "perfect"), default="default",
+                   help="the rig's default camera calibration error, or perfectly calibrated cameras (the book's conditions)")
+    p.add_argument("--no-sweep", action="store_true", help="skip the speed sweep")
+
+
+def _calibrated(cfg: StackConfig, calibration: str) -> StackConfig:
+    if calibration == "default":
+        return cfg
+    from fitorobot_nav.core.sim.camera_rig import CalibrationErrorParams
+
+    cams = dataclasses.replace(cfg.plant.cameras, calibration_error=CalibrationErrorParams.none())
+    return dataclasses.replace(cfg, plant=dataclasses.replace(cfg.plant, cameras=cams))
+
+
+def _localisers(cfg: StackConfig, methods: tuple[str, ...] | None = None) -> dict[str, LocaliserNodeParams]:
     out = {}
     for name, (method, filt, sources) in METHODS.items():
+        if methods is not None and name not in methods:
+            continue
         vo = cfg.localiser.vo
         vo = dataclasses.replace(vo, ground=dataclasses.replace(vo.ground, outlier_filter=filt),
                                  pan=dataclasses.replace(vo.pan, outlier_filter=filt))
@@ -107,17 +131,18 @@ def speed_sweep(cfg: StackConfig, seed: int, speeds: tuple[float, ...], terrains
     return [sweep_run(cfg, seed, name, v) for name in terrains for v in speeds]
 
 
-def trajectory_run(tr: str, sh: bool, seed: int) -> dict[str, Any]:
-    """Every localiser side by side on trajectory ``tr`` (with or without shadows)."""
-    base = load_config()
+def trajectory_run(tr: str, sh: bool, seed: int, calibration: str = "default",
+                   methods: tuple[str, ...] | None = None) -> dict[str, Any]:
+    """Every localiser (or ``methods``) side by side on trajectory ``tr`` (with or without shadows)."""
+    base = _calibrated(load_config(), calibration)
     terrain = dataclasses.replace(load_terrain("gravel"), median_slip=GRAVEL_SLIP_CH3)
     cfg = _with_shadows(base, sh)
     r = run(RunOptions(scenario=tr, controller="fl", terrain="gravel", localization="ground-truth", seed=seed),
-            cfg=cfg, terrain_override=terrain, extra_localisers=_localisers(cfg))
+            cfg=cfg, terrain_override=terrain, extra_localisers=_localisers(cfg, methods))
     paths = {"ground truth": np.column_stack([r.table["x_true"], r.table["y_true"]])}
     heads = {"ground truth": np.degrees(np.unwrap(r.table["th_true"]))}
     runs = []
-    for name in METHODS:
+    for name in (m for m in METHODS if methods is None or m in methods):
         ev = evaluate(r, name)
         runs.append({"trajectory": tr, "shadows": sh, "method": name, **ev})
         if name in ("vo-vc", "vo", "wheel-odometry", "fused", "fused-no-radar"):
@@ -129,24 +154,29 @@ def trajectory_run(tr: str, sh: bool, seed: int) -> dict[str, Any]:
 
 
 def one_task(task: tuple[Any, ...]) -> dict[str, Any]:
-    """A worker's task (top-level, picklable): ("trajectory", name, shadows, seed) or ("sweep", terrain, v, seed)."""
+    """A worker's task (top-level, picklable): ("trajectory", name, shadows, seed, calibration, methods)
+    or ("sweep", terrain, v, seed)."""
     if task[0] == "trajectory":
-        return trajectory_run(task[1], task[2], task[3])
+        return trajectory_run(*task[1:])
     return sweep_run(_with_shadows(load_config(), False), task[3], task[1], task[2])
 
 
 def main(out_dir: Path, seed: int = 0, quiet: bool = False,
-         trajectories: tuple[str, ...] = TRAJECTORIES, speeds: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0),
-         sweep_terrains: tuple[str, ...] = ("gravel", "sand", "pavement"), jobs: int | None = None) -> int:
+         trajectories: Sequence[str] | None = TRAJECTORIES, speeds: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0),
+         sweep_terrains: tuple[str, ...] = ("gravel", "sand", "pavement"), jobs: int | None = None,
+         methods: list[str] | None = None, calibration: str = "default", no_sweep: bool = False) -> int:
     from fitorobot_nav.app.experiments.parallel import run_tasks
     from fitorobot_nav.reporting.plots import bar_chart, plot_paths, plot_series
 
-    traj_tasks = [("trajectory", tr, sh, seed) for tr in trajectories for sh in (False, True)]
-    sweep_tasks = [("sweep", te, v, seed) for te in sweep_terrains for v in speeds]
+    trajectories = tuple(trajectories or TRAJECTORIES)
+    chosen = None if methods is None else tuple(methods)
+    traj_tasks: list[tuple[Any, ...]] = [("trajectory", tr, sh, seed, calibration, chosen)
+                                         for tr in trajectories for sh in (False, True)]
+    sweep_tasks: list[tuple[Any, ...]] = [] if no_sweep else [("sweep", te, v, seed) for te in sweep_terrains for v in speeds]
     every = run_tasks(one_task, traj_tasks + sweep_tasks, jobs=jobs, desc="localization", quiet=quiet)
-    base = load_config()  # what the runs used (profile included), for the report
+    base = _calibrated(load_config(), calibration)  # what the runs used (profile included), for the report
     runs: list[dict[str, Any]] = []
-    for (_, tr, sh, _), res in zip(traj_tasks, every[:len(traj_tasks)]):
+    for (_, tr, sh, *_), res in zip(traj_tasks, every[:len(traj_tasks)]):
         runs += res["runs"]
         tag = f"{tr}{'_shadows' if sh else ''}"
         title = f"{tr}{' with shadows' if sh else ''}"

@@ -20,7 +20,8 @@ full-image retry; sub-pixel peak refinement by a parabolic fit.
 Robustness: a frame whose peak correlation is below ``min_score`` (or whose template is
 featureless) is *lost*; a displacement that differs from the median of the recent ones by more
 than ``outlier_threshold_px`` is an *outlier* (the threshold filter of Section 3.3.1), unless
-the encoder prediction vouches for it. Either way the displacement falls back to the
+the encoder prediction vouches for it (the measurement lies between the recent displacement and
+the encoders' prediction, within the threshold: a skid-steered turn starts there). Either way the displacement falls back to the
 prediction (never NaN) and the pose covariance grows by the fallback's variance.
 """
 
