@@ -259,3 +259,39 @@ def test_headline_ratio_table_on_synthetic_runs():
     line = next(ln for ln in ratio_table(rows).splitlines() if ln.startswith("| rpp |"))
     cells = [c.strip() for c in line.split("|")]
     assert cells[2] == "0.40" and cells[3] == "<= 0.5" and cells[5] == "yes"  # MPC - 0.5 RPP < 0 on every seed
+
+
+def test_mppi_tuning_coordinate_search_keeps_the_best_value_of_each_coordinate():
+    """nav2_tune's search on a hand-made objective: feasible beats infeasible, then the least
+    cross-track; each coordinate keeps its best value (the default if nothing beats it)."""
+    from fitorobot_nav.app.experiments.nav2_tune import coordinate_search
+
+    def ev(values):
+        a, b = values.get("a", 1.0), values.get("b", 1.0)
+        ct = (a - 2.0) ** 2 + (b - 1.0) ** 2 + 0.1
+        return {"values": dict(values), "feasible": a < 3.0, "mean_cross_track_m": ct}
+
+    # a = 3.0 is infeasible, a = 2.0 the least error; b = 0.5 adds 0.25
+    out = coordinate_search((("a", (3.0, 2.0)), ("b", (0.5,))), ev)
+    assert [r["values"] for r in out[:-1]] == [{}, {"a": 3.0}, {"a": 2.0}, {"a": 2.0, "b": 0.5}]
+    assert out[-1]["best"]["values"] == {"a": 2.0}  # b = 0.5 is worse than the default 1.0
+    # an infeasible candidate never replaces a feasible one, however small its error
+    out = coordinate_search((("a", (5.0,)),), lambda v: {"values": dict(v), "feasible": not v,
+                                                         "mean_cross_track_m": 1.0 if not v else 0.0})
+    assert out[-1]["best"]["values"] == {}
+
+
+def test_headline_paired_table_is_the_mean_paired_difference():
+    from fitorobot_nav.app.nav2_table import paired_table
+
+    rows = []
+    for seed in range(5):
+        ct = {"mpc": 0.02 + 0.001 * seed, "rpp": 0.03 + 0.001 * seed, "mppi": 0.01 + 0.003 * seed}
+        rows += [{"scenario": "field", "terrain": "gravel", "seed": str(seed), "controller": c,
+                  "path.mean_abs_cross_track_m": str(v)} for c, v in ct.items()]
+    lines = paired_table(rows).splitlines()
+    assert lines[0].split("|")[2:4] == [" rpp ", " mppi "]
+    cells = [c.strip() for c in lines[2].split("|")]
+    assert cells[1] == "mpc"
+    assert cells[2].startswith("-0.0100 [-0.0100, -0.0100]")  # mpc - rpp = -0.01 on every seed
+    assert cells[3].startswith("+0.0060")  # mpc - mppi = 0.01 - 0.002 seed: mean 0.006

@@ -131,10 +131,10 @@ def speed_sweep(cfg: StackConfig, seed: int, speeds: tuple[float, ...], terrains
     return [sweep_run(cfg, seed, name, v) for name in terrains for v in speeds]
 
 
-def trajectory_run(tr: str, sh: bool, seed: int, calibration: str = "default",
+def trajectory_run(tr: str, sh: bool, seed: int, profile: str | None = None, calibration: str = "default",
                    methods: tuple[str, ...] | None = None) -> dict[str, Any]:
     """Every localiser (or ``methods``) side by side on trajectory ``tr`` (with or without shadows)."""
-    base = _calibrated(load_config(), calibration)
+    base = _calibrated(load_config(None, profile), calibration)
     terrain = dataclasses.replace(load_terrain("gravel"), median_slip=GRAVEL_SLIP_CH3)
     cfg = _with_shadows(base, sh)
     r = run(RunOptions(scenario=tr, controller="fl", terrain="gravel", localization="ground-truth", seed=seed),
@@ -154,27 +154,29 @@ def trajectory_run(tr: str, sh: bool, seed: int, calibration: str = "default",
 
 
 def one_task(task: tuple[Any, ...]) -> dict[str, Any]:
-    """A worker's task (top-level, picklable): ("trajectory", name, shadows, seed, calibration, methods)
-    or ("sweep", terrain, v, seed)."""
+    """A worker's task (top-level, picklable): ("trajectory", name, shadows, seed, profile, calibration,
+    methods) or ("sweep", terrain, v, seed, profile)."""
     if task[0] == "trajectory":
         return trajectory_run(*task[1:])
-    return sweep_run(_with_shadows(load_config(), False), task[3], task[1], task[2])
+    return sweep_run(_with_shadows(load_config(None, task[4]), False), task[3], task[1], task[2])
 
 
 def main(out_dir: Path, seed: int = 0, quiet: bool = False,
          trajectories: Sequence[str] | None = TRAJECTORIES, speeds: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0),
          sweep_terrains: tuple[str, ...] = ("gravel", "sand", "pavement"), jobs: int | None = None,
-         methods: list[str] | None = None, calibration: str = "default", no_sweep: bool = False) -> int:
+         profile: str | None = None, methods: list[str] | None = None, calibration: str = "default",
+         no_sweep: bool = False) -> int:
     from fitorobot_nav.app.experiments.parallel import run_tasks
     from fitorobot_nav.reporting.plots import bar_chart, plot_paths, plot_series
 
     trajectories = tuple(trajectories or TRAJECTORIES)
     chosen = None if methods is None else tuple(methods)
-    traj_tasks: list[tuple[Any, ...]] = [("trajectory", tr, sh, seed, calibration, chosen)
+    traj_tasks: list[tuple[Any, ...]] = [("trajectory", tr, sh, seed, profile, calibration, chosen)
                                          for tr in trajectories for sh in (False, True)]
-    sweep_tasks: list[tuple[Any, ...]] = [] if no_sweep else [("sweep", te, v, seed) for te in sweep_terrains for v in speeds]
+    sweep_tasks: list[tuple[Any, ...]] = [] if no_sweep else [("sweep", te, v, seed, profile)
+                                                              for te in sweep_terrains for v in speeds]
     every = run_tasks(one_task, traj_tasks + sweep_tasks, jobs=jobs, desc="localization", quiet=quiet)
-    base = _calibrated(load_config(), calibration)  # what the runs used (profile included), for the report
+    base = _calibrated(load_config(None, profile), calibration)  # what the runs used (profile included), for the report
     runs: list[dict[str, Any]] = []
     for (_, tr, sh, *_), res in zip(traj_tasks, every[:len(traj_tasks)]):
         runs += res["runs"]
