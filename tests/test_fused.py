@@ -316,3 +316,45 @@ def test_a_turn_both_yaw_sensors_see_is_taken_at_once_one_sensor_alone_is_gated(
     assert both.kf.x[TH] == pytest.approx(0.02, abs=0.002)
     up = _window(alone, 4.0, 0.1, None)
     assert up.rejected == ("gyro",) and alone.counts == {"gate_gyro": 1}
+
+
+
+
+def _corner_drag(f: FusedFilter, rng: np.random.Generator) -> float:
+    """10 s straight, then a 1.2 s corner whose true turn is 0.6 of the encoders' (2.5) one (a
+    skid-steered robot), seen by the compass against keyframes renewed every 2 frames (cameras
+    only, forward VO): the total move of the keyframe clone theta_k by the windows' updates."""
+    ang, t, th_true, key_th, moved = np.zeros(2), 0.0, 0.0, 0.0, 0.0
+    f.on_encoders(t, ang)
+    for k in range(56):
+        turning = k >= 50
+        wr = np.full(2, 0.6 / RHO) + (np.array([1.0, -1.0]) * 0.4 * B / RHO if turning else 0.0)
+        for _ in range(10):
+            t += 0.02
+            ang = ang + wr * 0.02
+            th_true += (0.6 * 0.8 if turning else 0.0) * 0.02
+            f.on_encoders(t, ang)
+        renew = k % 2 == 1
+        thk = f.kf.x[THK]
+        f.close_window(t, CameraMeasurement(
+            forward_m=0.12 + float(rng.normal(0.0, 0.0003)), sigma_forward_m=0.0003,
+            compass_dtheta=th_true - key_th + float(rng.normal(0.0, 0.0007)), compass_keyed=True,
+            compass_sigma_rad=0.0007, compass_key_renewed=renew, compass_key_sigma_rad=0.0005))
+        if renew:
+            key_th = th_true  # the renewal clones theta_k from theta: not an update's move
+        else:
+            moved += f.kf.x[THK] - thk
+    return moved
+
+
+def test_without_a_gyro_the_compass_keyframe_heading_is_a_consider_state(monkeypatch) -> None:
+    """Issue 26: fused on the cameras only, the compass's correction in tight corners moved the
+    keyframe clone theta_k through the slips' correlation with the past heading (by 5 % of each
+    turn on the square of `experiment localization`); without a second yaw sensor theta_k is now
+    a Schmidt consider state (FUSED_CONSIDER): no update moves it. The rule can fail: without
+    it the same corner moves theta_k."""
+    import fitorobot_nav.core.estimation.fused as fused_mod
+
+    assert _corner_drag(_filter(sources=("vo", "vc")), np.random.default_rng(3)) == 0.0
+    monkeypatch.setattr(fused_mod, "FUSED_CONSIDER", tuple(c for c in fused_mod.FUSED_CONSIDER if c.states != (THK,)))
+    assert abs(_corner_drag(_filter(sources=("vo", "vc")), np.random.default_rng(3))) > 3e-4  # measured 1.0e-3 rad
