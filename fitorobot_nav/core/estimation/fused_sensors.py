@@ -280,10 +280,6 @@ FUSED_CONSIDER: tuple[Consider, ...] = (
     Consider((BETA,), all_of=frozenset({"gyro"}), any_of=frozenset({"compass", "straight", "standing", "yaw_model"})),
     Consider((KAP,), all_of=frozenset({"gyro", "compass"})),
     Consider((IR, IL), all_of=frozenset({"moving"})),
-    # the compass keyframe's heading theta_k, the anchor of its relative reading, is refined only
-    # with a second yaw sensor (the gyro's integral): without one, what moved it was the slips'
-    # correlation with the past heading, wrong in tight corners (5 % of each turn, docs/vision.md)
-    Consider((THK,), all_of=frozenset({"gyro"})),
 )
 
 
