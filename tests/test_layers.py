@@ -66,11 +66,7 @@ TABLES: frozenset[str] = frozenset()
 #: TEMPORARY (issue 28): over 60 lines today, in files that other work of the same session is
 #: changing (the tube MPC's certificates, paths, the Kalman core and the localiser registry);
 #: each is to be split there, and its name taken off this list
-ALLOWED_LONG: frozenset[str] = frozenset({
-    "fitorobot_nav.core.control.tube_design.design_tube_mpc",  # certificates work (core/control/tube_*)
-    "fitorobot_nav.core.control.tube_mpc.build_qp",
-    "fitorobot_nav.core.control.tube_mpc.TubeMpcController.step",
-})
+ALLOWED_LONG: frozenset[str] = frozenset()
 
 MAX_LINES = 60
 _NAMED = re.compile(r"^(fitorobot_nav|fitorobot_msgs_py)(\.[A-Za-z_]\w*)+(:[A-Za-z_]\w*)?$")

@@ -10,7 +10,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -144,6 +143,32 @@ def test_stop_phase_certified_by_monte_carlo():
     assert worst_state <= 1.0 and worst_input <= 1.0  # measured 0.37 / 0.43 (the box tube is conservative)
 
 
+def test_a_long_rest_does_not_use_up_the_stop_tube():
+    """The finite tube counts the stop's moving periods: at rest (the hold, v^rf = 0: e(k+1) = e(k))
+    the robot is still for any duration, so a 40-period rest after the stop (the field route ends
+    with 28) is inside the certified ranges; a slow moving phase longer than stop_steps is not."""
+    from fitorobot_nav.core.control.base import ReferenceState, SlipEstimate
+    from fitorobot_nav.core.control.tube_mpc import TubeMpcController
+
+    prm = MpcParams()
+    ctrl = TubeMpcController(design_tube_mpc(prm, ROBOT))
+    e, slip = np.array([0.01, 0.005, 0.01]), SlipEstimate(0.05, 0.05)
+
+    def tick(t: float, v: float) -> dict:
+        out = ctrl.step(e, ReferenceState(t, 0.0, 0.0, 0.0, v, v), slip)
+        return {"status": out.status, **out.diagnostics}
+
+    seq = [tick(0.35 * k, 0.1) for k in range(2)] + [tick(0.35 * (2 + k), 0.0) for k in range(40)]
+    assert all(d["stop_mode"] == 1.0 for d in seq)
+    assert sum(d["at_rest"] for d in seq) == 40
+    assert all(d["speed_clipped"] == 0.0 and "stop_longer" not in d["status"] for d in seq)
+    assert seq[-1]["stop_steps"] == 2.0  # the moving periods only
+    ctrl.reset()
+    slow = [tick(0.35 * k, 0.1) for k in range(prm.stop_steps + 1)]
+    assert [d["speed_clipped"] for d in slow] == [0.0] * prm.stop_steps + [1.0]
+    assert "stop_longer_than_certified" in slow[-1]["status"]
+
+
 def test_the_stop_is_inside_the_design_on_the_default_run():
     """The default run (circle, gravel, mpc): no step outside the certified ranges; the stop and the
     start run in the stopping mode."""
@@ -195,15 +220,31 @@ def test_tube_design_json_verifies_independently(tube_json):
     assert np.all(np.array(cd["stop_mode"]["entry_half_widths"]) <= e) and cd["stop_mode"]["alpha"] > 0
 
 
-def test_lmi_design_json_verifies_independently(tmp_path: Path):
-    """Reads only the LMI's design.json: at every vertex pair (i, j) the decrease condition
-    (A_i + B K_i)' S_j^-1 (A_i + B K_i) - S_i^-1 + (Q + K_i' R K_i) / mu <= 0 by eigenvalues, and
-    every ellipsoid {e' S_j^-1 e <= 1} inside E (diag S_j <= E^2)."""
+@pytest.fixture(scope="module")
+def lmi_shipped(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, object]:
+    """`design lmi` on config/default.yaml's lmi_controller (the integral state on e_y): the
+    design.json report and the design itself (from the run's own cache)."""
     from fitorobot_nav.app.experiments.design_lmi import run_design
+    from fitorobot_nav.app.launch import load_config
+    from fitorobot_nav.core.control.lmi_design import LmiDesign
+    from fitorobot_nav.params import to_mapping
 
-    run_design(None, tmp_path, cache_dir=Path(tmp_path) / "cache")
-    cd = json.loads((tmp_path / "design.json").read_text())["certificate_data"]
+    params = load_config(None).controller_config("lmi").params
+    out = tmp_path_factory.mktemp("lmi_design")
+    run_design({"lmi_controller": to_mapping(params)}, out, cache_dir=out / "cache")
+    (artefact,) = (out / "cache").glob("lmi_design_*.json")
+    return json.loads((out / "design.json").read_text()), LmiDesign.load(artefact)
+
+
+def test_lmi_design_json_verifies_independently(lmi_shipped):
+    """Reads only the shipped LMI's design.json (4 states with the integral of e_y): at every vertex
+    pair (i, j) the decrease condition
+    (A_i + B K_i)' S_j^-1 (A_i + B K_i) - S_i^-1 + (Q + K_i' R K_i) / mu <= 0 by eigenvalues, and
+    every ellipsoid {x' S_j^-1 x <= 1} inside E (diag S_j <= E^2)."""
+    report, _ = lmi_shipped
+    cd = report["certificate_data"]
     a, bd, k = np.array(cd["A_vertices"]), np.array(cd["B_d"]), np.array(cd["gains"])
+    assert cd["integral"] == "lateral" and a.shape == (16, 4, 4) and k.shape == (16, 2, 4)
     s = np.array(cd["S_vertices"])
     q, r, mu = np.array(cd["Q"]), np.array(cd["R"]), float(cd["mu"])
     p = np.array([np.linalg.inv(sj) for sj in s])
@@ -214,9 +255,37 @@ def test_lmi_design_json_verifies_independently(tmp_path: Path):
         for j in range(len(a)):
             m = acl.T @ p[j] @ acl + base
             worst = max(worst, float(np.linalg.eigvalsh(0.5 * (m + m.T)).max()) / np.linalg.norm(p[i]))
-    assert worst <= 1e-6  # measured -1.25e-5 (relative to |S_i^-1|): decreasing at all 256 pairs
+    # measured +2.3e-7 relative to |S_i^-1| (Clarabel's accuracy on the 14x14 LMIs: the min eigenvalue
+    # of (4.19) is -3e-6 against the 1e-7 margin); the Q/mu term it eats into is >= 3.7e-5 x |S_i^-1|,
+    # so V strictly decreases at all 256 pairs
+    assert worst <= 1e-6
     e = np.array(cd["E_half_widths"])
     assert np.all(np.diagonal(s, axis1=1, axis2=2) <= e**2 + 1e-9)
+
+
+def test_lmi_integral_action_removes_a_constant_lateral_disturbance(lmi_shipped):
+    """The linear error model (2.27) with a constant e_y disturbance d per period (a constant turn's
+    lateral skid), closed by the controller at a fixed gamma: with the integral state e_y -> 0; the
+    same gains without z (the book's proportional law u = K_e e) settle at the closed-form offset
+    e* = (I - A - B K_e)^-1 d, which is not 0."""
+    from fitorobot_nav.core.control.base import ReferenceState, SlipEstimate
+    from fitorobot_nav.core.control.lmi import LmiController
+    from fitorobot_nav.core.models import discrete_error_matrices
+
+    _, design = lmi_shipped
+    gamma = (0.6, 0.5, 0.05, -0.04)  # the circle's reference track speeds and slips
+    a, b_d = discrete_error_matrices(gamma, design.ts, design.b)
+    ctrl = LmiController(design)
+    ref = ReferenceState(0.0, 0.0, 0.0, 0.0, gamma[0], gamma[1])
+    d = np.array([0.0, 0.002, 0.0])  # 2 mm per period, the order of the gravel circle's skid
+    e = np.zeros(3)
+    for _ in range(300):
+        out = ctrl.step(e, ref, SlipEstimate(gamma[2], gamma[3]))
+        e = a @ e + b_d @ np.array([out.diagnostics["u1"], out.diagnostics["u2"]]) + d
+    assert abs(e[1]) < 1e-6  # measured 2.4e-8 m after 300 periods: the offset is gone
+    k_e = ctrl.gain(gamma)[:, :3]
+    offset = np.linalg.solve(np.eye(3) - a - b_d @ k_e, d)
+    assert abs(offset[1]) > 5e-3  # measured 0.0217 m: the proportional law's steady offset
 
 
 # --------------------------------------------------------------------------- what degraded means
@@ -243,3 +312,34 @@ def test_degraded_means_a_failed_certificate_not_a_statistical_accident():
     assert certificate_reasons(cert(101, 5, 0.99)) == []
     assert len(certificate_reasons(cert(101, 8, 0.99))) == 1
     assert len(certificate_reasons(cert(1000, 25, 0.99))) == 1  # 2.5 % outside a 99 % set over a long run
+
+
+# --------------------------------------------------------------------------- the online W's localisation part
+
+
+def test_localisation_set_covers_a_consistent_gaussian_at_the_stated_level():
+    """A Gaussian pose error with exactly the covariance the filter reports (a correlated position
+    block, the heading apart), in the error frame of (2.9) as the evaluation forms it: the set the
+    box bounds, {d' Sigma_e^-1 d <= r^2} with r^2 the chi-square(3) quantile, holds the stated 95 %
+    (closed form); the box itself holds more (it bounds the ellipsoid). The former per-component
+    Sidak box at Phi^-1((1 + p^(1/3)) / 2) holds 95 % only when the three components are independent."""
+    from fitorobot_nav.core.control.tube_mpc import chi2_radius, localisation_box, localisation_cov
+
+    rng = np.random.default_rng(11)
+    cov_xy = np.array([[4e-4, 3e-4], [3e-4, 9e-4]])  # correlation 0.5
+    var_yaw, heading, p = 3e-4, 0.7, 0.95
+    n = 40000
+    d_world = rng.multivariate_normal(np.zeros(2), cov_xy, n)
+    c, s_ = math.cos(heading), math.sin(heading)
+    delta = np.column_stack([c * d_world[:, 0] + s_ * d_world[:, 1], -s_ * d_world[:, 0] + c * d_world[:, 1],
+                             rng.normal(0.0, math.sqrt(var_yaw), n)])
+    vx, vy, cxy, vt = localisation_cov(cov_xy, var_yaw, heading)
+    sig = np.array([[vx, cxy, 0.0], [cxy, vy, 0.0], [0.0, 0.0, vt]])
+    np.testing.assert_allclose(np.cov(delta.T), sig, rtol=0.05, atol=1e-5)  # the rotation, sampled (sd ~3e-6)
+    r = chi2_radius(p)
+    assert r == pytest.approx(math.sqrt(7.814728), rel=1e-6)  # chi-square(3) 95 % quantile, tables
+    inside = np.einsum("ij,ij->i", delta, np.linalg.solve(sig, delta.T).T) <= r * r
+    # binomial sd 0.0011; measured 0.949 (the bounding box 0.984, the Sidak box of before 0.952 here)
+    assert inside.mean() == pytest.approx(p, abs=0.005)
+    box = localisation_box(cov_xy, var_yaw, heading, p)
+    assert np.all(np.abs(delta[inside]) <= box + 1e-12)  # the box bounds the ellipsoid

@@ -45,10 +45,12 @@ class MpcParams:
     horizon: int = field(default=10, metadata={"range": (1, 60), "doc": "prediction horizon N (the book does not give it)"})
     nominal_slip: tuple[float, float] = field(default=(0.10, 0.10), metadata={
         "range": (-0.9, 0.9), "doc": "nominal signed slips [i_r, i_l] of A_v (2.29), Assumption 2; book 5.4: 0.10"})
-    slip_range: tuple[float, float] = field(default=(-0.30, 0.25), metadata={
+    slip_range: tuple[float, float] = field(default=(-0.90, 0.25), metadata={
         "range": (-0.9, 0.9), "doc": "certified signed slip range (negative = skid): the input constraint mapping "
-                                     "(2.33) takes its worst case (the largest slip); online a slip estimate outside "
-                                     "it is clipped to it and counted as params_clipped"})
+                                     "(2.33) takes its worst case (the largest slip; a skid only lowers the track "
+                                     "speeds, so the lower end is not part of the design: -0.90, the square's and the "
+                                     "calibration drive's inner tracks skid to -0.44 .. -0.70); online a slip "
+                                     "estimate outside it is clipped to it and counted as params_clipped"})
     v_ref_range: tuple[float, float] = field(default=(0.2, 0.7), metadata={
         "range": (0.0, 10.0), "doc": "[min, max] reference track speed [m/s] of the A_v polytope (5.9)-(5.10); book: [0.1, 1.4]"})
     w_max: tuple[float, float, float] = field(default=(0.0431, 0.0184, 3.70), metadata={
@@ -89,12 +91,14 @@ class MpcParams:
         "the box L_k the fused filter's pose covariance gives at w_loc_confidence (the true error = the measured "
         "one - the localisation error); robust for W, probabilistic at that level for L_k (docs/mpc.md)")})
     w_loc_confidence: float = field(default=0.95, metadata={"range": (0.5, 0.9999), "doc": (
-        "joint confidence of the localisation box L_k: per component z sigma with z = Phi^-1((1 + p^(1/3)) / 2) "
-        "(Sidak: the box holds a Gaussian error with probability >= p)")})
+        "confidence of the localisation set: the ellipsoid d' Sigma^-1 d <= chi2_3(p) of the filter's pose "
+        "covariance (exactly p for a consistent Gaussian error); the tightening uses its bounding box L_k, "
+        "sqrt(chi2_3(p)) sigma per component (docs/mpc.md)")})
     stop_steps: int = field(default=10, metadata={"range": (0, 10000), "doc": (
         "terminal stopping mode (docs/mpc.md): while the period's reference is below v_ref_range (the start and the "
         "final stop, down to rest) u = K_s e (e_x, e_theta) moving and the hold u = 0 at rest; its certificate is "
-        "the finite tube over this many steps from an entry box alpha E; 0: no stopping mode")})
+        "the finite tube over this many moving periods from an entry box alpha E (at rest the hold keeps the robot "
+        "still for any duration); 0: no stopping mode")})
     fallback_solver: str = field(default="clarabel", metadata={"choices": ("clarabel", "piqp"), "doc": "second solver of the defensive chain"})
 
     def __post_init__(self) -> None:
@@ -278,6 +282,11 @@ def stop_certificate(params: MpcParams, gains: Mapping[str, FloatArray], b: floa
     hulls, u_need = _stop_tube(params, gains, b, max(alpha, 0.0))
     return {"steps": params.stop_steps, "speed_box": [0.0, params.v_ref_range[0]], "alpha": alpha,
             "laws": "u = K_s e while the reference moves, u = 0 at rest",
+            # the tube's steps are the stop's moving periods; at rest the hold is certified for any duration
+            "steps_count": "moving periods (reference not at rest)",
+            "rest": "u = 0 and v^rf = 0: e(k+1) = e(k) in (2.28), the robot still; the input 0 is in U and the "
+                    "true error constant for any duration (the measured error's one-step drift at rest, the "
+                    "estimate settling, is checked against W_rest each period, not accumulated)",
             "entry_half_widths": (max(alpha, 0.0) * e_box).tolist(), "tube_hulls": hulls.tolist(),
             "input_need": u_need.tolist(), "input_room": u_room, "certified": bool(alpha > 0.0)}
 
@@ -397,29 +406,18 @@ class TubeDesign:
         )
 
 
-def design_tube_mpc(params: MpcParams, robot: RobotParams) -> TubeDesign:
-    """The whole offline design; :class:`TubeDesignError` with the partial report on failure."""
-    t_all = time.perf_counter()
-    timings: dict[str, float] = {}
-    b, v_max, n = robot.b, robot.v_max, params.horizon
-    bd = b_matrix(params.ts)
-    report: dict[str, Any] = {"status": "running", "N": n, "W_half_widths": {"w_x_m": params.w_box[0], "w_y_m": params.w_box[1],
-                                                                          "w_theta_deg": params.w_max[2]}}
-    t0 = time.perf_counter()
-    gains = local_gains(params, b)
+def _tightenings(params: MpcParams, gains: Mapping[str, FloatArray], b: float, v_max: float,
+                 report: dict[str, Any]) -> tuple[list[Zonotope], FloatArray, FloatArray, float, float]:
+    """Reachable sets (5.18), the exact tightenings (5.19)-(5.20), U (2.33) and Assumption 4:
+    (R_0..R_N, E - R_i half-widths, input tightenings, u_lo, u_hi)."""
     vbar = float(gains["vbar"][0])
     dv = (max(abs(params.v_ref_range[0] - vbar), abs(params.v_ref_range[1] - vbar)),) * 2
-    timings["gains_s"] = time.perf_counter() - t0
-    report["spectral_radius"] = {"A_cl_n": float(max(abs(np.linalg.eigvals(gains["Acl_n"]))))}
-    # reachable sets and tightenings (exact by support functions)
-    t0 = time.perf_counter()
     w = Zonotope.box(params.w_box)
-    sets = reachable_sets(gains, w, n, dv)
+    sets = reachable_sets(gains, w, params.horizon, dv)
     zs = input_tightening_sets(gains, sets, dv)
     c_rows = input_rows(b)
     e_tight = np.array([params.e_box - r.interval_hull() for r in sets])
     u_tight = np.array([z.support(c_rows) for z in zs])
-    timings["reachable_and_tightening_s"] = time.perf_counter() - t0
     # the input set U: worst case over the whole reference range and slip range (2.33)
     vr_lo, vr_hi = params.v_ref_range
     s_u = v_max * (1.0 - params.slip_range[1])
@@ -442,8 +440,12 @@ def design_tube_mpc(params: MpcParams, robot: RobotParams) -> TubeDesign:
                               f"(smallest state margin {e_tight.min():.4g}; reduce mpc_controller.w_max, horizon or v_ref_range, or "
                               "enlarge e_max / e_theta_max_deg)",
                               report)
-    # terminal cost (LMI on the A_v vertices) and terminal set (5.21)
-    t0 = time.perf_counter()
+    return sets, e_tight, u_tight, u_lo, u_hi
+
+
+def _terminal_cost(params: MpcParams, b: float, report: dict[str, Any]) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The terminal cost: the LMI on the A_v vertices; (A_v vertices, P, vertex gains K_j)."""
+    bd = b_matrix(params.ts)
     a_v = vertex_matrices(params, b)
     try:
         p_term, k_v, mu = terminal_lmi(a_v, bd, np.diag(params.q_lqr), np.diag(params.r_lqr))
@@ -451,17 +453,22 @@ def design_tube_mpc(params: MpcParams, robot: RobotParams) -> TubeDesign:
         report["status"] = "terminal_cost_failed"
         raise TubeDesignError(f"the terminal-cost LMI on the A_v vertices was not solved ({exc}): check "
                               "mpc_controller.v_ref_range, q_lqr and r_lqr", report) from None
-    timings["terminal_lmi_s"] = time.perf_counter() - t0
     closed = [a_v[j] + bd @ k_v[j] for j in range(len(a_v))]
     report["spectral_radius"]["vertex_closed_loops"] = [float(max(abs(np.linalg.eigvals(m)))) for m in closed]
     report["terminal_cost"] = {"mu": mu, "P": p_term.tolist()}
-    t0 = time.perf_counter()
+    return a_v, p_term, k_v
+
+
+def _terminal_set(params: MpcParams, b: float, closed: list[FloatArray], k_v: FloatArray, u_lo: float, u_hi: float,
+                  r_n: Zonotope, report: dict[str, Any]) -> tuple[Polytope, FloatArray]:
+    """The terminal set (5.21), the maximal RPI set of the vertex closed loops under W inside E and
+    {K_j e in U}, and its tightening Omega - R_N; (Omega, the tightened right-hand sides)."""
+    c_rows = input_rows(b)
     omega0 = Polytope.box(-params.e_box, params.e_box)
     for kj in k_v:
         omega0 = omega0.intersect(Polytope(np.vstack([c_rows @ kj, -(c_rows @ kj)]),
                                            np.concatenate([np.full(2, u_hi), np.full(2, -u_lo)])))
-    rpi = maximal_rpi(omega0, closed, w, max_iter=params.rpi_max_iter)
-    timings["terminal_set_s"] = time.perf_counter() - t0
+    rpi = maximal_rpi(omega0, closed, Zonotope.box(params.w_box), max_iter=params.rpi_max_iter)
     report["terminal_set"] = {"iterations": rpi.iterations, "converged": rpi.converged, "empty": rpi.empty,
                               "facets": rpi.omega.n_facets, "facets_per_iteration": list(rpi.facets_per_iteration)}
     if rpi.empty:
@@ -473,13 +480,18 @@ def design_tube_mpc(params: MpcParams, robot: RobotParams) -> TubeDesign:
         raise TubeDesignError(f"the pre-set iteration (5.21) did not converge in {rpi.iterations} iterations "
                               "(raise rpi_max_iter or shrink W)", report)
     omega = rpi.omega
-    hv_tight = omega.h_vec - sets[n].support(omega.h_mat)
+    hv_tight = omega.h_vec - r_n.support(omega.h_mat)
     centre, radius = Polytope(omega.h_mat, hv_tight).chebyshev()
     report["terminal_set"]["omega_minus_R_N_inradius"] = radius
     report["terminal_set"]["extent"] = [omega.maximize(np.eye(3)[i]) for i in range(3)]
     if radius <= 0:
         report["status"] = "terminal_set_too_small"
         raise TubeDesignError("Omega - R_N is empty: the terminal constraint of (5.22) cannot be met", report)
+    return omega, hv_tight
+
+
+def _stop_mode(params: MpcParams, b: float, v_max: float, report: dict[str, Any]) -> tuple[FloatArray, FloatArray]:
+    """The terminal stopping mode's gain and certified entry box (zeros without the mode)."""
     stop_k, stop_entry = np.zeros((2, 3)), np.zeros(3)
     if params.stop_steps > 0:
         sg = stop_gains(params, b)
@@ -490,6 +502,34 @@ def design_tube_mpc(params: MpcParams, robot: RobotParams) -> TubeDesign:
             report["status"] = "stop_mode_uncertified"
             raise TubeDesignError(f"the stopping mode's finite tube over {params.stop_steps} steps leaves E or U from any "
                                   f"entry set (alpha {stop['alpha']:.3g}): reduce W or stop_steps", report)
+    return stop_k, stop_entry
+
+
+def design_tube_mpc(params: MpcParams, robot: RobotParams) -> TubeDesign:
+    """The whole offline design; :class:`TubeDesignError` with the partial report on failure."""
+    t_all = time.perf_counter()
+    timings: dict[str, float] = {}
+    b, v_max, n = robot.b, robot.v_max, params.horizon
+    bd = b_matrix(params.ts)
+    report: dict[str, Any] = {"status": "running", "N": n, "W_half_widths": {"w_x_m": params.w_box[0], "w_y_m": params.w_box[1],
+                                                                          "w_theta_deg": params.w_max[2]}}
+    t0 = time.perf_counter()
+    gains = local_gains(params, b)
+    timings["gains_s"] = time.perf_counter() - t0
+    report["spectral_radius"] = {"A_cl_n": float(max(abs(np.linalg.eigvals(gains["Acl_n"]))))}
+    # reachable sets and tightenings (exact by support functions)
+    t0 = time.perf_counter()
+    sets, e_tight, u_tight, u_lo, u_hi = _tightenings(params, gains, b, v_max, report)
+    timings["reachable_and_tightening_s"] = time.perf_counter() - t0
+    # terminal cost (LMI on the A_v vertices) and terminal set (5.21)
+    t0 = time.perf_counter()
+    a_v, p_term, k_v = _terminal_cost(params, b, report)
+    timings["terminal_lmi_s"] = time.perf_counter() - t0
+    closed = [a_v[j] + bd @ k_v[j] for j in range(len(a_v))]
+    t0 = time.perf_counter()
+    omega, hv_tight = _terminal_set(params, b, closed, k_v, u_lo, u_hi, sets[n], report)
+    timings["terminal_set_s"] = time.perf_counter() - t0
+    stop_k, stop_entry = _stop_mode(params, b, v_max, report)
     timings["total_s"] = time.perf_counter() - t_all
     report["timings"] = timings
     report["status"] = "ok"
