@@ -227,7 +227,10 @@ def _experiment_arguments(name: str, extra: Sequence[str]) -> dict[str, object]:
         return {}
     p = argparse.ArgumentParser(prog=f"fitorobot-nav experiment {name}", add_help=False)
     add(p)
-    return vars(p.parse_args(list(extra)))
+    known, rest = p.parse_known_args(list(extra))
+    if rest:  # an option it does not declare: exit 2 like the experiments without options of their own
+        raise ConfigError(f"experiment {name}: unrecognized arguments: {' '.join(rest)}")
+    return vars(known)
 
 
 def cmd_replay(args: argparse.Namespace) -> int:

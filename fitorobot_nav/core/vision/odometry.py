@@ -20,7 +20,8 @@ full-image retry; sub-pixel peak refinement by a parabolic fit.
 Robustness: a frame whose peak correlation is below ``min_score`` (or whose template is
 featureless) is *lost*; a displacement that differs from the median of the recent ones by more
 than ``outlier_threshold_px`` is an *outlier* (the threshold filter of Section 3.3.1), unless
-the encoder prediction vouches for it. Either way the displacement falls back to the
+the encoder prediction vouches for it (the measurement lies between the recent displacement and
+the encoders' prediction, within the threshold: a skid-steered turn starts there). Either way the displacement falls back to the
 prediction (never NaN) and the pose covariance grows by the fallback's variance.
 """
 
@@ -48,6 +49,7 @@ from fitorobot_nav.params import check_choices
 
 METHODS: tuple[str, ...] = ("vo", "vo-vc")
 PLACEMENTS: tuple[str, ...] = ("centred", "motion")
+VOUCH_RULES: tuple[str, ...] = ("near", "between")
 # Why a match was not used, as counted in VOResult.reject_counts and the diagnostics.
 REJECT_REASONS: tuple[str, ...] = ("lost", "outlier", "ambiguous", "flat_peak", "encoder", "forward_backward",
                                    "lateral")
@@ -85,6 +87,11 @@ class MatcherParams:
         "range": (0.0, 4096.0), "doc": "max. deviation from the recent displacements [px]"})
     outlier_history: int = field(default=3, metadata={"range": (1, 100),
                                                       "doc": "number of recent displacements compared with"})
+    outlier_vouch: str = field(default="between", metadata={
+        "choices": VOUCH_RULES,
+        "doc": "the encoders vouch for a change the threshold filter flags when the measurement is within "
+               "the threshold of their prediction (near), or of the span from the recent displacement to "
+               "their prediction (between: a skid-steered turn starts somewhere between the two)"})
     max_consecutive_outliers: int = field(default=3, metadata={
         "range": (1, 1000), "doc": "after this many rejections in a row the measurement is accepted"})
     match_sigma_px: float = field(default=0.5, metadata={"range": (0.0, 100.0),
@@ -123,6 +130,9 @@ class MatcherParams:
         "range": (0.0, 100.0),
         "doc": "match the found patch back into the previous image: reject when it lands farther than "
                "this from the template [px]; 0: off"})
+
+    def __post_init__(self) -> None:
+        check_choices(self)
 
 
 def _ground_defaults() -> MatcherParams:
@@ -376,6 +386,20 @@ def _centre_displacement(pt: tuple[float, float], pc: tuple[float, float], fwd_t
     return fwd, lat
 
 
+def _vouched(rule: str, meas: float, hist: float, enc: float, thr: float) -> bool:
+    """The encoders vouch for a change the threshold filter flagged: the measurement is within
+    ``thr`` of their prediction ("near"), or of the span from the recent rate to it ("between").
+
+    Why "between": a skid-steered robot turns less than its tracks' speed difference says (by a
+    ratio learnt only after a few turning frames, docs/vision.md), so at the start of a turn
+    the true shift lies between the constant-rate prediction and the encoders' one, and can be
+    farther than ``thr`` from both (S-shape: compass 26 px, history 7.5 px, encoders 44 px).
+    """
+    if rule == "between":
+        return min(hist, enc) - thr <= meas <= max(hist, enc) + thr
+    return abs(meas - enc) <= thr
+
+
 def _match_back(prev: U8, curr: U8, tmpl: Rect, m: Match, margin: int = 4) -> tuple[float, float] | None:
     """Forward-backward check: the patch of ``curr`` at the match, matched back into ``prev``
     near the template; returns its (Delta s, Delta v) (about -(m.ds, m.dv) if consistent)."""
@@ -480,7 +504,7 @@ class VisualOdometry:
             ref = hist_pred[k]
             if abs(meas[k] - ref) > thr:
                 e = enc_pred[k]
-                if e is not None and abs(meas[k] - e) <= thr:
+                if e is not None and _vouched(mp.outlier_vouch, meas[k], ref, e, thr):
                     continue  # the encoders vouch for the change
                 if ch.run >= mp.max_consecutive_outliers:
                     return False  # persistent change: accept it (history is reset by the caller)
@@ -528,6 +552,12 @@ class VisualOdometry:
         self._propagate_covariance(step, fwd_pos, c, s)
         renewed = self._remember(ground_img, pan_img, pan.dtheta)
 
+        return self._result(ground, pan, step, fwd_pos, first, renewed, t0)
+
+    def _result(self, ground: _GroundStep, pan: _PanStep, step: _Step, fwd_pos: float, first: bool,
+                renewed: bool, t0: float) -> VOResult:
+        """Count the frame's rejections and return what it measured and integrated."""
+        vc = self.params.method == "vo-vc"
         lost = ground.lost or (pan.lost if vc else False)
         if not first:
             self._lost += int(lost)
@@ -677,24 +707,8 @@ class VisualOdometry:
         # A CCW turn rotates the ground content by -dtheta in getRotationMatrix2D's sense.
         ang = -(dth_for_pred or 0.0)
         m, retried = self._match(prm.ground, self._g.prev, ground_img, tmpl, pred_g, ang)
-        reject = ""
-        if m.score < prm.ground.min_score or m.template_std < prm.ground.min_template_std:
-            reject = "lost"
-        else:
-            sf = (predicted_sigma_forward_m if predicted_sigma_forward_m is not None
-                  else prm.prediction_sigma_fraction * abs(predicted_forward_m or 0.0))
-            if dth_pan is not None:  # the compass predicts the turn to its match precision
-                st = prm.pan.match_sigma_px / prm.pan_camera.fx
-            else:
-                st = (predicted_sigma_dtheta if predicted_sigma_dtheta is not None
-                      else prm.prediction_sigma_fraction * abs(predicted_dtheta or 0.0))
-            k, b0 = prm.ground.encoder_gate_sigmas, prm.ground.encoder_gate_px
-            gate = (b0 + k * math.hypot(sf, abs(pt[1]) * st) / zu, b0 + k * math.hypot(pt[0] * st, 0.0) / zv)
-            reject = self._integrity(prm.ground, m, enc, gate, self._g.prev, ground_img, tmpl,
-                                     lateral_only=dth_pan is not None and enc[1] is not None)
-            if reject == "encoder" and self._g.gate_run >= prm.ground.max_consecutive_outliers:
-                reject = ""  # the encoders disagree persistently: trust the camera again (as the filter does)
-            self._g.gate_run = self._g.gate_run + 1 if reject == "encoder" else 0
+        reject = self._ground_reject(m, ground_img, tmpl, pt, enc, dth_pan, predicted_forward_m, predicted_dtheta,
+                                     predicted_sigma_forward_m, predicted_sigma_dtheta)
         if reject in ("", "lateral"):
             ref = pred.hist_g_px
             if ref is not None and prm.method == "vo-vc" and dth_pan is not None:
@@ -715,6 +729,33 @@ class VisualOdometry:
                            forward_m=fwd, lateral_m=lat, reject=reject, template=(tmpl.s, tmpl.v),
                            template_size=(tmpl.w, tmpl.h), curvature=min(m.curvature_s, m.curvature_v),
                            second_ratio=m.second_score / m.score if m.score > 0 else 1.0)
+
+    def _ground_reject(self, m: Match, ground_img: U8, tmpl: Rect, pt: tuple[float, float],
+                       enc: tuple[float | None, float | None], dth_pan: float | None,
+                       predicted_forward_m: float | None, predicted_dtheta: float | None,
+                       predicted_sigma_forward_m: float | None, predicted_sigma_dtheta: float | None) -> str:
+        """The ground match's lost test and integrity checks (the encoder gate sized by the
+        predictions' stds): the reason for rejecting it, or ""."""
+        prm, gg = self.params, self.params.ground_camera
+        assert self._g.prev is not None
+        if m.score < prm.ground.min_score or m.template_std < prm.ground.min_template_std:
+            return "lost"
+        sf = (predicted_sigma_forward_m if predicted_sigma_forward_m is not None
+              else prm.prediction_sigma_fraction * abs(predicted_forward_m or 0.0))
+        if dth_pan is not None:  # the compass predicts the turn to its match precision
+            st = prm.pan.match_sigma_px / prm.pan_camera.fx
+        else:
+            st = (predicted_sigma_dtheta if predicted_sigma_dtheta is not None
+                  else prm.prediction_sigma_fraction * abs(predicted_dtheta or 0.0))
+        k, b0 = prm.ground.encoder_gate_sigmas, prm.ground.encoder_gate_px
+        zu, zv = gg.metres_per_px_u, gg.metres_per_px_v
+        gate = (b0 + k * math.hypot(sf, abs(pt[1]) * st) / zu, b0 + k * math.hypot(pt[0] * st, 0.0) / zv)
+        reject = self._integrity(prm.ground, m, enc, gate, self._g.prev, ground_img, tmpl,
+                                 lateral_only=dth_pan is not None and enc[1] is not None)
+        if reject == "encoder" and self._g.gate_run >= prm.ground.max_consecutive_outliers:
+            reject = ""  # the encoders disagree persistently: trust the camera again (as the filter does)
+        self._g.gate_run = self._g.gate_run + 1 if reject == "encoder" else 0
+        return reject
 
     def _fallback(self, ground: _GroundStep, pan: _PanStep, pred: _Predictions, dt: float,
                   predicted_forward_m: float | None, predicted_dtheta: float | None) -> _Step:
