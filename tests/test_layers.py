@@ -66,10 +66,7 @@ TABLES: frozenset[str] = frozenset()
 #: TEMPORARY (issue 28): over 60 lines today, in files that other work of the same session is
 #: changing (the tube MPC's certificates, paths, the Kalman core and the localiser registry);
 #: each is to be split there, and its name taken off this list
-ALLOWED_LONG: frozenset[str] = frozenset({
-    "fitorobot_nav.core.vision.odometry.VisualOdometry.update",  # the localiser's covariance work (vision/)
-    "fitorobot_nav.core.vision.odometry.VisualOdometry._ground_step",
-})
+ALLOWED_LONG: frozenset[str] = frozenset()
 
 MAX_LINES = 60
 _NAMED = re.compile(r"^(fitorobot_nav|fitorobot_msgs_py)(\.[A-Za-z_]\w*)+(:[A-Za-z_]\w*)?$")
