@@ -58,11 +58,12 @@ class FusedLocalizer:
         self.filter = FusedFilter(params, slip, robot.b, robot.rho, vo.ground_camera.offset_m, initial_pose, model)
         self.camera = "vo" in params.sources
         method = "vo-vc" if "vc" in params.sources else "vo"
-        # one gate, the filter's: the VO's encoder gate (against the filter's own prediction, with a
-        # cruder spread) and its threshold filter (against the recent history) each had a run-of-3
-        # recovery in series with the filter's gate: while the slips were wrong one ground match in
-        # 12 reached the filter (the bogged run: one every 2.4 s, docs/planning.md)
-        ground = dataclasses.replace(vo.ground, encoder_gate=False, outlier_filter=False)
+        # the filter's gate replaces the VO's encoder gate (the same prediction, the filter's, with a
+        # cruder spread; in series with the filter's gate, while the slips were wrong, one ground
+        # match in 12 reached the filter: the bogged run, docs/planning.md). The VO's threshold
+        # filter stays: it is what catches the shadow edges' false steps (S-shape with shadows
+        # 3.66 % without it, 1.10 % with it; the bogged outcome 1 s later, docs/localisation.md)
+        ground = dataclasses.replace(vo.ground, encoder_gate=False)
         self.vo_params = dataclasses.replace(vo, method=method, ground=ground)
         self.vo = VisualOdometry(self.vo_params) if self.camera else None
         if self.vo is not None:
