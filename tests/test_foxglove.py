@@ -39,6 +39,7 @@ class Client(threading.Thread):
         self.got: dict[str, list[tuple[int, bytes]]] = {t: [] for t in want}
         self.channels: dict[str, dict[str, Any]] = {}
         self.subscribed = threading.Event()
+        self.connected = threading.Event()  # the server's first message (serverInfo) arrived
         self.done = threading.Event()
         self.error: BaseException | None = None
 
@@ -54,6 +55,7 @@ class Client(threading.Thread):
                         frame = ws.recv(timeout=0.5)
                     except TimeoutError:
                         continue
+                    self.connected.set()
                     if isinstance(frame, str):
                         msg = json.loads(frame)
                         if msg.get("op") == "advertise":
@@ -88,6 +90,10 @@ def test_foxglove_client_receives_odom_and_a_camera_frame_and_the_run_is_unchang
     view = FoxgloveView(port=0, server_listener=listener)  # port 0: any free port
     client = Client(view.url, ("/odom", "/groundcam/image_raw"), {"/odom": 20, "/groundcam/image_raw": 2})
     client.start()
+    # a channel made while the client's handshake is under way can miss both the snapshot the
+    # server advertises on connect and the live advertise (seen under load: the subscription
+    # never came); the run's channels are made after the client is in
+    assert client.connected.wait(120), client.error
 
     def wait_for_the_client(bus: Any) -> None:  # the run starts once the client listens
         assert subscribed.wait(120), client.error
@@ -130,6 +136,10 @@ def test_replay_view_serves_the_played_camera_and_the_replayed_estimate(tmp_path
     view = FoxgloveView(port=0, server_listener=listener)
     client = Client(view.url, ("/replay/odom", "/groundcam/image_raw"), {"/replay/odom": 10, "/groundcam/image_raw": 2})
     client.start()
+    # a channel made while the client's handshake is under way can miss both the snapshot the
+    # server advertises on connect and the live advertise (seen under load: the subscription
+    # never came); the run's channels are made after the client is in
+    assert client.connected.wait(120), client.error
 
     def wait_for_the_client(bus: Any) -> None:  # the replay starts once the client listens
         assert subscribed.wait(120), (client.error, sorted(listener.seen))
