@@ -461,3 +461,26 @@ def test_split_ground_run_the_slip_estimates_separate(tmp_path: Path) -> None:
     errs = [per["gravel"]["right_mean_abs_error_pp"], per["gravel"]["left_mean_abs_error_pp"],
             per["sand"]["left_mean_abs_error_pp"]]
     assert max(errs) <= 1.0, errs  # the target; measured 0.49 / 0.60 / 0.42 pp
+
+
+def test_goal_gate_measures_the_path_ahead_of_the_robot_not_of_the_timed_reference() -> None:
+    """Nav2's path_length_tolerance tests the length of the plan ahead of the robot (the
+    controller's pruned plan). On a circle whose end is its start, the robot at the start has
+    the whole path ahead (no goal at t = 0); a robot that arrives early (a geometric follower
+    ahead of the timed reference) has its goal checked then, not when the reference ends."""
+    from fitorobot_nav.nodes.planner_node import FollowedPath
+
+    a = np.linspace(0.0, 2.0 * np.pi, 629)  # a 1 m radius circle, ~1 cm samples
+    x, y = np.sin(a), 1.0 - np.cos(a)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+    fp = FollowedPath(s, x, y, a, t=s / 0.1)  # the reference at 0.1 m/s: 63 s to the end
+    k = fp.progress(0.0, 0.0, 0)
+    assert k == 0 and fp.ahead_m(k) == pytest.approx(2.0 * np.pi, rel=1e-3)  # the start, not the end
+    # the robot walks the circle much faster than the reference; 0.5 m steps, each in the window
+    for ang in np.arange(0.5, 2.0 * np.pi - 0.3, 0.5):
+        k = fp.progress(float(np.sin(ang)), float(1.0 - np.cos(ang)), k)
+        assert fp.ahead_m(k) == pytest.approx(2.0 * np.pi - ang, abs=0.02)
+    k = fp.progress(float(np.sin(-0.1)), float(1.0 - np.cos(-0.1)), k)  # 0.1 rad before the end
+    assert fp.ahead_m(k) == pytest.approx(0.1, abs=0.02)
+    assert fp.remaining_m(10.0) > 5.0  # the timed reference still has 5.3 m to go
+    assert fp.progress(5.0, 5.0, k) >= k  # progress never goes back

@@ -48,7 +48,7 @@ class GoalCheckerParams:
     xy_goal_tolerance: float = field(default=0.25, metadata={"range": (0.0, 100.0), "doc": "goal reached within this distance of the goal position [m] (Nav2 SimpleGoalChecker default)"})
     yaw_goal_tolerance: float = field(default=0.25, metadata={"range": (0.0, 6.3), "doc": "... and within this heading error [rad] (Nav2 default)"})
     stateful: bool = field(default=True, metadata={"doc": "once within xy_goal_tolerance, the position test stays passed (Nav2 default true)"})
-    path_length_tolerance: float = field(default=1.0, metadata={"range": (0.0, 1.0e5), "doc": "the goal is not checked while more than this length of the path is ahead of the reference [m] (Nav2 after Jazzy, default 1.0)"})
+    path_length_tolerance: float = field(default=1.0, metadata={"range": (0.0, 1.0e5), "doc": "the goal is not checked while more than this length of the path is ahead of the robot (its nearest point, searched forward from its last progress, as Nav2 prunes the plan) [m] (Nav2 after Jazzy, default 1.0)"})
 
 
 @dataclass(frozen=True)

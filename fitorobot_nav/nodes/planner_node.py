@@ -60,6 +60,10 @@ class PlannerNodeParams:
     path_spacing_m: float = field(default=0.1, metadata={"range": (0.01, 10.0), "doc": "spacing of the poses published on path_topic [m]"})
 
 
+#: how far ahead of its last progress the robot's nearest path sample is looked for [m]
+PROGRESS_WINDOW_M = 2.0
+
+
 @dataclass(frozen=True)
 class FollowedPath:
     """The curve the reference follows: samples by arc length with their reference times
@@ -81,6 +85,20 @@ class FollowedPath:
 
     def remaining_m(self, t: float) -> float:
         return float(self.s[-1] - np.interp(t, self.t, self.s))
+
+    def progress(self, x: float, y: float, k0: int, window_m: float = PROGRESS_WINDOW_M) -> int:
+        """The robot's progress along the path, as Nav2's controllers prune the plan: the sample
+        closest to (x, y) among those from the last progress ``k0`` to ``window_m`` of path ahead
+        of it. It only moves forward, so the end of a path that returns to its start is not
+        the robot's nearest point at t = 0."""
+        k1 = max(k0 + 1, int(np.searchsorted(self.s, self.s[k0] + window_m, side="right")))
+        d2 = (self.x[k0:k1] - x) ** 2 + (self.y[k0:k1] - y) ** 2
+        return k0 + int(np.argmin(d2))
+
+    def ahead_m(self, k: int) -> float:
+        """Path length ahead of sample k (Nav2's path_length_tolerance tests this length of the
+        pruned plan, from the robot)."""
+        return float(self.s[-1] - self.s[k])
 
     def goal(self) -> tuple[float, float, float]:
         return float(self.x[-1]), float(self.y[-1]), float(self.theta[-1])
@@ -106,6 +124,7 @@ class PlannerNode:
         self.t0 = 0.0
         self.b = trajectory.b
         self.followed = followed if followed is not None else FollowedPath.of(trajectory, 0.0, plan)
+        self.k_progress = 0  # the robot's progress along the followed path (a sample index)
         self.pub = node.create_publisher(Odometry, "/reference")
         self.pub_path = node.create_publisher(NavPath, params.path_topic, QOS_LATCHED)
         self.rejected = RejectCounter()
@@ -133,7 +152,8 @@ class PlannerNode:
         if self.outcome == "running" and self.estimate is not None:
             e = self.estimate
             pose = (float(e[0]), float(e[1]), float(e[2]))
-            if self.goal_checker.is_goal_reached(pose, self.followed.goal(), self.followed.remaining_m(t)):
+            self.k_progress = self.followed.progress(pose[0], pose[1], self.k_progress)
+            if self.goal_checker.is_goal_reached(pose, self.followed.goal(), self.followed.ahead_m(self.k_progress)):
                 self._finish("goal_reached", t)
             elif not self.progress_checker.check(pose[0], pose[1], t):
                 self._finish("failed_to_make_progress", t)
@@ -168,6 +188,7 @@ class PlannerNode:
     def _adopt(self, plan: PathPlan, t: float, what: str) -> None:
         self.trajectory, self.t0 = plan.trajectory, t
         self.followed = FollowedPath.of(plan.trajectory, t, plan)
+        self.k_progress = 0
         self.goal_checker.reset()
         self.progress_checker.reset()
         self.outcome = "running"
