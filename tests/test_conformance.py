@@ -92,8 +92,10 @@ class Harness:
             assert self.spin_until(lambda: self._tick_clock(0.0) or all(tr.clock_seen for tr in self.transports))
         while self._clock_t < t_s - 1e-12:
             self._clock_t = min(t_s, self._clock_t + step_s)
-            self._tick_clock(self._clock_t)
-            assert self.spin_until(lambda: all(tr.now_ns() == round(self._clock_t * 1e9) for tr in self.transports), 10.0)
+            # re-sent while waiting: rclpy's /clock reader is best effort (as its TimeSource), and a
+            # sample dropped on a loaded machine would otherwise never come (CI once waited 10 s)
+            assert self.spin_until(lambda: self._tick_clock(self._clock_t)
+                                   or all(tr.now_ns() == round(self._clock_t * 1e9) for tr in self.transports), 10.0)
 
     def _tick_clock(self, t: float) -> bool:
         self._clock.publish(Clock(clock=time_from_nanoseconds(round(t * 1e9))))
