@@ -142,7 +142,7 @@ def test_replay_view_serves_the_played_camera_and_the_replayed_estimate(tmp_path
     assert client.connected.wait(120), client.error
 
     def wait_for_the_client(bus: Any) -> None:  # the replay starts once the client listens
-        assert subscribed.wait(120), (client.error, sorted(listener.seen))
+        assert subscribed.wait(120), (client.error, sorted(listener.seen), sorted(client.channels))
 
     try:
         res = replay(ReplayOptions(bag=bag, rate=None),

@@ -21,6 +21,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from fitorobot_nav.core.models import wrap_angle
 
 # nav2_msgs/action/FollowPath result codes (Jazzy)
@@ -98,3 +100,19 @@ class ProgressChecker:
             self.baseline, self.baseline_t = (x, y), t
             return True
         return not (t - self.baseline_t > self.params.movement_time_allowance)
+
+
+#: how far ahead of its last progress the robot's nearest path sample is looked for [m]
+PROGRESS_WINDOW_M = 2.0
+
+
+def path_progress(s: np.ndarray, x: np.ndarray, y: np.ndarray, px: float, py: float, k0: int,
+                  window_m: float = PROGRESS_WINDOW_M) -> int:
+    """The robot's progress along a path sampled by arc length ``s``, as Nav2's controllers prune
+    the plan: the sample closest to (px, py) among those from the last progress ``k0`` to
+    ``window_m`` of path ahead of it. It only moves forward, so the end of a path that returns to
+    its start is not the robot's nearest point at t = 0; ``s[-1] - s[k]`` is the path ahead that
+    the goal checker's ``path_length_tolerance`` tests."""
+    k1 = max(k0 + 1, int(np.searchsorted(s, s[k0] + window_m, side="right")))
+    d2 = (x[k0:k1] - px) ** 2 + (y[k0:k1] - py) ** 2
+    return k0 + int(np.argmin(d2))

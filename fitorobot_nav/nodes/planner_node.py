@@ -26,6 +26,7 @@ from fitorobot_nav.core.navigation import (
     GoalCheckerParams,
     ProgressChecker,
     ProgressCheckerParams,
+    path_progress,
 )
 from fitorobot_nav.core.path_planner import (
     PathError,
@@ -60,10 +61,6 @@ class PlannerNodeParams:
     path_spacing_m: float = field(default=0.1, metadata={"range": (0.01, 10.0), "doc": "spacing of the poses published on path_topic [m]"})
 
 
-#: how far ahead of its last progress the robot's nearest path sample is looked for [m]
-PROGRESS_WINDOW_M = 2.0
-
-
 @dataclass(frozen=True)
 class FollowedPath:
     """The curve the reference follows: samples by arc length with their reference times
@@ -86,14 +83,9 @@ class FollowedPath:
     def remaining_m(self, t: float) -> float:
         return float(self.s[-1] - np.interp(t, self.t, self.s))
 
-    def progress(self, x: float, y: float, k0: int, window_m: float = PROGRESS_WINDOW_M) -> int:
-        """The robot's progress along the path, as Nav2's controllers prune the plan: the sample
-        closest to (x, y) among those from the last progress ``k0`` to ``window_m`` of path ahead
-        of it. It only moves forward, so the end of a path that returns to its start is not
-        the robot's nearest point at t = 0."""
-        k1 = max(k0 + 1, int(np.searchsorted(self.s, self.s[k0] + window_m, side="right")))
-        d2 = (self.x[k0:k1] - x) ** 2 + (self.y[k0:k1] - y) ** 2
-        return k0 + int(np.argmin(d2))
+    def progress(self, x: float, y: float, k0: int) -> int:
+        """The robot's progress (a sample index, core.navigation.path_progress)."""
+        return path_progress(self.s, self.x, self.y, x, y, k0)
 
     def ahead_m(self, k: int) -> float:
         """Path length ahead of sample k (Nav2's path_length_tolerance tests this length of the
