@@ -248,6 +248,7 @@ def test_rows5_9_10_sigterm_and_ctrl_c_brake_first_and_keep_every_output(sig: st
     launch = _Launch(tmp_path, 30.0, "--rate", "0.5", *(["--on-hang", "wait"] if sig == "SIGTERM" else ["--foxglove", "0"]))
     pid = launch.pid("controller")
     client = None
+    t_signal = 0.0
     if sig == "SIGINT":  # row 25: the view of launch --foxglove on the simulated clock
         url = launch.wait_for(r"live view on (ws://\S+)")[1].group(1)
         client = Client(url, ("/odom", "/cmd_vel"), {"/odom": 10**6})
@@ -265,10 +266,12 @@ def test_rows5_9_10_sigterm_and_ctrl_c_brake_first_and_keep_every_output(sig: st
             # the view's readers are matched before t = 0 (the launcher waits for it: on a
             # loaded CI machine the first seconds of /odom once reached nobody)
             assert client is not None
-            limit = time.monotonic() + 30.0
+            limit = time.monotonic() + 120.0  # a guard: the view's first /odom, on a loaded machine
             while not client.got["/odom"] and time.monotonic() < limit:
                 time.sleep(0.05)
+            assert client.got["/odom"], (client.diagnostics(), launch.text()[-3000:])
             time.sleep(4.0)
+            t_signal = _last_stamp_s(client.got["/odom"])  # the view's latest /odom: the run's time at the signal
         launch.proc.send_signal(getattr(signal, sig))
         rc = launch.finish()
     finally:
@@ -281,7 +284,11 @@ def test_rows5_9_10_sigterm_and_ctrl_c_brake_first_and_keep_every_output(sig: st
     assert "Traceback" not in text and "nothing written" not in text, text[-3000:]
     s = json.loads((launch.out / "summary.json").read_text())
     assert s["status"] == ("terminated" if sig == "SIGTERM" else "interrupted"), s["status_reasons"]
-    assert 3.0 < s["sim_time_s"] < 12.0, s["sim_time_s"]
+    # SIGTERM: sent about 4 s of wall time (2 s of simulated time) into the run; SIGINT: when the
+    # view has delivered /odom, which a loaded machine can delay (CI: 19.5 s) -- the stop is
+    # within 8 s of simulated time after it either way (measured here: 2.5 s SIGINT, 1.4 s SIGTERM)
+    t_sent = 4.0 if sig == "SIGTERM" else t_signal
+    assert 3.0 < s["sim_time_s"] < t_sent + 8.0, (s["sim_time_s"], t_sent)
     tr = _trajectory(launch.out)
     assert s["sim_time_s"] - 1.0 < tr["t"][-1] <= s["sim_time_s"] + 0.05, (tr["t"][-1], s["sim_time_s"])  # to the end
     assert abs(tr["v_x_true"][-1]) < 0.05, tr["v_x_true"][-20:]  # braked before the nodes stopped
@@ -305,6 +312,14 @@ def test_rows5_9_10_sigterm_and_ctrl_c_brake_first_and_keep_every_output(sig: st
         # no stamp: the launcher's simulated clock (a loaded machine may deliver none before the stop)
         cmd = [t for t, _ in client.got["/cmd_vel"]]
         assert all(0 < t <= s["sim_time_s"] * 1e9 + 1e8 for t in cmd), (cmd[:5], sorted(client.channels))
+
+
+def _last_stamp_s(odoms: list[tuple[int, bytes]]) -> float:
+    """The header stamp (s) of the last Odometry a client got, decoded with rosbags' Jazzy store."""
+    from rosbags.typesys import Stores, get_typestore
+
+    st = get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(odoms[-1][1], "nav_msgs/msg/Odometry").header.stamp
+    return st.sec + st.nanosec * 1e-9
 
 
 def test_row6_a_killed_localiser_never_speeds_the_robot_up_and_it_stops(tmp_path: Path) -> None:

@@ -32,8 +32,11 @@ def test_mixed_launch_rclpy_and_dds_nodes_run_the_scenario(tmp_path: Path) -> No
     finally:
         nss.close()
     log = r.stdout + r.stderr
+    nodes = tmp_path / "run" / "nodes"
+    # a node slow to stop leaves its threads' stacks in its log (the launcher's STOP_DUMP_MARGIN_S)
+    tails = {p.name: p.read_text(errors="replace")[-2500:] for p in sorted(nodes.glob("*.log"))} if nodes.is_dir() else {}
     # a finished run: 0 ok, 3 degraded (the tube certificate), 4 timed out (8 s end before the goal)
-    assert r.returncode in (0, 3, 4), log[-4000:]
+    assert r.returncode in (0, 3, 4), (log[-4000:], tails)
     assert "node plant (plant) up on rclpy" in log and "node controller (controller) up on rclpy" in log, log[-4000:]
     assert "node localiser (localiser) up on dds" in log
     s = json.loads((tmp_path / "run" / "summary.json").read_text())

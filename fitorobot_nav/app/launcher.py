@@ -18,6 +18,7 @@
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import json
 import os
 import signal
@@ -47,6 +48,7 @@ CLOCK_STEP_S = 0.01
 READY_TIMEOUT_S = 180.0
 MATCH_TIMEOUT_S = 10.0  # the recorder's and the live view's readers matched to the graph's writers
 STOP_TIMEOUT_S = 15.0
+STOP_DUMP_MARGIN_S = 3.0  # a node still stopping this long before the kill logs its threads' stacks
 #: after a failure the clock runs for the track loops' command timeout plus this [sim s]
 DRAIN_AFTER_TIMEOUT_S = 1.0
 #: after Ctrl-C or SIGTERM the clock runs for the command timeout plus this [sim s]: the brake
@@ -137,6 +139,9 @@ def node_main(argv: Sequence[str] | None = None) -> int:
     stop = transport.stop
 
     def on_signal(signum: int, frame: Any) -> None:
+        # a stop slower than the launcher allows leaves every thread's stack in the node's log
+        # before the launcher kills it (CI once killed an rclpy plant after 15 s)
+        faulthandler.dump_traceback_later(STOP_TIMEOUT_S - STOP_DUMP_MARGIN_S, exit=False)
         stop()
 
     signal.signal(signal.SIGINT, on_signal)
