@@ -283,6 +283,18 @@ def _bench_mpc_online_w(design: Any, traj: Any, rng: np.random.Generator, n_step
             return c.step(errs[j], refs[j], SlipEstimate(0.1, 0.1))
 
         samples[f"controller.mpc.step.n10.{name}"] = time_calls(step, n_steps)
+        samples[f"controller.mpc.step.n10.{name}.thread_cpu"] = _thread_cpu_ms(step, n_steps)
+
+
+def _thread_cpu_ms(step: Callable[[], object], n: int) -> list[float]:
+    """``n`` calls' CPU time on the calling thread (ms): on a shared machine the wall-clock p99
+    is the scheduler's (preemption), this one is the call's."""
+    cpu = []
+    for _ in range(n):
+        c0 = time.thread_time_ns()
+        step()
+        cpu.append((time.thread_time_ns() - c0) / 1e6)
+    return cpu
 
 
 def bench_mpc(quick: bool) -> tuple[Samples, Ratios]:
@@ -317,14 +329,7 @@ def bench_mpc(quick: bool) -> tuple[Samples, Ratios]:
             return c.step(errs[j], refs[j], SlipEstimate(0.1, 0.1))
 
         samples[f"controller.mpc.step.n{n}"] = time_calls(step, n_steps)
-        # the same step's CPU time on its own thread: on a shared machine the wall-clock p99
-        # is the scheduler's (preemption), this one is the step's
-        cpu = []
-        for _ in range(n_steps):
-            c0 = time.thread_time_ns()
-            step()
-            cpu.append((time.thread_time_ns() - c0) / 1e6)
-        samples[f"controller.mpc.step.n{n}.thread_cpu"] = cpu
+        samples[f"controller.mpc.step.n{n}.thread_cpu"] = _thread_cpu_ms(step, n_steps)
         fallbacks[n] = sum(v for key, v in ctrl.counters.items() if key not in ("osqp", "mismatch_outside_W"))
     _bench_mpc_online_w(designs[10], traj, rng, n_steps, samples)
     d10 = designs[10]
