@@ -37,7 +37,7 @@ class Client(threading.Thread):
     keeps every message's (log time, payload). ``statuses``: the server's status messages
     (errors such as an unknown channel id). A connection on which a wanted channel has not been
     advertised, or has delivered nothing, ``RETRY_S`` after its subscription is closed and made
-    again, as the Foxglove app reconnects (``reconnects`` counts them): in CI (2 of 5 full runs,
+    again, as the Foxglove app reconnects (``reconnects`` counts them): in CI (2 of 4 full runs on
     22 Dec) a wanted subscription never reached the server's listener on a loaded machine, never
     reproduced here; the tests' assertions on what arrives are unchanged by a retry."""
 
