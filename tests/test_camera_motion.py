@@ -218,10 +218,23 @@ def test_bilinear_height_is_the_grid_at_nodes_and_periodic():
     assert np.allclose(g.height(j * res + n * res, i * res - 3 * n * res), g.grid[i, j], atol=1e-12)
 
 
+def test_heights_at_is_height_bit_for_bit():
+    """The plain-float sampling (the suspension's step) gives numpy's values exactly, across the
+    periodic seams and at negative coordinates."""
+    g = GroundProfile(SuspensionParams(roughness_std_m=0.008))
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.uniform(-40.0, 40.0, 2000), np.arange(-3, 4) * g.n * g.res, [-0.0, 1e-17, -1e-17]])
+    y = np.concatenate([rng.uniform(-40.0, 40.0, 2000), np.arange(-3, 4) * g.res, [0.0, -1e-17, 1e-17]])
+    got = np.array(g.heights_at(list(zip(x.tolist(), y.tolist()))))
+    assert got.tobytes() == g.height(x, y).tobytes()
+
+
 def test_ground_input_of_a_tilted_plane():
     s = Suspension(SuspensionParams(), 0.5)
     alpha, beta = 0.03, -0.02  # world slopes dh/dx, dh/dy
     s.profile.height = lambda x, y: alpha * x + beta * y  # type: ignore[method-assign]
+    # ground_input samples the profile through heights_at (plain floats): the same plane there
+    s.profile.heights_at = lambda pts: [alpha * x + beta * y for x, y in pts]  # type: ignore[method-assign]
     th = 0.7
     hg, pg, rg = s.ground_input(np.array([1.0, 2.0, th]))
     assert hg == pytest.approx(alpha * 1.0 + beta * 2.0)

@@ -160,6 +160,23 @@ def test_slip_model_fit_recovers_gauge_and_common_slip() -> None:
     assert _truth(0.7, 0.5, ir, il) == pytest.approx((v, w), abs=1e-12)
 
 
+def test_gyro_step_rates_are_measure_step_bit_for_bit() -> None:
+    """The plain-float samples of a physics step (the plant's /imu) are measure_step's, bit for
+    bit, with the same bias after and the same Generator state."""
+    ga, gb = Gyro(GyroParams(), np.random.default_rng(3)), Gyro(GyroParams(), np.random.default_rng(3))
+    ra, rb, rng = np.random.default_rng(7), np.random.default_rng(7), np.random.default_rng(9)
+    w0 = 0.0
+    for i in range(3000):
+        w1 = float(rng.normal()) if i % 7 else 0.0
+        n = 2 if i % 5 else int(rng.integers(1, 6))
+        a = ga.measure_step(w0, w1, n, ra)
+        b = np.array(gb.measure_step_rates(w0, w1, n, rb))
+        assert b.shape == a.shape and b.tobytes() == a.tobytes()
+        assert gb.bias.tobytes() == ga.bias.tobytes()
+        w0 = w1
+    assert ra.random() == rb.random()
+
+
 def test_gyro_allan_deviation_matches_its_noise_density_and_bias_stability() -> None:
     """The simulated gyro at rest against its configuration through allantools (an independent
     implementation of the overlapping Allan deviation): white noise N / sqrt(tau) at short tau,

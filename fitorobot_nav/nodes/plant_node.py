@@ -205,13 +205,13 @@ class PlantNode:
         the end of its interval."""
         assert self.gyro is not None
         n, dt = self._gyro_per_tick, self.params.plant.dt
-        rates = self.gyro.measure_step(self._omega_prev, omega, n, self._gyro_rng)
+        rates = self.gyro.measure_step_rates(self._omega_prev, omega, n, self._gyro_rng)
         self._omega_prev = omega
         var = self.gyro.sample_std ** 2
         t_end = self.node.now()
         # every field given to the constructor (the same message as filling in the defaults:
         # 100 of them per simulated second)
-        for k, (x, y, z) in enumerate(rates.tolist()):
+        for k, (x, y, z) in enumerate(rates):
             self.pub_imu.publish(Imu(
                 header=header(t_end - (n - 1 - k) * dt / n, "imu"),
                 orientation_covariance=[-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],  # no orientation

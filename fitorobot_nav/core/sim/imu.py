@@ -73,6 +73,32 @@ class Gyro:
         true[:, 2] = omega_start + frac * (omega_end - omega_start)
         return self.measure_block(true, rng)
 
+    def measure_step_rates(self, omega_start: float, omega_end: float, n: int,
+                           rng: np.random.Generator) -> list[tuple[float, float, float]]:
+        """:meth:`measure_step` as n (x, y, z) tuples of plain floats: the same draws (one
+        (n, 6) standard_normal) and the same IEEE operations in the same order (the walk's
+        cumulative sum added to the bias, then the white noise), so the same values bit for
+        bit and the same bias after; the plant calls it every physics step, where numpy's
+        per-call overhead on (2, 3) arrays was four fifths of the cost."""
+        p = self.params
+        z = rng.standard_normal((n, 6)).tolist()
+        walk = p.rate_random_walk * math.sqrt(1.0 / p.rate_hz)
+        std = self.sample_std
+        b0, b1, b2 = self.bias.tolist()
+        d = omega_end - omega_start
+        out: list[tuple[float, float, float]] = []
+        c0 = c1 = c2 = 0.0
+        for k, (e0, e1, e2, w0, w1, w2) in enumerate(z):
+            s0, s1, s2 = walk * w0, walk * w1, walk * w2
+            # np.cumsum: the first sum is the first step itself (not 0.0 + it: -0.0 stays)
+            c0, c1, c2 = (s0, s1, s2) if k == 0 else (c0 + s0, c1 + s1, c2 + s2)
+            # omega_true + bias + std z, omega_true = (0, 0, the linear yaw rate at the sample)
+            out.append((0.0 + (b0 + c0) + std * e0, 0.0 + (b1 + c1) + std * e1,
+                        (omega_start + (k + 0.5) / n * d) + (b2 + c2) + std * e2))
+        if n > 0:
+            self.bias = np.array([b0 + c0, b1 + c1, b2 + c2])
+        return out
+
     def measure_block(self, omega_true: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float64]:
         """n samples at once, ``omega_true`` of shape (n, 3): the same process as n calls."""
         p = self.params

@@ -85,6 +85,7 @@ class GroundProfile:
         # the grid with its first row and column repeated at the end: the four corners of a
         # cell are then flat[k], flat[k + 1], flat[k + n + 1], flat[k + n + 2], no wrap-around
         self._flat = np.pad(self.grid, ((0, 1), (0, 1)), mode="wrap").ravel()
+        self._flat_list: list[float] = self._flat.tolist()  # for height_at (plain floats)
 
     def height(self, x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
         """h at world points (x, y) [m] (periodic), bilinear between grid cells."""
@@ -96,6 +97,22 @@ class GroundProfile:
         f = self._flat
         v00, v01, v10, v11 = f[k], f[k + 1], f[k + n1], f[k + n1 + 1]
         return np.asarray(v00 + a * (v01 - v00) + b * (v10 - v00) + a * b * (v00 - v01 - v10 + v11), dtype=np.float64)
+
+    def heights_at(self, points: list[tuple[float, float]]) -> list[float]:
+        """:meth:`height` at a few points, in plain floats: the same IEEE operations in the same
+        order, so the same values bit for bit (the suspension's 10 points every physics step,
+        where numpy's per-call overhead was three quarters of the cost)."""
+        res, n, f = self.res, self.n, self._flat_list
+        n1 = n + 1
+        out = []
+        for x, y in points:
+            c, r = x / res, y / res
+            c0, r0 = math.floor(c), math.floor(r)
+            a, b = c - c0, r - r0
+            k = (r0 % n) * n1 + c0 % n  # Python's % is numpy's on int64 (the divisor's sign)
+            v00, v01, v10, v11 = f[k], f[k + 1], f[k + n1], f[k + n1 + 1]
+            out.append(v00 + a * (v01 - v00) + b * (v10 - v00) + a * b * (v00 - v01 - v10 + v11))
+        return out
 
 
 def _zoh(w: float, zeta: float, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -133,6 +150,7 @@ class Suspension:
         # body-frame sample points: right track then left track
         self._bx = np.concatenate([xs, xs])
         self._by = np.concatenate([np.full(k, -0.5 * b), np.full(k, 0.5 * b)])
+        self._bxy = list(zip(self._bx.tolist(), self._by.tolist()))
         # the least-squares fit of the samples is linear in the heights: heave = the mean of
         # all, pitch slope = the mean of the two tracks' line slopes, roll = (left mean - right
         # mean) / b, one (3, 2k) matrix applied at every step
@@ -151,9 +169,10 @@ class Suspension:
     def ground_input(self, pose: NDArray[np.float64]) -> tuple[float, float, float]:
         """(heave_g, pitch_g, roll_g) of the ground under the tracks at ``pose``."""
         c, s = math.cos(float(pose[2])), math.sin(float(pose[2]))
-        wx = float(pose[0]) + c * self._bx - s * self._by
-        wy = float(pose[1]) + s * self._bx + c * self._by
-        heave, slope, roll = self._fit @ self.profile.height(wx, wy)
+        x, y = float(pose[0]), float(pose[1])
+        # the world points in plain floats (numpy's elementwise x + c bx - s by, in its order)
+        h = self.profile.heights_at([(x + c * bx - s * by, y + s * bx + c * by) for bx, by in self._bxy])
+        heave, slope, roll = self._fit @ np.array(h)  # the fit's product stays numpy's (BLAS)
         return float(heave), math.atan(float(slope)), math.atan(float(roll))
 
     def step(self, pose: NDArray[np.float64], v: float, omega: float, dt: float) -> CameraAttitude:
