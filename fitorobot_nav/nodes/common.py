@@ -183,13 +183,16 @@ def odometry_msg(
 
 
 def _planar_covariance(c3: np.ndarray) -> list[float]:
-    cov = [0.0] * 36
-    idx = (0, 1, 5)
-    for i, a in enumerate(idx):
-        for j, b in enumerate(idx):
-            cov[6 * a + b] = float(c3[i, j])
-    cov[14] = cov[21] = cov[28] = 1e6
-    return cov
+    # (x, y, yaw) into rows and columns 0, 1, 5 of the 6x6; the nine values read at once
+    # (tolist: the same floats as float(c3[i, j]), without nine numpy indexings per message)
+    (a, b, c), (d, e, f), (g, h, k) = np.asarray(c3, dtype=float).tolist()
+    u = 1e6  # z, roll, pitch: not estimated
+    return [a, b, 0.0, 0.0, 0.0, c,
+            d, e, 0.0, 0.0, 0.0, f,
+            0.0, 0.0, u, 0.0, 0.0, 0.0,
+            0.0, 0.0, 0.0, u, 0.0, 0.0,
+            0.0, 0.0, 0.0, 0.0, u, 0.0,
+            g, h, 0.0, 0.0, 0.0, k]
 
 
 def pose_of(msg: Odometry) -> np.ndarray:
