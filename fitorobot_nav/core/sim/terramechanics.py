@@ -403,11 +403,13 @@ class TerramechanicsPlant:
         s = self.state
         # the effort clipped to [-1, 1] (an infinite one to its bound), a NaN 0: np.clip's
         # values, in plain floats (this runs every physics step)
-        e = np.array([0.0 if v != v else min(max(v, -1.0), 1.0)
-                      for v in np.asarray(effort, dtype=float).tolist()])
+        e = [0.0 if v != v else min(max(v, -1.0), 1.0) for v in np.asarray(effort, dtype=float).tolist()]
         a = math.exp(-dt / self.params.actuator.tau_s)
-        target = self.robot.v_max * e
-        v0_new = target + (self._v0 - target) * a
+        # the two-element arithmetic below in plain floats: numpy's elementwise values, in its
+        # order (target = v_max e, v0_new = target + (v0 - target) a, ...), without its per-call cost
+        v_max = float(self.robot.v_max)
+        v0_new_l = [v_max * ej + (v0j - v_max * ej) * a for ej, v0j in zip(e, self._v0.tolist())]
+        v0_new = np.array(v0_new_l)
         z0 = self._z
         # the soil under the tracks, refreshed every 0.1 m or so (its wavelength is metres)
         if s.t + 1e-9 >= self._next_field_t:
@@ -422,24 +424,28 @@ class TerramechanicsPlant:
                                self._z_prev if self._dt_prev == dt else None)
         self._z_prev, self._dt_prev = z0, dt
         self.newton_iterations = it
-        zm = 0.5 * (z0 + z)  # velocities held over the step (trapezoid)
-        vx, vy, w = zm[:3].tolist()
+        zl = z.tolist()
+        zm = [0.5 * (p + q) for p, q in zip(z0.tolist(), zl)]  # velocities held over the step (trapezoid)
+        vx, vy, w = zm[:3]
         pose = se2_step(s.pose, vx, vy, w, dt)
         self._z, self._v0 = z, v0_new
         # the track thrust from the motor droop V = v0 - droop T (the residual's track rows)
-        self.thrust = (v0_new - z[3:]) / self.body.droop
-        self.track_energy_j += float(np.sum(np.abs(self.thrust * z[3:]))) * dt
+        droop = self.body.droop
+        thrust = [(v0_new_l[0] - zl[3]) / droop, (v0_new_l[1] - zl[4]) / droop]
+        self.thrust = np.array(thrust)
+        # np.sum of two non-negative values: their sum
+        self.track_energy_j += (abs(thrust[0] * zl[3]) + abs(thrust[1] * zl[4])) * dt
         hb = 0.5 * self.robot.b
-        zl = z.tolist()
         sl = [0.0, 0.0]
         for j, yj in enumerate((-hb, hb)):
             V = zl[3 + j]
             if abs(V) > 0.05:
                 sl[j] = 1.0 - (zl[0] - zl[2] * yj) / V
         slip = np.array(sl)
+        k = dt / self.robot.rho
         self.state = self._state_cls(
             t=s.t + dt, pose=pose, track_speed=z[3:].copy(),
-            sprocket_angle=s.sprocket_angle + zm[3:] * (dt / self.robot.rho),
+            sprocket_angle=np.array([a + m * k for a, m in zip(s.sprocket_angle.tolist(), zm[3:])]),
             slip=slip, distance=s.distance + math.hypot(vx, vy) * dt,
             body_velocity=z[:3].copy())
         return self.state
