@@ -172,15 +172,6 @@ def msg_definition(cls_or_msg: Any) -> str:
 def _finite_seq(values: Any) -> bool:
     if isinstance(values, np.ndarray):
         return bool(np.isfinite(values).all())
-    # a finite sum has only finite terms (an inf or a NaN makes it inf or NaN), and sum() of a
-    # list of floats is one C loop, 2-3x quicker than isfinite per element (a covariance's 36
-    # values in every Odometry); only a non-finite sum (an overflow of finite terms, or a
-    # rejected message) is looked at element by element
-    try:
-        if math.isfinite(sum(values)):
-            return True
-    except (TypeError, OverflowError):
-        pass
     return all(map(math.isfinite, values))
 
 
