@@ -227,6 +227,13 @@ def test_heights_at_is_height_bit_for_bit():
     y = np.concatenate([rng.uniform(-40.0, 40.0, 2000), np.arange(-3, 4) * g.res, [0.0, -1e-17, 1e-17]])
     got = np.array(g.heights_at(list(zip(x.tolist(), y.tolist()))))
     assert got.tobytes() == g.height(x, y).tobytes()
+    # a point numpy's floor takes and math.floor does not (NaN, inf): numpy's values, all points
+    for bad in (math.nan, math.inf, -math.inf, 1e300):
+        xb = np.array([0.3, bad, -1.7])
+        with np.errstate(invalid="ignore"):
+            want = g.height(xb, np.array([0.1, 0.2, 0.3]))
+            got = np.array(g.heights_at([(0.3, 0.1), (bad, 0.2), (-1.7, 0.3)]))
+        assert got.tobytes() == want.tobytes()
 
 
 def test_ground_input_of_a_tilted_plane():

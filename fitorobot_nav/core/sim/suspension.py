@@ -68,6 +68,9 @@ class SuspensionParams:
                                                               "doc": "ground size of one height-field cell [m]"})
 
 
+_INT_RANGE = 2.0 ** 62  # grid coordinates that heights_at takes in plain floats
+
+
 class GroundProfile:
     """The seeded periodic ground height field h(x, y) [m], bilinear between grid cells."""
 
@@ -85,7 +88,7 @@ class GroundProfile:
         # the grid with its first row and column repeated at the end: the four corners of a
         # cell are then flat[k], flat[k + 1], flat[k + n + 1], flat[k + n + 2], no wrap-around
         self._flat = np.pad(self.grid, ((0, 1), (0, 1)), mode="wrap").ravel()
-        self._flat_list: list[float] = self._flat.tolist()  # for height_at (plain floats)
+        self._flat_list: list[float] = self._flat.tolist()  # for heights_at (plain floats)
 
     def height(self, x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
         """h at world points (x, y) [m] (periodic), bilinear between grid cells."""
@@ -107,8 +110,14 @@ class GroundProfile:
         out = []
         for x, y in points:
             c, r = x / res, y / res
+            if not (-_INT_RANGE < c < _INT_RANGE and -_INT_RANGE < r < _INT_RANGE):
+                # NaN, inf or beyond int64 (math.floor raises or differs): numpy's own values
+                xs, ys = zip(*points)
+                out_np: list[float] = self.height(np.array(xs, dtype=float), np.array(ys, dtype=float)).tolist()
+                return out_np
             c0, r0 = math.floor(c), math.floor(r)
-            a, b = c - c0, r - r0
+            # + 0.0: numpy's c - floor(c) is +0.0 at c = -0.0, where c - int(floor(c)) is -0.0
+            a, b = c - c0 + 0.0, r - r0 + 0.0
             k = (r0 % n) * n1 + c0 % n  # Python's % is numpy's on int64 (the divisor's sign)
             v00, v01, v10, v11 = f[k], f[k + 1], f[k + n1], f[k + n1 + 1]
             out.append(v00 + a * (v01 - v00) + b * (v10 - v00) + a * b * (v00 - v01 - v10 + v11))
