@@ -33,15 +33,17 @@ def _stepper(c: Any, errs: Any, ref: Any, slip: Any) -> Callable[[], object]:
     return lambda: c.step(errs[next(k) % 64], ref, slip)
 
 
-def time_calls(fn: Callable[[], object], n: int, warmup: int = 20) -> list[float]:
-    """Wall time of each of n calls, in ms."""
+def time_calls(fn: Callable[[], object], n: int, warmup: int = 20,
+               clock: Callable[[], int] = time.perf_counter_ns) -> list[float]:
+    """Time of each of n calls, in ms: wall time, or ``clock``'s (``time.thread_time_ns``: the
+    calling thread's CPU, whose p99 is the call's where the wall clock's is the scheduler's)."""
     for _ in range(warmup):
         fn()
     out = []
     for _ in range(n):
-        t0 = time.perf_counter_ns()
+        t0 = clock()
         fn()
-        out.append((time.perf_counter_ns() - t0) / 1e6)
+        out.append((clock() - t0) / 1e6)
     return out
 
 
@@ -283,18 +285,7 @@ def _bench_mpc_online_w(design: Any, traj: Any, rng: np.random.Generator, n_step
             return c.step(errs[j], refs[j], SlipEstimate(0.1, 0.1))
 
         samples[f"controller.mpc.step.n10.{name}"] = time_calls(step, n_steps)
-        samples[f"controller.mpc.step.n10.{name}.thread_cpu"] = _thread_cpu_ms(step, n_steps)
-
-
-def _thread_cpu_ms(step: Callable[[], object], n: int) -> list[float]:
-    """``n`` calls' CPU time on the calling thread (ms): on a shared machine the wall-clock p99
-    is the scheduler's (preemption), this one is the call's."""
-    cpu = []
-    for _ in range(n):
-        c0 = time.thread_time_ns()
-        step()
-        cpu.append((time.thread_time_ns() - c0) / 1e6)
-    return cpu
+        samples[f"controller.mpc.step.n10.{name}.thread_cpu"] = time_calls(step, n_steps, 0, time.thread_time_ns)
 
 
 def bench_mpc(quick: bool) -> tuple[Samples, Ratios]:
@@ -329,7 +320,7 @@ def bench_mpc(quick: bool) -> tuple[Samples, Ratios]:
             return c.step(errs[j], refs[j], SlipEstimate(0.1, 0.1))
 
         samples[f"controller.mpc.step.n{n}"] = time_calls(step, n_steps)
-        samples[f"controller.mpc.step.n{n}.thread_cpu"] = _thread_cpu_ms(step, n_steps)
+        samples[f"controller.mpc.step.n{n}.thread_cpu"] = time_calls(step, n_steps, 0, time.thread_time_ns)
         fallbacks[n] = sum(v for key, v in ctrl.counters.items() if key not in ("osqp", "mismatch_outside_W"))
     _bench_mpc_online_w(designs[10], traj, rng, n_steps, samples)
     d10 = designs[10]
