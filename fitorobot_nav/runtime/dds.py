@@ -459,12 +459,15 @@ class DdsTransport:
 
     def shutdown(self) -> None:
         self._stop = True
+        # the graph is not rewritten for each reader the shutdown destroys (one write per reader,
+        # each naming endpoints being deleted: CI once crashed in cyclonedds' write there); its
+        # writer goes with the participant's other entities
+        graph, self._graph = self._graph, None
         for sub in list(self._subs):
             sub.destroy()
         self._timers.clear()
-        if self._graph is not None:
-            self._graph.close()
-            self._graph = None
+        if graph is not None:
+            graph.close()
 
 
 def free_domain(lo: int = 100, hi: int = 230, probe_s: float = 1.0, seed: int | None = None) -> int:
