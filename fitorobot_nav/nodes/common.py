@@ -143,6 +143,15 @@ def subscribe_finite(
     return node.create_subscription(msg_type, topic, guarded, qos)
 
 
+def has_listener(pub: Any) -> bool:
+    """Whether a message on ``pub`` reaches anyone: its live subscriptions (rclpy's
+    ``get_subscription_count``, the in-process publisher's too); a backend without the count
+    always sends. Topics that only a recorder or a listener reads (/tf, /track_loops/status) are
+    built only then."""
+    count = getattr(pub, "get_subscription_count", None)
+    return count is None or count() > 0
+
+
 def header(t: float, frame_id: str) -> Header:
     return Header(stamp=time_from_sec(t), frame_id=frame_id)
 

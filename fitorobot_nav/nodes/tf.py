@@ -21,7 +21,7 @@ from fitorobot_msgs_py import (
     sec_from_time,
 )
 from fitorobot_nav.core.frames import RigidTransform
-from fitorobot_nav.nodes.common import header
+from fitorobot_nav.nodes.common import has_listener, header
 from fitorobot_nav.runtime.api import QOS_TF, QOS_TF_STATIC, NodeHandle, Publisher
 
 TF_TOPIC = "/tf"
@@ -86,10 +86,7 @@ class OdometryWithTf:
         self.pub.publish(msg)
         if self.tf_static is not None and not self.tf_static.sent:
             self.tf_static.send(sec_from_time(msg.header.stamp), self.static)
-        # the transform only for a listener: nothing else can see it (a recorder or a tf
-        # listener subscribes; a backend without the count always sends), as the clock does
-        count = getattr(self.tf.pub, "get_subscription_count", None)
-        if count is None or count() > 0:
+        if has_listener(self.tf.pub):  # a recorder or a tf listener; nothing else can see it
             self.tf.send(odometry_transform(msg, self.child))
 
     def destroy(self) -> None:

@@ -21,6 +21,7 @@ from fitorobot_nav.nodes.common import (
     NodeParameters,
     RejectCounter,
     StatusReporter,
+    has_listener,
     header,
     joint_state_msg,
     node_inputs,
@@ -83,10 +84,7 @@ class TrackLoopsNode:
         if self.status.counters.get("saturated_steps") != self.saturated_steps:
             self.status.set("saturated_steps", self.saturated_steps)
         self.pub_effort.publish(joint_state_msg(t, None, None, effort))
-        # the status only for a listener (a recorder, the launcher), as /tf and /clock: nothing
-        # else can see it; a backend without the count always sends
-        count = getattr(self.pub_status, "get_subscription_count", None)
-        if count is not None and count() == 0:
+        if not has_listener(self.pub_status):  # a recorder, the launcher: nothing else reads it
             return
         self.pub_status.publish(TrackLoopStatus(
             header=header(t, "base_link"), setpoint_right=float(sp[0]), setpoint_left=float(sp[1]),

@@ -445,7 +445,7 @@ class TerramechanicsPlant:
         k = dt / self.robot.rho
         self.state = self._state_cls(
             t=s.t + dt, pose=pose, track_speed=z[3:].copy(),
-            sprocket_angle=np.array([a + m * k for a, m in zip(s.sprocket_angle.tolist(), zm[3:])]),
+            sprocket_angle=np.array([ang + m * k for ang, m in zip(s.sprocket_angle.tolist(), zm[3:])]),
             slip=slip, distance=s.distance + math.hypot(vx, vy) * dt,
             body_velocity=z[:3].copy())
         return self.state
